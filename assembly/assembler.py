@@ -366,6 +366,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
 
     xs = pos + vel
     rhs = [final(e) for e in dpos + dvel]
+    outputs += _boundary_outputs(bodies, torque, usyms, t, xs, rhs, final)
     names = ([f"{n}.{a}" for n, a, *_ in states] + [f"{n}.{b}" for n, _, b, *_ in states])
     numeric = {sym: c.values[k] for c in comps.values() for k, sym in psyms[c.name].items()
                if isinstance(sym, sp.Symbol)}
@@ -474,6 +475,37 @@ def _periodic_start_speed(root, sel, bodies, where, comps, psyms, W, w0_val) -> 
             offset += f * ratio[B.index] * sum(A * math.sin(ph) / (j_eff * k * v["w_c"])
                                                for k, A, ph in zip(v["orders"], v["amplitudes"], phases))
     return offset
+
+
+def _boundary_outputs(bodies, torque, usyms, t, xs, rhs, final):
+    """Torque on every input-driven boundary flange (MotionInput) and its linearization.
+
+    ``<mi>.tau``: torque the part applies to the boundary flange; ``<mi>.stiffness`` and
+    ``<mi>.damping``: minus its partial derivatives with respect to the inputs ``<mi>.phi`` and
+    ``<mi>.w``; ``<mi>.tau_rate``: its time derivative with the inputs frozen.  A co-simulation
+    master hands these to a TorqueInput with coupling='linearized' on the other side.  The
+    derivatives hold the smoothed switches atan(sigma*x) of a law (xi, the smoothed sgn) fixed:
+    their slope ~sigma holds only within 1/sigma of the switch, far less than a communication
+    step moves (the clutch's xi would give stiffness spikes of 1e5 N*m/rad at the stage change).
+    """
+    from ..components.prescribed_motion import MotionInput
+    out = []
+    for b in bodies:
+        if b.kinematic is None or not isinstance(b.kinematic[0], MotionInput):
+            continue
+        mi, f = b.kinematic
+        T = final(torque[b.index] / f)
+        held = {a: sp.Dummy() for a in T.atoms(sp.atan)}
+        back = {v: k for k, v in held.items()}
+        Th = T.xreplace(held)
+
+        def d(x):
+            return sp.diff(Th, x).xreplace(back)
+        u_phi, u_w = usyms[f"{mi.name}.phi"], usyms[f"{mi.name}.w"]
+        rate = d(t) + sum(d(x) * dx for x, dx in zip(xs, rhs) if T.has(x))
+        out += [(f"{mi.name}.tau", T, "N*m"), (f"{mi.name}.stiffness", -d(u_phi), "N*m/rad"),
+                (f"{mi.name}.damping", -d(u_w), "N*m*s/rad"), (f"{mi.name}.tau_rate", rate, "N*m/s")]
+    return out
 
 
 def _output_unit(key):

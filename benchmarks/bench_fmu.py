@@ -143,13 +143,15 @@ class Bench:
         w = (r["time"] >= WINDOW[0] - 1e-9) & (r["time"] <= WINDOW[1] + 1e-9)
         return {m: float(gear_index(r[f"{m}.a_rel"][w], r["flywheel.a"][w])) for m in MESHES}, wall
 
-    def cosim_run(self, lub, h, x0, step, iterations, t_end=T_SIM, max_wall=0.0):
+    def cosim_run(self, lub, h, x0, step, iterations, t_end=T_SIM, max_wall=0.0, linearized=True):
         from gearrattle.fmu_export.cosim import CosimError, cosim, cosim_info
+        from gearrattle.fmu_export.cut import plain_pairing
         p = self.sim.system.parameter_vector(_overrides(self.sim, lub, h))
-        sv = self.cut.start_values(x0, p_mono=p)
+        sv = self.cut.start_values(x0, p_mono=p, linearized=linearized)
+        pairing = self.cut.pairing if linearized else plain_pairing(self.cut.pairing)
         t0 = time.perf_counter()
         try:
-            r = cosim(self.parts["engine"], self.parts["gearbox"], self.cut.pairing, t_end, step, start_values=sv,
+            r = cosim(self.parts["engine"], self.parts["gearbox"], pairing, t_end, step, start_values=sv,
                       iterations=iterations, info=cosim_info(self.cut), max_wall=max_wall)
         except CosimError as e:
             msg = str(e)
@@ -193,9 +195,10 @@ class Bench:
                 st, w, _ = self.ensemble(f"gi/{lub}/{h}/me", lambda x: self.fmpy_run("ME", lub, h, x),
                                          self.sim.perturbed_starts(self.n, seed=4), bar)
                 rows.append(["", "ME FMU in fmpy (CVode, rtol 1e-6)", *_fmt_stats(st, ref), f"{w / T_SIM:.2f}"])
-            for it, name in ((1, "predictor-corrector"), (0, "explicit")):
-                st, w, fails = self.ensemble(f"gi/{lub}/{h}/cosim{it}",
-                                             lambda x: self.cosim_run(lub, h, x, 1e-4, it),
+            for it, name, lin in ((1, "predictor-corrector", True), (0, "explicit", True),
+                                  (1, "predictor-corrector, plain interface (baseline)", False)):
+                key = f"gi/{lub}/{h}/cosim{it}" + ("" if lin else "/plain")
+                st, w, fails = self.ensemble(key, lambda x: self.cosim_run(lub, h, x, 1e-4, it, linearized=lin),
                                              self.sim.perturbed_starts(self.n, seed=2), bar)
                 note = f" ({len(fails)} failed)" if fails else ""
                 rows.append(["", f"co-simulation 1e-4 s, {name}{note}", *_fmt_stats(st, ref), _fmt_wall(w)])
@@ -342,7 +345,7 @@ def main(argv=None):
     n = args.n
     total = 0
     if "gi" in sections:
-        total += sum(n * (1 + (h != (0, 0)) + 1 + (h == (0, 0)) + 2) for _, h in GI_CASES)
+        total += sum(n * (1 + (h != (0, 0)) + 1 + (h == (0, 0)) + 3) for _, h in GI_CASES)
     if "conv" in sections:
         total += len(CONV_CASES) * len(steps) * 2 * n
     if "speed" in sections:

@@ -1,16 +1,40 @@
-"""A torque on a flange taken from an external input (the causal side of a cut, FMU inputs)."""
-import sympy as sp
+"""A torque on a flange taken from external inputs (the causal side of a cut, FMU inputs).
 
+``coupling = "linearized"`` adds the other side's linearization at the cut, so that a
+co-simulation master can hand over a stiff interface element without seeing its stiffness
+only once per communication step: the applied torque is
+
+    u = tau + stiffness * (phi_ref - phi) + damping * (w_ref - w)
+
+where tau is the other side's torque evaluated at the reference motion (phi_ref, w_ref) and
+stiffness/damping are minus its partial derivatives with respect to that motion (outputs
+``<motion input>.stiffness`` / ``.damping`` of the other part, see MotionInput).  With
+stiffness = damping = 0 (their start values) it is the plain torque input.
+"""
 from .base import Law, ParamSpec, PartialOneFlange
 
 
 class TorqueInput(PartialOneFlange):
-    DOC = "External torque input u on the flange (body feels +u)."
-    PARAMS = {"start": ParamSpec("N*m", 0.0, "start value of the input", structural=True)}
+    DOC = ("External torque input on the flange (body feels +u): u = tau, or with coupling='linearized' "
+           "u = tau + stiffness*(phi_ref - phi) + damping*(w_ref - w) from inputs of those names.")
+    PARAMS = {
+        "start": ParamSpec("N*m", 0.0, "start value of the input", structural=True),
+        "coupling": ParamSpec("", "plain", "plain (u = tau) or linearized (tau plus the other side's "
+                              "stiffness and damping about a reference motion)", structural=True,
+                              choices=("plain", "linearized"), kind=str),
+    }
 
     def inputs(self):
-        return [(f"{self.name}.tau", "N*m", self.values["start"])]
+        n = self.name
+        out = [(f"{n}.tau", "N*m", self.values["start"])]
+        if self.values["coupling"] == "linearized":
+            out += [(f"{n}.phi_ref", "rad", 0.0), (f"{n}.w_ref", "rad/s", 0.0),
+                    (f"{n}.stiffness", "N*m/rad", 0.0), (f"{n}.damping", "N*m*s/rad", 0.0)]
+        return out
 
     def law(self, phi, w, t, p, u):
-        T = u[f"{self.name}.tau"]
+        n = self.name
+        T = u[f"{n}.tau"]
+        if self.values["coupling"] == "linearized":
+            T = T + u[f"{n}.stiffness"] * (u[f"{n}.phi_ref"] - phi) + u[f"{n}.damping"] * (u[f"{n}.w_ref"] - w)
         return Law(tau=-T, power_in=T * w, outputs={"torque": T})

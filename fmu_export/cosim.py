@@ -21,37 +21,45 @@ The master algorithm (``scheme="consistent"``, the default), at every communicat
    at t_n for any pairing without an algebraic loop (with one the values are those of the last
    sweep).
 2. Input derivatives (``fmi2SetRealInputDerivatives``, order 1): if the pairing names the
-   derivative (the speed for an angle, the acceleration for a speed) its value at t_n; otherwise
-   the backward difference over the last communication step (linear extrapolation; 0 at t_0).
-   The FMUs therefore integrate their step with a ramp ``u(t) = u_n + du_n (t - t_n)``, not a
-   staircase (``input_derivatives=False`` gives the staircase).
+   derivative (the speed for an angle, the acceleration for a speed, the torque's rate) its value
+   at t_n; 0 for the rows of the linearized interface (held); otherwise the backward difference
+   over the last communication step (linear extrapolation; 0 at t_0).  The FMUs therefore
+   integrate their step with a ramp ``u(t) = u_n + du_n (t - t_n)``, not a staircase
+   (``input_derivatives=False`` gives the staircase).
 3. Step every FMU from t_n to t_n + H (Jacobi: independent of each other).
    When H is larger than the sample interval, the step is split into sub-steps of the sample
    interval with the same ramp (inputs are not exchanged inside H), only to record the outputs at
    the sample instants.
-4. ``iterations=k`` (default 1): predictor-corrector with rollback.  The FMU states at t_n are
+4. ``iterations=k`` (default 2): predictor-corrector with rollback.  The FMU states at t_n are
    saved (``fmi2GetFMUstate``; the gearrattle FMUs restore them bit for bit), the interface values
-   at t_{n+1} are taken from the step just done, the FMUs are reset to t_n and the step is redone
+   at t_{n+1} are taken from the pass just done, the FMUs are reset to t_n and the step is redone
    with the *interpolating* ramps ``u_n -> u_{n+1}``; k times.  Only the last pass is recorded.
-   Why: the explicit step (``iterations=0``) hands the gearbox a torque extrapolated over H; its
-   error ~ k_c2 * a_pinion * H^2 / 2 (tooth impacts give pinion accelerations ~1e5 rad/s^2) is
-   ~1 N*m at H = 1e-4 s in the clutch's second stage, which on the 1.4e-5 kg*m^2 pinion is an
-   acceleration noise of the size of the rattle itself: the explicit scheme doubles the mesh-1
-   gear index at 1e-4 s and is unstable at 5e-4 s (benchmarks/bench_fmu.py).  One corrector pass
-   costs a second step per communication step and cuts the 5 ms trajectory error ~6x at 1e-4 s.
 
-Conditioning of the clutch cut (measured, benchmarks/bench_fmu.py).  With the engine FMU keeping
-the clutch (the default cut) the gearbox receives a torque whose dependence on its own pinion
-angle (the stage-2 stiffness, 3.5e3 N*m/rad on 1.4e-5 ... 6.5e-5 kg*m^2: 7e3 ... 1.6e4 rad/s) is
-invisible to it within a step: the starved H = 0 gear index converges only at H <= 5e-5 s with the
-predictor-corrector (<= 2e-5 s explicit); 1e-3 s is unstable with either.  With hysteresis the
-smooth friction xi(theta') is a ~3e5 N*m*s damper across the cut (H_2 = 1, sigma = 1e6): an
-explicit exchange would need H < 2 J_pinion / c ~ 1e-10 s to represent sticking, so the clutch
-hardly sticks in the co-simulation (0.7 % of the samples at 1e-4 s, 2 % at 1e-5 s, against 10 %
-monolithic) although the gear index agrees.  Keeping the clutch in the gearbox FMU instead
-(``cut_model(..., keep="b")``, ``--keep b``: the gearbox receives the flywheel's angle and speed,
-the engine the clutch torque) puts the stiff parts in one FMU next to a 0.1 kg*m^2 flywheel whose
-motion is smooth: converged at 1e-4 s, stable at 1e-3 s, and the stick phases are kept.
+The linearized clutch interface (the pairing of :func:`~gearrattle.fmu_export.cut.cut_model`).
+The clutch's second stage (k_c2 = 3.5e3 N*m/rad against the 1.4e-5 ... 6.5e-5 kg*m^2 pinion side:
+7e3 ... 1.6e4 rad/s) acts across the FMU boundary.  Handed over as a torque alone it is seen once
+per step, and the 1e-4 s step is not converged (starved, H = 0: z = -3.5/-2.9 with the
+predictor-corrector; the explicit scheme doubles the gear index).  So the engine part also outputs
+the linearization of its torque at the cut (``input_shaft.stiffness``, ``.damping``: minus the
+derivatives with respect to the shaft angle and speed; ``.tau_rate``: the slope with the shaft
+frozen), and the gearbox's TorqueInput applies
+``tau + stiffness (phi_ref - phi) + damping (w_ref - w)`` with phi_ref / w_ref its own angle and
+speed at t_n: the gearbox's integrator resolves the stiff mode itself, the exchange carries
+only what the linearization misses (stage changes within a step, the flywheel's acceleration).
+Measured (benchmarks/bench_fmu.py, 8 runs, 3 s, window [2, 3] s): at 1e-4 s within 2 s.e. for
+starved / full H = 0 and starved H = (0.2, 1) with 2 corrector passes (the default; 1.4 s per
+simulated s), explicit 0.55 s per simulated s but biased for the full case.  Masters without input
+derivatives must not use the linearization (the torque's rate is part of it):
+:func:`~gearrattle.fmu_export.cut.plain_pairing` drops it, as the SSP package does.
+
+Hysteresis.  The derivatives hold the smoothed switches xi of the clutch law fixed (their slope,
+~sigma, is valid only within 1/sigma = 1e-6 rad/s of a switch): the friction enters the interface
+as a torque only.  The gear index agrees at 1e-4 s, but the clutch hardly sticks across the cut
+(|slip speed| < 1e-3 rad/s in 0.06 % of the samples vs 10-12 % monolithic): sticking needs the slip
+speed held within 1e-6 rad/s across the boundary.  Keeping the clutch in the gearbox FMU
+(``cut_model(..., keep="b")``, ``--keep b``: the gearbox receives the flywheel's angle and speed)
+puts the clutch next to the smooth flywheel motion, but its slip speed is no state there and its
+RODAS4 crawls with hysteresis (~100 s per simulated s).
 
 ``scheme="jacobi", input_derivatives=False, iterations=0`` is what fmpy's SSP runner does
 (fmu_export/ssp.py): outputs read after each step are handed over at the next point as they are
@@ -78,7 +86,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cut import Interface
+from .cut import Interface, plain_pairing
 
 __all__ = ["cosim", "cosim_fmus", "CosimResult", "CosimError", "cosim_main", "load_pairing"]
 
@@ -261,7 +269,7 @@ def cosim(engine_fmu, gearbox_fmu, pairing, t_end: float, step: float, **kwargs)
 
 def cosim_fmus(fmus: dict, pairing, t_end: float, step: float, *, sample_interval: float | None = 1e-4,
                start_values: dict | None = None, tolerance: float | None = None, input_derivatives: bool = True,
-               scheme: str = "consistent", iterations: int = 1, record: dict | None = None,
+               scheme: str = "consistent", iterations: int = 2, record: dict | None = None,
                progress: bool = False, info: dict | None = None, max_wall: float = 0.0) -> CosimResult:
     """Fixed-step co-simulation of FMUs ``{name: path}`` coupled by ``pairing`` (module docstring).
 
@@ -326,7 +334,7 @@ def _run(slaves, pairing, n_steps, H, sub, every, input_derivatives, scheme, ite
     # batches: per source the interface outputs (+ derivative outputs); per target the inputs
     src_names = {n: [] for n in names}
     for c in pairing:
-        for o in (c.output, c.derivative):
+        for o in (c.output, None if c.linearization else c.derivative):
             if o and o not in src_names[c.source]:
                 slaves[c.source].vr(o)
                 src_names[c.source].append(o)
@@ -361,6 +369,8 @@ def _run(slaves, pairing, n_steps, H, sub, every, input_derivatives, scheme, ite
         for n in names:
             d = np.zeros(put[n].n)
             for k, c in enumerate(tgt_rows[n]):
+                if c.linearization:
+                    continue
                 if c.derivative:
                     d[k] = c.factor * vals[c.source][pos[c.source][c.derivative]]
                 elif have_prev and h_prev > 0:
@@ -491,20 +501,23 @@ def build_parser():
     ap.add_argument("--keep", choices=("a", "b"), default="a",
                     help="which side keeps the cut component: a = its flange_a side (default: the engine keeps the "
                          "clutch), b = its flange_b side (the gearbox keeps the clutch and receives the flywheel's "
-                         "motion: much better conditioned, converged at 1e-4 s)")
+                         "motion; slow with hysteresis)")
     ap.add_argument("--fmus", nargs=2, metavar=("ENGINE_FMU", "GEARBOX_FMU"), help="use these FMUs instead of a model")
     ap.add_argument("--pairing", default=None, help="with --fmus: the pairing JSON written by export-fmu --pairing")
     ap.add_argument("--preset", default=None, help="parameter preset of the model file (e.g. starved, full)")
     ap.add_argument("--set", action="append", metavar="COMP.PARAM=VALUE", help="override a parameter (SI)")
     ap.add_argument("--t-end", type=float, default=None, help="simulated time [s] (default: the model's, or 3 s)")
     ap.add_argument("--step", type=float, default=1e-4,
-                    help="communication step [s] (default 1e-4; with the default cut the starved H = 0 case needs "
-                         "5e-5 for the G.I. to converge, see benchmarks/bench_fmu.py)")
+                    help="communication step [s] (default 1e-4: converged with the linearized clutch interface and "
+                         "the default 2 corrector passes, see benchmarks/bench_fmu.py)")
     ap.add_argument("--tolerance", type=float, default=None, help="relative tolerance of the FMUs (default 1e-6)")
-    ap.add_argument("--no-input-derivatives", action="store_true", help="hand over a staircase, not ramps")
+    ap.add_argument("--no-input-derivatives", action="store_true",
+                    help="hand over a staircase, not ramps (implies --plain-interface)")
+    ap.add_argument("--plain-interface", action="store_true",
+                    help="exchange only torque and motion (no linearization of the cut element; the baseline)")
     ap.add_argument("--scheme", choices=("consistent", "jacobi"), default="consistent", help="master algorithm")
-    ap.add_argument("--iterations", type=int, default=1,
-                    help="corrector passes per step with FMU-state rollback (default 1; 0 = explicit)")
+    ap.add_argument("--iterations", type=int, default=2,
+                    help="corrector passes per step with FMU-state rollback (default 2; 0 = explicit)")
     ap.add_argument("--ensemble", type=int, default=1, help="runs from starts perturbed by 1e-9 rad (model only)")
     ap.add_argument("--compare", action="store_true", help="also run the monolithic model in-process (model only)")
     ap.add_argument("--fmu-dir", default=None, help="keep the exported FMUs (and the SSP) in this folder")
@@ -534,6 +547,7 @@ def cosim_main(argv=None) -> int:
         if args.ensemble < 1:
             raise CosimUserError(f"--ensemble {args.ensemble}: must be >= 1")
         params = _parse_set(args.set)
+        plain = args.plain_interface or args.no_input_derivatives
         if args.fmus:
             if not args.pairing:
                 raise CosimUserError("--fmus needs --pairing FILE.json (from gearrattle export-fmu --cut ... --pairing)")
@@ -541,6 +555,8 @@ def cosim_main(argv=None) -> int:
                 raise CosimUserError("--ensemble, --compare, --preset and --set need a model file, not --fmus")
             fmus = {"engine": args.fmus[0], "gearbox": args.fmus[1]}
             pairing = load_pairing(args.pairing)
+            if plain:
+                pairing = plain_pairing(pairing)
             t_end = args.t_end or 3.0
             starts, info, sim = [None], {}, None
         else:
@@ -550,11 +566,11 @@ def cosim_main(argv=None) -> int:
                 tmp = d
             fmus, cut, sim = export_cut_fmus(args.model, d, cut=args.cut, keep=args.keep, preset=args.preset,
                                              parameters=params)
-            pairing = cut.pairing
+            pairing = plain_pairing(cut.pairing) if plain else cut.pairing
             exp = cut.mono.info.get("experiment", {})
             t_end = args.t_end or float(exp.get("t_end", 3.0))
             info = cosim_info(cut)
-            starts = [cut.start_values(x) for x in sim.perturbed_starts(args.ensemble, seed=1)]
+            starts = [cut.start_values(x, linearized=not plain) for x in sim.perturbed_starts(args.ensemble, seed=1)]
             print(cut.describe())
         if args.ssp:
             from .ssp import write_ssp

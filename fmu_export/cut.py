@@ -19,15 +19,27 @@ For the paper's driveline ``cut_model(model, "clutch")`` gives
 
     engine  : engine, flywheel, clutch, MotionInput ``input_shaft`` at clutch.flange_b
               inputs  input_shaft.phi [rad], input_shaft.w [rad/s]; output clutch.tau [N*m]
+              and the linearization input_shaft.stiffness / .damping / .tau_rate
     gearbox : pinion1, shaft, pinion2, mesh1, mesh2, wheel1, wheel2, drag1, drag2,
-              TorqueInput ``clutch_torque`` on pinion1
-              input clutch_torque.tau [N*m]; outputs pinion1.phi [rad], pinion1.w [rad/s]
+              TorqueInput ``clutch_torque`` (coupling="linearized") on pinion1
+              inputs clutch_torque.tau [N*m] (+ .stiffness, .damping, .phi_ref, .w_ref);
+              outputs pinion1.phi [rad], pinion1.w [rad/s]
 
 with the pairing (``Cut.pairing``)::
 
-    engine.clutch.tau   -> gearbox.clutch_torque.tau    (d/dt: master extrapolates)
-    gearbox.pinion1.phi -> engine.input_shaft.phi       (d/dt: gearbox.pinion1.w)
-    gearbox.pinion1.w   -> engine.input_shaft.w         (d/dt: gearbox.pinion1.a)
+    gearbox.clutch_torque.tau       := engine.clutch.tau              (d/dt: engine.input_shaft.tau_rate)
+    engine.input_shaft.phi          := gearbox.pinion1.phi            (d/dt: gearbox.pinion1.w)
+    engine.input_shaft.w            := gearbox.pinion1.w              (d/dt: gearbox.pinion1.a)
+    gearbox.clutch_torque.stiffness := engine.input_shaft.stiffness   (held over the step)
+    gearbox.clutch_torque.damping   := engine.input_shaft.damping     (held)
+    gearbox.clutch_torque.phi_ref   := gearbox.pinion1.phi            (held)
+    gearbox.clutch_torque.w_ref     := gearbox.pinion1.w              (held)
+
+The last four rows are the linearized interface (``Interface.linearization``): the gearbox feels
+``tau + stiffness (phi_ref - phi) + damping (w_ref - w)``, the engine's torque to first order in
+the gearbox's own motion within a step (see TorqueInput and fmu_export/cosim.py).  Left at their
+start values (stiffness = damping = 0) the gearbox FMU is a plain torque-driven part;
+:func:`plain_pairing` is the pairing without them.
 
 The part that holds the model's reference inertia (``analysis.reference``, the flywheel) is
 called ``engine``, the other ``gearbox`` (for a model without a reference: the side of the
@@ -54,10 +66,10 @@ What the cut changes, and why
       (a plain parameter: changing e.g. a drag torque in the gearbox FMU does not re-balance it).
 
 Which side should keep the clutch?  ``keep="a"`` (the default, the interface of the issue) gives
-the gearbox a torque input on its smallest inertia; the clutch's stiffness and friction act across
-the FMU boundary and a co-simulation master sees them only once per communication step.
-``keep="b"`` (the gearbox keeps the clutch and receives the flywheel's angle and speed) is far
-better conditioned -- see fmu_export/cosim.py and benchmarks/bench_fmu.py for the numbers.
+the gearbox a torque input on its smallest inertia; the clutch's stiffness acts across the FMU
+boundary, which the linearized interface makes converge at 1e-4 s.  ``keep="b"`` (the gearbox
+keeps the clutch and receives the flywheel's angle and speed) needs no linearization for H = 0
+but is slow with hysteresis -- see fmu_export/cosim.py and benchmarks/bench_fmu.py.
 
 The input model is never changed: the parts are new :class:`~gearrattle.assembly.Model` objects
 built from copies of the components.
@@ -65,6 +77,7 @@ built from copies of the components.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -79,7 +92,7 @@ from ..components import Inertia, MotionInput, TorqueInput
 from ..components.base import PartialCompliant, PartialOneFlange
 from ..components.harmonic_torque import HarmonicTorque
 
-__all__ = ["Interface", "Cut", "CutError", "cut_model", "cut_points", "resolve_cut"]
+__all__ = ["Interface", "Cut", "CutError", "cut_model", "cut_points", "plain_pairing", "resolve_cut"]
 
 
 class CutError(ModelError):
@@ -101,19 +114,43 @@ class Interface:
     unit: str
     derivative: str | None = None
     factor: float = 1.0
+    linearization: bool = False     # a row of the linearized interface: held over the step
+
 
     def __str__(self):
         f = "" if self.factor == 1.0 else f"{self.factor:.12g} * "
-        d = f"{self.source}.{self.derivative}" if self.derivative else "master extrapolates"
+        d = ("held" if self.linearization else f"{self.source}.{self.derivative}" if self.derivative
+             else "master extrapolates")
         return f"{self.target}.{self.input} := {f}{self.source}.{self.output}  [{self.unit}]  (d/dt: {d})"
 
     def to_dict(self) -> dict:
         return dict(source=self.source, output=self.output, target=self.target, input=self.input,
-                    unit=self.unit, derivative=self.derivative, factor=self.factor)
+                    unit=self.unit, derivative=self.derivative, factor=self.factor,
+                    linearization=self.linearization)
 
     @classmethod
     def from_dict(cls, d) -> "Interface":
         return cls(**d)
+
+
+def plain_pairing(pairing) -> list[Interface]:
+    """The pairing without the linearized interface: only torque and motion are exchanged.
+
+    For masters that hand over no input derivatives (fmpy's SSP runner): the linearization is
+    right only together with the torque's rate (``<motion input>.tau_rate``, the slope of the
+    torque with the other side's motion frozen) as the torque input's derivative; held constant
+    over a step it would pull the shaft back to its angle at the step's start.  Here the torque's
+    derivative is left to the master (extrapolated), and the TorqueInput's stiffness and damping
+    stay at their start values, 0: the plain torque input.
+    """
+    out = []
+    for c in pairing:
+        if c.linearization:
+            continue
+        if c.derivative and c.derivative.endswith(".tau_rate"):
+            c = dataclasses.replace(c, derivative=None)
+        out.append(c)
+    return out
 
 
 def cut_points(model: Model) -> list[str]:
@@ -196,6 +233,11 @@ class Cut:
         s._cut_prepared = True
         x0, u0 = self._part_start(part, s, self.mono.x0)
         s.x0 = x0
+        # the part's own start inputs (the FMU's): the linearization off (stiffness = damping =
+        # 0, a plain torque input) for masters that do not know it; start_values() has it on
+        for k, n in enumerate(s.input_names):
+            if n in (f"{self.torque_input}.stiffness", f"{self.torque_input}.damping"):
+                u0[k] = 0.0
         s.u0 = u0
 
     def _root_factor(self, s, p, root, inertia):
@@ -241,11 +283,26 @@ class Cut:
                 u0[k] = info["motion_factor_mono"] * y[mono.index("output", f"{info['motion_inertia_mono']}.w")]
             elif n == f"{self.torque_input}.tau":
                 u0[k] = info["torque_factor"] * y[mono.index("output", f"{self.element}.tau")]
+            elif n == f"{self.torque_input}.phi_ref":
+                u0[k] = info["motion_factor_mono"] * y[mono.index("output", f"{info['motion_inertia_mono']}.phi")]
+            elif n == f"{self.torque_input}.w_ref":
+                u0[k] = info["motion_factor_mono"] * y[mono.index("output", f"{info['motion_inertia_mono']}.w")]
+            elif n in (f"{self.torque_input}.stiffness", f"{self.torque_input}.damping"):
+                u0[k] = self._element_part_output(x_mono, f"{self.motion_input}.{n.rpartition('.')[2]}")
         return x0, u0
 
-    def start_values(self, x_mono=None, p_mono=None) -> dict[str, dict[str, float]]:
+    def _element_part_output(self, x_mono, name):
+        """An output of the part that keeps the cut element, at the start mapped from x_mono."""
+        s = self.system(self.element_part)
+        x0, u0 = self._part_start(self.element_part, s, x_mono)
+        y = s.outputs_at(0.0, x0, s.p0, u0, s.init_modes(0.0, x0, s.p0, u0))
+        return float(y[s.index("output", name)])
+
+    def start_values(self, x_mono=None, p_mono=None, linearized: bool = True) -> dict[str, dict[str, float]]:
         """{part: {state or input name: start value}} reproducing the monolithic start x_mono
         (default the monolithic x0), e.g. to start the part FMUs from a perturbed state.
+        ``linearized=False``: the torque input's stiffness and damping start at 0 (for
+        :func:`plain_pairing`).
 
         With ``p_mono`` (a monolithic parameter vector, e.g. of another preset) the parts'
         parameters of the same name are included (not ``w0``, which is the part's own reference
@@ -256,6 +313,10 @@ class Cut:
             s = self.system(part)
             x0, u0 = self._part_start(part, s, x_mono)
             out[part] = {**dict(zip(s.state_names, map(float, x0))), **dict(zip(s.input_names, map(float, u0)))}
+            if not linearized:
+                for k in ("stiffness", "damping"):
+                    if f"{self.torque_input}.{k}" in out[part]:
+                        out[part][f"{self.torque_input}.{k}"] = 0.0
             if p_mono is not None:
                 out[part].update(self.part_parameters(p_mono)[part])
         return out
@@ -420,7 +481,7 @@ def cut_model(model: Model, at, *, keep: str = "a", system=None, p=None, paramet
     pe, pt = parts[names["e"]], parts[names["t"]]
     pe.add(MotionInput(motion_input))
     pe.connect(f"{motion_input}.flange", port.path)
-    pt.add(TorqueInput(torque_input))
+    pt.add(TorqueInput(torque_input, coupling="linearized"))
     for o in others:
         pt.connect(f"{torque_input}.flange", o.path)
 
@@ -448,10 +509,16 @@ def cut_model(model: Model, at, *, keep: str = "a", system=None, p=None, paramet
         raise CutError(f"{model.name}: the body at {others[0].path} has no inertia")
     c_m, f_cm = body_m.inertias[0]
     elem_unit = "N*m"
+    E, T, mi, ti = names["e"], names["t"], motion_input, torque_input
     pairing = [
-        Interface(names["e"], f"{elem.name}.tau", names["t"], f"{torque_input}.tau", elem_unit, None, torque_factor),
-        Interface(names["t"], f"{c_t.name}.phi", names["e"], f"{motion_input}.phi", "rad", f"{c_t.name}.w", motion_factor),
-        Interface(names["t"], f"{c_t.name}.w", names["e"], f"{motion_input}.w", "rad/s", f"{c_t.name}.a", motion_factor),
+        Interface(E, f"{elem.name}.tau", T, f"{ti}.tau", elem_unit, f"{mi}.tau_rate", torque_factor),
+        Interface(T, f"{c_t.name}.phi", E, f"{mi}.phi", "rad", f"{c_t.name}.w", motion_factor),
+        Interface(T, f"{c_t.name}.w", E, f"{mi}.w", "rad/s", f"{c_t.name}.a", motion_factor),
+        # the engine side's linearization at the cut, about the motion it was evaluated at
+        Interface(E, f"{mi}.stiffness", T, f"{ti}.stiffness", "N*m/rad", linearization=True),
+        Interface(E, f"{mi}.damping", T, f"{ti}.damping", "N*m*s/rad", linearization=True),
+        Interface(T, f"{c_t.name}.phi", T, f"{ti}.phi_ref", "rad", factor=motion_factor, linearization=True),
+        Interface(T, f"{c_t.name}.w", T, f"{ti}.w_ref", "rad/s", factor=motion_factor, linearization=True),
     ]
     cut = Cut(model=model, mono=system, p_mono=p_mono, parts=parts, pairing=pairing, element=elem.name,
               element_part=names["e"], motion_input=motion_input, torque_input=torque_input,

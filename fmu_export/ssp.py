@@ -36,8 +36,10 @@ What fmpy's SSP support (fmpy 0.3.x, ``fmpy/ssp/simulation.py`` and ``ssd.py``) 
 
 For the paper's driveline the missing input derivatives matter: with a staircase, the explicit
 coupling of the clutch's second-stage stiffness is unstable at a 1e-4 s step (see the benchmark
-table in benchmarks/bench_fmu.py); use :func:`gearrattle.fmu_export.cosim.cosim` (ramps) or a
-step of 2e-5 s or less with fmpy's SSP runner.
+table in benchmarks/bench_fmu.py), and the linearized clutch interface (which needs the engine's
+torque rate as an input derivative) cannot be used, so the package connects only the plain
+torque/motion interface; use :func:`gearrattle.fmu_export.cosim.cosim` (ramps and the
+linearized interface) or a step of 2e-5 s or less with fmpy's SSP runner.
 """
 from __future__ import annotations
 
@@ -70,6 +72,9 @@ def write_ssp(path, fmus: dict, connections, *, name: str = "driveline", stop_ti
     connections : the pairing (list of :class:`~gearrattle.fmu_export.cut.Interface`, dicts or
         (source, output, target, input) tuples).  A row with factor != 1 becomes a
         LinearTransformation, which fmpy ignores: refused unless ``allow_transformations``.
+        The rows of the linearized interface are left out (:func:`~gearrattle.fmu_export.cut.
+        plain_pairing`): SSP has no input derivatives, and the linearization needs the torque's
+        rate as one.
     record : extra output connectors per component (fmpy records connector values only).
     start_values : {component: {variable: value}} written as inline ParameterBindings (ignored by
         fmpy; other SSP tools apply them).
@@ -79,7 +84,8 @@ def write_ssp(path, fmus: dict, connections, *, name: str = "driveline", stop_ti
     from .cosim import load_pairing
     from .export import fmi_unit
     from .fmu import _BASE, _parse_unit
-    conns = load_pairing(connections)
+    from .cut import plain_pairing
+    conns = plain_pairing(load_pairing(connections))
     path = Path(path)
     if not fmus:
         raise ValueError("write_ssp: no FMUs given")

@@ -206,7 +206,13 @@ class System:
         return np.array(self._f_jac(*self._args(t, x, p, u, mode)), dtype=float).reshape(self.nx, self.nx)
 
     def outputs_at(self, t, x, p=None, u=None, mode=None) -> np.ndarray:
-        return np.array(self._f_out(*self._args(t, x, p, u, mode)), dtype=float)
+        # numpy scalars: common subexpressions of an unused Piecewise branch (h**-2.5 at h = 0
+        # in a linearization) may be evaluated eagerly; they must give inf, not raise
+        t, x, p, u, mode = self._args(t, x, p, u, mode)
+        with np.errstate(all="ignore"):
+            return np.array(self._f_out(np.float64(t), list(np.asarray(x, dtype=np.float64)),
+                                        list(np.asarray(p, dtype=np.float64)), list(np.asarray(u, dtype=np.float64)),
+                                        mode), dtype=float)
 
     def events_at(self, t, x, p=None, u=None, mode=None) -> np.ndarray:
         return np.array(self._f_events(*self._args(t, x, p, u, mode)), dtype=float)

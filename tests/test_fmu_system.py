@@ -9,11 +9,9 @@ The motion is chaotic (SPEC, Numerics): trajectories are compared over 10 ms onl
 as ensemble statistics.  "Within 2 standard errors" compares two ensemble means with the combined
 standard error sqrt(se_a^2 + se_b^2) (each ensemble: 8 runs from starts perturbed by 1e-9 rad;
 different seeds for the two sides).  The default set runs one representative statistical case per
-FMU path (CS in fmpy, starved, H = 0, 3 s, window [2, 3] s; the two-FMU co-simulation at 5e-5 s,
-starved, H = 0, 0.6 s with the window [0.1, 0.6] s -- the same window on both sides; the 1e-9
-rad perturbations have decorrelated the runs by then -- to stay in the time budget); benchmarks/bench_fmu.py runs the full set (ME too, full lubrication,
-hysteresis, the step convergence table).  GEARRATTLE_FMU_FULL=1 makes the co-simulation case the
-full 3 s / [2, 3] s one.
+FMU path (starved, H = 0, 3 s, window [2, 3] s): CS in fmpy, and the two-FMU co-simulation at the
+issue's 1e-4 s communication step; benchmarks/bench_fmu.py runs the full set (ME too, full
+lubrication, hysteresis, the step convergence table).
 """
 from __future__ import annotations
 
@@ -30,7 +28,6 @@ import pytest
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 MODEL = str(ROOT / "models" / "paper_idle.toml")
-FULL = os.environ.get("GEARRATTLE_FMU_FULL") == "1"
 
 T_SHORT = 0.01        # trajectory horizon [s]
 DT = 1e-4             # sample interval [s]
@@ -145,7 +142,7 @@ def _w_cs_ensemble(fmu, names, starts, t_end, window):
     return out
 
 
-def _w_cosim(engine, gearbox, pairing, starts, t_end, step, window, iterations=1, input_derivatives=True,
+def _w_cosim(engine, gearbox, pairing, starts, t_end, step, window, iterations=2, input_derivatives=True,
              record=None, scheme="consistent", tolerance=None):
     from gearrattle.fmu_export.cosim import cosim
     out = []
@@ -186,7 +183,10 @@ def _w_ssp(engine, gearbox, pairing, ssp, t_end, step):
     ssd = read_ssd(ssp, validate=True)          # validates against the SSP 1.0 schema
     r = simulate_ssp(ssp, stop_time=t_end, step_size=step)
     rec = {"gearbox": ["pinion1.w", "mesh1.s", "mesh1.a_rel", "clutch_torque.tau"], "engine": ["flywheel.a"]}
-    m = cosim(engine, gearbox, pairing, t_end, step, scheme="jacobi", input_derivatives=False, iterations=0,
+    from gearrattle.fmu_export.cosim import load_pairing
+    from gearrattle.fmu_export.cut import plain_pairing
+    m = cosim(engine, gearbox, plain_pairing(load_pairing(pairing)), t_end, step, scheme="jacobi",
+              input_derivatives=False, iterations=0,
               sample_interval=None, record=rec)
     n = len(m.t) - 1
     cmp = {}
@@ -222,10 +222,10 @@ def sim():
     return gearrattle.Simulation(MODEL)
 
 
-COSIM_T, COSIM_WINDOW = (3.0, (2.0, 3.0)) if FULL else (0.6, (0.1, 0.6))
-#: communication step of the statistical co-simulation test: 5e-5 s, the step at which the
-#: benchmark's starved H = 0 case has converged with this cut (at 1e-4 s it is 15 % low, z = -3.5)
-COSIM_STEP = 5e-5
+#: the issue's criterion: the two-FMU co-simulation at a 1e-4 s communication step (the master's
+#: default predictor-corrector, the linearized clutch interface), 3 s runs, window [2, 3] s
+COSIM_T, COSIM_WINDOW = 3.0, (2.0, 3.0)
+COSIM_STEP = 1e-4
 
 
 @pytest.fixture(scope="module")
@@ -371,6 +371,76 @@ def test_cut_parts_reproduce_the_monolithic_model_at_any_state(sim):
         assert gb.x0[gb.index("state", f"{m}.phi_rel")] == pytest.approx(-b / rs, rel=1e-14)
 
 
+def test_boundary_linearization_is_the_clutch_law_with_held_switches(sim):
+    """The engine part's interface outputs: input_shaft.tau is the clutch torque on the shaft;
+    stiffness / damping are minus its input derivatives with the smoothed switches xi held: the
+    blended stage stiffness k_c2 + (k_c2 - k_c1)/2 (xi(th - phi) - xi(th + phi)) (k_c1 / k_c2
+    within the atan tails), no damping from the friction; tau_rate its time derivative with the
+    inputs frozen (central differences along the flywheel's motion, same tails)."""
+    import math as m
+    from gearrattle.fmu_export.cut import cut_model
+    cut = cut_model(sim.model, "clutch", system=sim.system, p=sim.p)
+    e = cut.system("engine")
+    pe = e.p0.copy()
+    pe[e.index("param", "clutch.H_1")], pe[e.index("param", "clutch.H_2")] = 0.2, 1.0
+    k1, k2, ph, sg = (pe[e.index("param", f"clutch.{k}")] for k in ("k_c1", "k_c2", "phi", "sigma"))
+    xi = lambda v: 2 / m.pi * m.atan(sg * v)      # noqa: E731
+    ix = {n: e.index("output", n) for n in e.output_names}
+    x = np.array(e.x0, dtype=float)
+    u = np.array(e.u0, dtype=float)
+    for theta, w_rel, k_sharp in ((0.5 * ph, 2.0, k1), (3 * ph, -1.5, k2), (-2 * ph, 0.7, k2)):
+        # inputs: the shaft angle that gives this theta (= phi_flywheel - phi_shaft), a slip speed
+        y = e.outputs_at(0.0, x, pe, u)
+        u[0] = y[ix["flywheel.phi"]] - theta
+        u[1] = y[ix["flywheel.w"]] - w_rel
+        y = e.outputs_at(0.0, x, pe, u)
+        assert y[ix["clutch.theta"]] == pytest.approx(theta, rel=1e-9)
+        assert y[ix["input_shaft.tau"]] == pytest.approx(y[ix["clutch.tau"]], rel=1e-12)
+        k = y[ix["input_shaft.stiffness"]]
+        assert k == pytest.approx(k2 + (k2 - k1) / 2 * (xi(theta - ph) - xi(theta + ph)), rel=1e-9)
+        assert k == pytest.approx(k_sharp, rel=0.03)
+        assert y[ix["input_shaft.damping"]] == 0.0
+        # tau_rate = stiffness * w_flywheel (+ damping * a_flywheel), and the torque's actual slope
+        assert y[ix["input_shaft.tau_rate"]] == pytest.approx(k * y[ix["flywheel.w"]], rel=1e-9)
+        dt = 1e-7
+        f = e.rhs(0.0, x, pe, u)
+        tp = e.outputs_at(dt, x + dt * f, pe, u)[ix["input_shaft.tau"]]
+        tm = e.outputs_at(-dt, x - dt * f, pe, u)[ix["input_shaft.tau"]]
+        assert y[ix["input_shaft.tau_rate"]] == pytest.approx((tp - tm) / (2 * dt), rel=0.03)
+
+
+def test_linearized_torque_input_law(sim):
+    """The gearbox's TorqueInput applies tau + stiffness*(phi_ref - phi) + damping*(w_ref - w);
+    with stiffness = damping = 0 it is the plain torque input."""
+    from gearrattle.fmu_export.cut import cut_model
+    cut = cut_model(sim.model, "clutch", system=sim.system, p=sim.p)
+    g = cut.system("gearbox")
+    ix = {n: g.index("output", n) for n in g.output_names}
+    rng = np.random.default_rng(3)
+    x = np.array(g.x0, dtype=float) + rng.uniform(-1e-6, 1e-6, g.nx)
+    for _ in range(5):
+        u = dict(zip(g.input_names, g.u0))
+        u.update({"clutch_torque.tau": rng.uniform(-20, 20), "clutch_torque.stiffness": rng.uniform(0, 4e3),
+                  "clutch_torque.damping": rng.uniform(0, 1.0)})
+        y = g.outputs_at(0.01, x, g.p0, [u[n] for n in g.input_names])
+        u["clutch_torque.phi_ref"] = y[ix["pinion1.phi"]] + rng.uniform(-1e-3, 1e-3)
+        u["clutch_torque.w_ref"] = y[ix["pinion1.w"]] + rng.uniform(-1, 1)
+        uv = [u[n] for n in g.input_names]
+        y = g.outputs_at(0.01, x, g.p0, uv)
+        expect = (u["clutch_torque.tau"] + u["clutch_torque.stiffness"] * (u["clutch_torque.phi_ref"] - y[ix["pinion1.phi"]])
+                  + u["clutch_torque.damping"] * (u["clutch_torque.w_ref"] - y[ix["pinion1.w"]]))
+        assert y[ix["clutch_torque.torque"]] == pytest.approx(expect, rel=1e-12, abs=1e-9)
+        # the pinion feels it
+        a0 = g.outputs_at(0.01, x, g.p0, uv)[ix["pinion1.a"]]
+        u2 = dict(u, **{"clutch_torque.tau": u["clutch_torque.tau"] + 1.0})
+        a1 = g.outputs_at(0.01, x, g.p0, [u2[n] for n in g.input_names])[ix["pinion1.a"]]
+        assert a1 - a0 > 0
+    zero = dict(zip(g.input_names, g.u0), **{"clutch_torque.stiffness": 0.0, "clutch_torque.damping": 0.0,
+                                             "clutch_torque.tau": 7.0, "clutch_torque.phi_ref": 123.0})
+    y = g.outputs_at(0.0, x, g.p0, [zero[n] for n in g.input_names])
+    assert y[ix["clutch_torque.torque"]] == 7.0
+
+
 # ----------------------------------------------------------------------------------------------
 # short horizon: ME (CVode) and CS in fmpy against the in-process run
 
@@ -396,24 +466,53 @@ def test_me_and_cs_trajectories_match_in_process_over_10ms(built, sim):
 
 def test_cosim_converges_to_the_monolithic_trajectory(built, sim):
     """Over 5 ms the two-FMU co-simulation approaches the monolithic run: second order in the
-    step with ramps (explicit and predictor-corrector), first order with a staircase."""
+    step with the predictor-corrector, below 1e-5 with explicit ramps at 1e-4 s, and a staircase
+    (no input derivatives: the engine's torque rate is dropped) is far worse."""
     T = 0.005
+    steps = (1e-4, 2.5e-5)
     ref = sim.solve(T, method="dopri5", rtol=1e-10, atol_scale=1e-4, sample_rate=1 / DT)
     kinds = {"ramp": {"iterations": 0, "input_derivatives": True}, "pc": {"iterations": 1, "input_derivatives": True},
              "stair": {"iterations": 0, "input_derivatives": False}}
-    configs = [{"step": h, **kw} for kw in kinds.values() for h in (1e-4, 2.5e-5)]
+    configs = [{"step": h, **kw} for kw in kinds.values() for h in steps]
     out = _run_worker("cosim_configs", engine=built["engine"], gearbox=built["gearbox"], pairing=built["pairing"],
                       start=built["start_cut0"], t_end=T, configs=configs, record={"gearbox": ["pinion1.w"]},
                       tolerance=1e-10)
     errs = {}
-    for (label, h), data in zip([(k, h) for k in kinds for h in (1e-4, 2.5e-5)], out):
+    for (label, h), data in zip([(k, h) for k in kinds for h in steps], out):
         a = np.asarray(data["gearbox.pinion1.w"])
         errs[label, h] = float(np.max(np.abs(a - ref["pinion1.w"])) / np.max(np.abs(ref["pinion1.w"])))
-    for label, order in (("ramp", 2), ("pc", 2), ("stair", 1)):
-        ratio = errs[label, 1e-4] / errs[label, 2.5e-5]
-        assert 4 ** order / 2 < ratio < 4 ** order * 2, (label, errs, ratio)
-    assert errs["pc", 1e-4] < errs["ramp", 1e-4] / 2
-    assert errs["pc", 1e-4] < 1e-5
+    ratio = errs["pc", 1e-4] / errs["pc", 2.5e-5]
+    assert 8 < ratio < 32, (errs, ratio)                   # 4x smaller step: 16x smaller error
+    assert errs["pc", 1e-4] < 1e-5 and errs["ramp", 1e-4] < 1e-5, errs
+    assert errs["ramp", 2.5e-5] < errs["ramp", 1e-4] / 2, errs
+    assert errs["stair", 1e-4] > 100 * errs["ramp", 1e-4], errs
+    assert errs["stair", 2.5e-5] < errs["stair", 1e-4] / 2, errs
+
+
+def test_linearized_interface_stabilizes_the_explicit_coupling(built, sim):
+    """The plain torque interface (no stiffness / damping handed over, the torque's slope
+    extrapolated by the master) with explicit ramps doubles the gear index at 1e-4 s (the second
+    clutch stage is seen once per step); the linearized interface does not.  Windows [0.1, 0.6] s
+    of 0.6 s runs, 3 runs each against 6 monolithic ones."""
+    from gearrattle.fmu_export.cut import Interface, plain_pairing
+    pairing = [Interface.from_dict(c) for c in built["pairing"]]
+    plain = plain_pairing(pairing)
+    assert len(plain) == 3 and all(c.derivative != "input_shaft.tau_rate" for c in plain)
+    starts = built["starts_cut"][:3]
+    starts_plain = [{k: dict(v) for k, v in sv.items()} for sv in starts]
+    for sv in starts_plain:
+        sv["gearbox"]["clutch_torque.stiffness"] = 0.0
+    kw = dict(engine=built["engine"], gearbox=built["gearbox"], t_end=0.6, step=1e-4, window=[0.1, 0.6], iterations=0)
+    jobs = {"lin": _start_worker("cosim", pairing=[c.to_dict() for c in pairing], starts=starts, **kw),
+            "plain": _start_worker("cosim", pairing=[c.to_dict() for c in plain], starts=starts_plain, **kw)}
+    mono = [sim.solve(0.6, x0=x).gear_indices(start=0.1, stop=0.6) for x in sim.perturbed_starts(6, seed=9)]
+    gi = {k: [o["gi"] for o in _finish_worker(j, 300)] for k, j in jobs.items()}
+    for m in ("mesh1", "mesh2"):
+        ref = np.mean([g[m] for g in mono])
+        lin = np.mean([g[m] for g in gi["lin"]])
+        pl = np.mean([g[m] for g in gi["plain"]])
+        assert pl > 1.35 * ref, (m, pl, ref)
+        assert abs(lin - ref) < 0.5 * abs(pl - ref), (m, lin, pl, ref)
 
 
 def test_ssp_package_runs_in_fmpy_as_a_staircase_jacobi_master(built, tmp_path):
