@@ -59,6 +59,8 @@ class _ScipyMethod(Method):
                     stats["steps"] += 1
                     if res is not None or solver.status == "failed":
                         status, msg, t_fail = 1, f"scipy {self.scipy_name}: {res}", solver.t
+                        # the state furthest beyond its tolerance scale is the one that ran away
+                        worst = int(np.argmax(np.abs(solver.y) / np.broadcast_to(atol, solver.y.shape)))
                         break
                     y_new = solver.y
                     if not np.all(np.isfinite(y_new)):
