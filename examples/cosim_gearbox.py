@@ -2,8 +2,9 @@
 
     python examples/cosim_gearbox.py                      # 4 runs of 3 s, starved, H = 0 (~1-2 min)
     python examples/cosim_gearbox.py --n 8 --preset full  # the ensemble size of the validation
-    python examples/cosim_gearbox.py --set clutch.H_1=0.2 --set clutch.H_2=1 --step 1e-4
-    python examples/cosim_gearbox.py --keep b --step 1e-4 # the gearbox FMU keeps the clutch
+    python examples/cosim_gearbox.py --set clutch.H_1=0.2 --set clutch.H_2=1
+    python examples/cosim_gearbox.py --plain-interface    # the baseline: torque and motion only
+    python examples/cosim_gearbox.py --keep b             # the gearbox FMU keeps the clutch
 
 What it does, step by step:
 
@@ -12,23 +13,25 @@ What it does, step by step:
    C as the in-process solver):
      engine  : engine torque, flywheel, clutch (smooth law: friction next to an input-driven
                boundary cannot be a stick/slip mode), inputs input_shaft.phi / input_shaft.w,
-               output clutch.tau; RODAS4 inside
+               outputs clutch.tau and its linearization input_shaft.stiffness / .damping /
+               .tau_rate; RODAS4 inside
      gearbox : pinions, shaft, meshes with oil squeeze, wheels, bearing drags, input
-               clutch_torque.tau, outputs pinion1.phi / pinion1.w; DOPRI5 inside
+               clutch_torque.tau (+ .stiffness, .damping, .phi_ref, .w_ref), outputs
+               pinion1.phi / pinion1.w; DOPRI5 inside
    The same can be done from the shell:
      gearrattle export-fmu models/paper_idle.toml --cut clutch --side gearbox --out Gearbox.fmu --pairing pairing.json
      gearrattle export-fmu models/paper_idle.toml --cut clutch --side engine --out Engine.fmu
 2. Writes an SSP 1.0 package of the two-FMU system (run it with fmpy.ssp.simulation.simulate_ssp;
-   fmpy's SSP runner holds inputs constant over a step, which is unstable at 1e-4 s here -- see
-   fmu_export/ssp.py for what it ignores).
+   fmpy's SSP runner holds inputs constant over a step, so the package connects the plain
+   interface only, and that is unstable at 1e-4 s here -- see fmu_export/ssp.py).
 3. Co-simulates the two FMUs through fmpy's FMU2Slave API (gearrattle.fmu_export.cosim) at a fixed
-   communication step (default 5e-5 s), with input derivatives (ramps) and one predictor-corrector
-   pass per step, from n starts perturbed by 1e-9 rad, and computes the gear index of each mesh
-   over [2, 3] s.  Why 5e-5 s: the engine FMU hands the tiny first-speed pinion (1.4e-5 kg*m^2) a
-   clutch torque that is frozen/extrapolated over a step, and the clutch's second stage
-   (61 N*m/deg) makes that a ~1-2 kHz oscillator sampled by the exchange; at 1e-4 s the starved
-   H = 0 gear index is still 15 % low (benchmarks/bench_fmu.py).  With ``--keep b`` the clutch sits
-   in the gearbox FMU, the gearbox receives the (smooth) flywheel motion and 1e-4 s is converged.
+   communication step (default 1e-4 s), with input derivatives (ramps), the linearized clutch
+   interface and two predictor-corrector passes per step, from n starts perturbed by 1e-9 rad, and
+   computes the gear index of each mesh over [2, 3] s.  Why the linearization: the engine FMU hands
+   the tiny first-speed pinion (1.4e-5 kg*m^2) the torque of the clutch's second stage
+   (61 N*m/deg); seen once per step that is a ~2.5 kHz oscillator sampled by the exchange, and at
+   1e-4 s the starved H = 0 gear index is 15 % low (``--plain-interface``).  Handing over the
+   clutch's stiffness too lets the gearbox FMU's own integrator resolve it.
 4. Runs the monolithic model in-process from n other perturbed starts and compares the ensemble
    means (the motion is chaotic: single runs differ by 2-8 %, so means are compared, with the
    combined standard error), and plots the first 20 ms of mesh 1 (co-simulation vs monolithic:
@@ -51,9 +54,10 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="COMP.PARAM=VALUE")
     ap.add_argument("--n", type=int, default=4, help="ensemble size (default 4; the validation uses 8)")
     ap.add_argument("--t-end", type=float, default=3.0)
-    ap.add_argument("--step", type=float, default=5e-5,
-                    help="communication step [s] (default 5e-5: converged for every case of the benchmark with the "
-                         "default cut; 1e-4 s is enough with --keep b or H > 0)")
+    ap.add_argument("--step", type=float, default=1e-4,
+                    help="communication step [s] (default 1e-4: converged with the linearized interface)")
+    ap.add_argument("--plain-interface", action="store_true",
+                    help="exchange only torque and motion (the baseline without the clutch's linearization)")
     ap.add_argument("--keep", choices=("a", "b"), default="a",
                     help="a: the engine FMU keeps the clutch (default, as in the issue); b: the gearbox FMU keeps it "
                          "and receives the flywheel's motion (better conditioned)")
@@ -68,6 +72,7 @@ def main(argv=None) -> int:
 
     from gearrattle.analysis.rattle import ensemble_stats
     from gearrattle.fmu_export.cosim import cosim, cosim_info
+    from gearrattle.fmu_export.cut import plain_pairing
     from gearrattle.fmu_export.export import _parse_set, export_cut_fmus
     from gearrattle.fmu_export.ssp import write_ssp
 
@@ -86,12 +91,14 @@ def main(argv=None) -> int:
     print(f"SSP package: {ssp}")
 
     # 3. + 4. co-simulation and monolithic ensembles
+    lin = not args.plain_interface
+    pairing = cut.pairing if lin else plain_pairing(cut.pairing)
     info = cosim_info(cut)
     co, mono, walls = [], [], []
     first = None
     for x0 in tqdm(sim.perturbed_starts(args.n + 1, seed=1)[1:], desc="co-simulation", unit="run"):
-        r = cosim(fmus["engine"], fmus["gearbox"], cut.pairing, args.t_end, args.step,
-                  start_values=cut.start_values(x0), info=info)
+        r = cosim(fmus["engine"], fmus["gearbox"], pairing, args.t_end, args.step,
+                  start_values=cut.start_values(x0, linearized=lin), info=info)
         co.append(r.gear_indices())
         walls.append(r.time_per_simulated_second)
         first = first or r
@@ -115,7 +122,7 @@ def main(argv=None) -> int:
     # the first 20 ms of mesh 1, co-simulation vs monolithic (unperturbed start)
     T = min(0.02, args.t_end)
     ref = sim.solve(T, sample_rate=1e5)
-    r = cosim(fmus["engine"], fmus["gearbox"], cut.pairing, T, args.step, start_values=cut.start_values(),
+    r = cosim(fmus["engine"], fmus["gearbox"], pairing, T, args.step, start_values=cut.start_values(linearized=lin),
               sample_interval=args.step, info=info)
     fig, ax = plt.subplots(figsize=(7, 3.5))
     ax.plot(ref.t * 1e3, ref["mesh1.s"] * 1e6, label="monolithic (in-process)")
