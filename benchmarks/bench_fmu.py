@@ -11,18 +11,20 @@ Sections
   gi    G.I. ensembles (n runs from starts perturbed by 1e-9 rad, window [2, 3] s of 3 s runs) for
         (H_1, H_2) = (0, 0) starved and full, and (0.2, 1) starved: in-process (stick/slip clutch,
         DOPRI5; for H > 0 also the smooth law on RODAS4), CS in fmpy (the FMU's DOPRI5), ME in fmpy
-        (CVode, H = 0 only), the co-simulation at 1e-4 s (predictor-corrector and explicit).  Each
-        FMU ensemble is compared with the in-process one: difference / combined standard error.
+        (CVode, H = 0 only), the co-simulation at 1e-4 s with the linearized clutch interface (2
+        corrector passes = the master's default, 1 pass, explicit) and, as the baseline, with the
+        plain torque/motion interface (2 passes).  Each FMU ensemble is compared with the
+        in-process one: difference / combined standard error.
   conv  co-simulation G.I. over communication steps 1e-3 ... 1e-5 s for (0, 0) and (0.2, 1),
-        starved, predictor-corrector (iterations=1) and explicit (iterations=0).  A run that fails
-        (the explicit coupling goes unstable) is reported with the time it failed.
+        starved, 2 corrector passes and explicit.  A run that fails (the coupling goes unstable)
+        is reported with the time it failed.
   speed wall time per simulated second of one 3 s case (starved, H = 0): in-process, CS and ME in
-        fmpy, the co-simulation at 1e-4 / 1e-5 s, fmpy's SSP runner.
+        fmpy, the co-simulation at 1e-4 / 5e-5 / 1e-5 s, fmpy's SSP runner.
   alt   the same clutch cut with the clutch kept in the gearbox part (``keep="b"``: the gearbox
         receives the flywheel's angle and speed, the engine the clutch torque): G.I. ensembles at
-        1e-4 s (predictor-corrector, explicit) and 1e-3 s (explicit) for H = 0 starved and full,
-        and one hysteresis run under a wall-time budget (its gearbox FMU crawls: the clutch slip
-        speed is no state of that part and RODAS4 cannot resolve it to 1/sigma).
+        1e-4 s (2 passes, explicit) and 1e-3 s (explicit) for H = 0 starved and full, and one
+        hysteresis run under a wall-time budget (its gearbox FMU crawls: the clutch slip speed is
+        no state of that part and RODAS4 cannot resolve it to 1/sigma).
 
 Every FMU runs in this process (a crash ends the benchmark; the tests use subprocesses).  The
 machine's load average is printed: on a shared machine every time is inflated.
@@ -195,8 +197,8 @@ class Bench:
                 st, w, _ = self.ensemble(f"gi/{lub}/{h}/me", lambda x: self.fmpy_run("ME", lub, h, x),
                                          self.sim.perturbed_starts(self.n, seed=4), bar)
                 rows.append(["", "ME FMU in fmpy (CVode, rtol 1e-6)", *_fmt_stats(st, ref), f"{w / T_SIM:.2f}"])
-            for it, name, lin in ((1, "predictor-corrector", True), (0, "explicit", True),
-                                  (1, "predictor-corrector, plain interface (baseline)", False)):
+            for it, name, lin in ((2, "2 corrector passes (default)", True), (1, "1 corrector pass", True),
+                                  (0, "explicit", True), (2, "2 passes, plain interface (baseline)", False)):
                 key = f"gi/{lub}/{h}/cosim{it}" + ("" if lin else "/plain")
                 st, w, fails = self.ensemble(key, lambda x: self.cosim_run(lub, h, x, 1e-4, it, linearized=lin),
                                              self.sim.perturbed_starts(self.n, seed=2), bar)
@@ -220,7 +222,7 @@ class Bench:
             self.out()
             rows = []
             for step in steps:
-                for it, name in ((1, "pred.-corr."), (0, "explicit")):
+                for it, name in ((2, "2 passes"), (0, "explicit")):
                     same = self.data.get(f"gi/{lub}/{h}/cosim{it}") if step == 1e-4 else None
                     if same is not None:          # the same runs as in the gi section
                         st, fails = _stats(same["gi"]), same["fail"]
@@ -251,7 +253,7 @@ class Bench:
                     ref, _, _ = self.ensemble(key, lambda x: self.mono_run("stickslip", lub, h, x),
                                               self.sim.perturbed_starts(self.n, seed=0), bar)
                 rows.append([_case_label(lub, h), "in-process", *_fmt_stats(ref), ""])
-                for step, it, name in ((1e-4, 1, "predictor-corrector"), (1e-4, 0, "explicit"), (1e-3, 0, "explicit")):
+                for step, it, name in ((1e-4, 2, "2 corrector passes"), (1e-4, 0, "explicit"), (1e-3, 0, "explicit")):
                     st, w, fails = self.ensemble(f"alt/{lub}/{h}/{step}/{it}",
                                                  lambda x: self.cosim_run(lub, h, x, step, it),
                                                  self.sim.perturbed_starts(self.n, seed=2), bar)
@@ -260,9 +262,9 @@ class Bench:
             # with hysteresis the gearbox part's RODAS4 crawls (the clutch slip speed is no state there)
             lub, h = "starved", (0.2, 1.0)
             t0 = time.perf_counter()
-            g, w, fail = self.cosim_run(lub, h, self.sim.system.x0, 1e-4, 1, max_wall=ALT_H_BUDGET)
+            g, w, fail = self.cosim_run(lub, h, self.sim.system.x0, 1e-4, 2, max_wall=ALT_H_BUDGET)
             bar.update(1)
-            rows.append([_case_label(lub, h), f"co-simulation 1e-4 s, predictor-corrector, one run, budget "
+            rows.append([_case_label(lub, h), f"co-simulation 1e-4 s, 2 corrector passes, one run, budget "
                          f"{ALT_H_BUDGET:g} s wall", "–" if g is None else f"{g['mesh1']:.2f}",
                          "–" if g is None else f"{g['mesh2']:.2f}",
                          f"reached t = {fail:.3f} s" if fail is not None else "finished",
@@ -296,9 +298,10 @@ class Bench:
             _, w = self.fmpy_run("ME", lub, h, x0)
             rows.append(["ME FMU in fmpy (CVode, rtol 1e-6)", f"{w / T_SIM:.3f}"])
         bar.update(1)
-        for step, it in ((1e-4, 1), (1e-4, 0), (5e-5, 1), (1e-5, 1)):
-            g, w, fail = self.cosim_run(lub, h, x0, step, it)
-            name = "predictor-corrector" if it else "explicit"
+        for step, it, lin in ((1e-4, 2, True), (1e-4, 1, True), (1e-4, 0, True), (1e-4, 2, False), (5e-5, 2, True),
+                              (1e-5, 2, True)):
+            g, w, fail = self.cosim_run(lub, h, x0, step, it, linearized=lin)
+            name = (f"{it} corrector passes" if it else "explicit") + ("" if lin else ", plain interface")
             rows.append([f"two-FMU co-simulation, {step:g} s, {name}" + (f" (failed at t = {fail:.3g} s)" if fail else ""),
                          "–" if fail else f"{w / T_SIM:.3f}"])
             bar.update(1)
@@ -345,11 +348,11 @@ def main(argv=None):
     n = args.n
     total = 0
     if "gi" in sections:
-        total += sum(n * (1 + (h != (0, 0)) + 1 + (h == (0, 0)) + 3) for _, h in GI_CASES)
+        total += sum(n * (1 + (h != (0, 0)) + 1 + (h == (0, 0)) + 4) for _, h in GI_CASES)
     if "conv" in sections:
         total += len(CONV_CASES) * len(steps) * 2 * n
     if "speed" in sections:
-        total += 10
+        total += 12
     if "alt" in sections:
         total += len(ALT_CASES) * 4 * n + 1
     with tqdm(total=total, desc="bench_fmu", unit="run") as bar:
