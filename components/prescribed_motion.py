@@ -2,7 +2,8 @@
 
 PrescribedSpeed: w(t) = w0 + sum_k dw_k sin(k w_c t + phase_k) (a pinion speed fluctuation as in
 the one-pair rattle model), angle and acceleration from the same expression.
-MotionInput: angle, speed and acceleration taken from external inputs (FMU cut interfaces).
+MotionInput: angle and speed taken from external inputs (FMU cut interfaces); the assembler
+gives it the outputs of the torque on it and that torque's linearization (for co-simulation).
 """
 import sympy as sp
 
@@ -36,7 +37,9 @@ class PrescribedSpeed(PartialRigid):
 
 class MotionInput(PartialRigid):
     DOC = ("Imposed motion from inputs <name>.phi and <name>.w (the causal side of a cut). The assembler "
-           "keeps it a boundary: elements attached to it see its angle and speed, no state needs its acceleration.")
+           "keeps it a boundary: elements attached to it see its angle and speed, no state needs its acceleration. "
+           "Outputs: <name>.tau (torque on the boundary) and its linearization <name>.stiffness, .damping "
+           "(minus its derivatives by the inputs) and .tau_rate (its slope with the inputs frozen).")
     PORTS = ("flange",)
     PARAMS = {}
     exact_acceleration = False
