@@ -54,6 +54,7 @@ QUICK_STEPS = [1e-3, 2e-4, 1e-4, 5e-5, 1e-5]
 MESHES = ("mesh1", "mesh2")
 ALT_CASES = [("starved", (0.0, 0.0)), ("full", (0.0, 0.0))]
 ALT_H_BUDGET = 120.0
+CONV_BUDGET = 150.0       # wall s per run in the convergence table (an unstable coupling crawls)
 
 
 def _case_label(lub, h):
@@ -230,7 +231,8 @@ class Bench:
                         bar.update(self.n)
                     else:
                         st, w, fails = self.ensemble(f"conv/{lub}/{h}/{step}/{it}",
-                                                     lambda x: self.cosim_run(lub, h, x, step, it),
+                                                     lambda x: self.cosim_run(lub, h, x, step, it,
+                                                                              max_wall=CONV_BUDGET),
                                                      self.sim.perturbed_starts(self.n, seed=2), bar)
                     fail = (f"{len(fails)}/{self.n} failed (t = {min(fails):.3f}–{max(fails):.3f} s)"
                             if fails else "")
@@ -312,8 +314,8 @@ class Bench:
             t0 = time.perf_counter()
             try:
                 r = simulate_ssp(str(ssp), stop_time=t_end, step_size=step)
-                ok = np.all(np.isfinite(r["gearbox.pinion1.w"])) and np.max(np.abs(r["engine.clutch.tau"])) < 1e3
-                note = "" if ok else f" (diverged: max |clutch.tau| {np.nanmax(np.abs(r['engine.clutch.tau'])):.3g} N*m)"
+                ok = np.all(np.isfinite(r["gearbox.pinion1.w"])) and np.max(np.abs(r["engine.input_shaft.tau"])) < 1e3
+                note = "" if ok else f" (diverged: max |clutch.tau| {np.nanmax(np.abs(r['engine.input_shaft.tau'])):.3g} N*m)"
             except Exception as e:        # fmpy raises plain Exceptions when an FMU step fails
                 ok, note = False, f" (failed: {str(e).splitlines()[0][:60]})"
             w = time.perf_counter() - t0

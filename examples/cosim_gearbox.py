@@ -13,7 +13,7 @@ What it does, step by step:
    C as the in-process solver):
      engine  : engine torque, flywheel, clutch (smooth law: friction next to an input-driven
                boundary cannot be a stick/slip mode), inputs input_shaft.phi / input_shaft.w,
-               outputs clutch.tau and its linearization input_shaft.stiffness / .damping /
+               outputs clutch.tau (= input_shaft.tau) and its linearization input_shaft.stiffness / .damping /
                .tau_rate; RODAS4 inside
      gearbox : pinions, shaft, meshes with oil squeeze, wheels, bearing drags, input
                clutch_torque.tau (+ .stiffness, .damping, .phi_ref, .w_ref), outputs

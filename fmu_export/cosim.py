@@ -270,7 +270,8 @@ def cosim(engine_fmu, gearbox_fmu, pairing, t_end: float, step: float, **kwargs)
 def cosim_fmus(fmus: dict, pairing, t_end: float, step: float, *, sample_interval: float | None = 1e-4,
                start_values: dict | None = None, tolerance: float | None = None, input_derivatives: bool = True,
                scheme: str = "consistent", iterations: int = 2, record: dict | None = None,
-               progress: bool = False, info: dict | None = None, max_wall: float = 0.0) -> CosimResult:
+               progress: bool = False, info: dict | None = None, max_wall: float = 0.0, refine: int = 1,
+               refine_tol: float = 0.5) -> CosimResult:
     """Fixed-step co-simulation of FMUs ``{name: path}`` coupled by ``pairing`` (module docstring).
 
     step : communication step H [s]; sample_interval : recording interval (a multiple of H or H
@@ -296,6 +297,10 @@ def cosim_fmus(fmus: dict, pairing, t_end: float, step: float, *, sample_interva
         raise CosimUserError(f"scheme {scheme!r}: must be 'consistent' or 'jacobi'")
     if not isinstance(iterations, int) or iterations < 0:
         raise CosimUserError(f"iterations = {iterations!r}: must be an integer >= 0")
+    if not isinstance(refine, int) or refine < 1:
+        raise CosimUserError(f"refine = {refine!r}: must be an integer >= 1")
+    if not (math.isfinite(refine_tol) and refine_tol > 0):
+        raise CosimUserError(f"refine_tol = {refine_tol!r}: must be a positive number")
     sub, every = 1, 1
     if sample_interval is not None:
         si = float(sample_interval)
@@ -321,14 +326,14 @@ def cosim_fmus(fmus: dict, pairing, t_end: float, step: float, *, sample_interva
             slaves[name] = _Slave(name, path, tolerance=tolerance, start_values=(start_values or {}).get(name),
                                   t_end=t_end, record=(record or {}).get(name))
         return _run(slaves, pairing, n_steps, step, sub, every, input_derivatives, scheme, iterations, progress,
-                    info or {}, float(max_wall or 0.0))
+                    info or {}, float(max_wall or 0.0), refine, float(refine_tol))
     finally:
         for s in slaves.values():
             s.free()
 
 
 def _run(slaves, pairing, n_steps, H, sub, every, input_derivatives, scheme, iterations, progress, info,
-         max_wall=0.0):
+         max_wall=0.0, refine=1, refine_tol=0.5):
     from fmpy.fmi1 import FMICallException
     names = list(slaves)
     # batches: per source the interface outputs (+ derivative outputs); per target the inputs
@@ -395,12 +400,85 @@ def _run(slaves, pairing, n_steps, H, sub, every, input_derivatives, scheme, ite
     def inputs_now():
         return {n: np.array(put[n].val[:put[n].n]) for n in names}
 
+    refine = int(refine or 1)
+    can_refine = refine > 1 and sub == 1 and scheme == "consistent"
     snap = {}
-    if iterations:
+    if iterations or can_refine:
         for n in names:
             if not slaves[n].md.coSimulation.canGetAndSetFMUstate:
-                raise CosimUserError(f"{slaves[n].path}: iterations > 0 needs canGetAndSetFMUstate")
+                raise CosimUserError(f"{slaves[n].path}: iterations > 0 or refine > 1 needs canGetAndSetFMUstate")
             snap[n] = ctypes.c_void_p()
+    # the linearization's coefficients (stiffness, damping: rows from the other part); a jump
+    # over a step (a clutch stage change, a tooth contact) triggers the local refinement
+    coeff_rows = {n: [k for k, c in enumerate(tgt_rows[n]) if c.linearization and c.source != c.target]
+                  for n in names}
+
+    def jumped(u0, u1):
+        return any(abs(u1[n][k] - u0[n][k]) > refine_tol * max(abs(u0[n][k]), abs(u1[n][k]))
+                   for n in names for k in coeff_rows[n])
+
+    def save():
+        for n in snap:
+            s = slaves[n]
+            s.fmu.fmi2GetFMUstate(s.fmu.component, ctypes.byref(snap[n]))
+
+    def restore():
+        for n in snap:
+            s = slaves[n]
+            s.fmu.fmi2SetFMUstate(s.fmu.component, snap[n])     # restores x, modes, u
+
+    def do_step(t0, h, du):
+        for n in names:
+            s = slaves[n]
+            if du is not None and put[n].n:
+                b = put[n]
+                dv = (ctypes.c_double * b.n)(*du[n])
+                s.fmu.fmi2SetRealInputDerivatives(s.fmu.component, b.vr, b.n, b.order, dv)
+            try:
+                s.fmu.fmi2DoStep(s.fmu.component, t0, h, 1)
+            except FMICallException as e:
+                raise CosimError(f"FMU {n} ({s.path}): doStep from t = {t0:.9g} s over {h:g} s failed "
+                                 f"(status {e.status}); the coupling is probably unstable at this "
+                                 f"communication step: try a smaller one") from None
+
+    hist = {"prev": inputs_now(), "h": H, "have": False}
+    stats = {"refined": 0}
+
+    def advance(t0, h, allow_refine):
+        """One communication step from t0 (interface values exchanged at t0)."""
+        u0 = inputs_now()
+        du = derivatives(hist["h"], hist["prev"], hist["have"]) if input_derivatives else None
+        passes = iterations + 1
+        if snap:
+            save()
+        for it in range(passes):
+            last = it == passes - 1
+            if it > 0:
+                restore()
+            hs = h / sub
+            for j in range(sub):
+                do_step(t0 + j * hs, hs, du)
+                if last and j < sub - 1:
+                    sample(t0 + (j + 1) * hs)
+            if last and not (allow_refine and it == 0):
+                break
+            # the interface values at t0 + h from this pass
+            for _ in range(len(names)):
+                exchange()
+            u1 = inputs_now()
+            if allow_refine and it == 0 and jumped(u0, u1):
+                # the linearization changed within the step: redo it as `refine` smaller steps
+                stats["refined"] += 1
+                restore()
+                for j in range(refine):
+                    sweep()
+                    advance(t0 + j * h / refine, h / refine, False)
+                return
+            if last:
+                break
+            # corrector: redo the step with the interpolating ramps u0 -> u1
+            du = {n: (u1[n] - u0[n]) / h for n in names}
+        hist.update(prev=u0, h=h, have=True)
 
     bar = None
     if progress:
@@ -409,9 +487,7 @@ def _run(slaves, pairing, n_steps, H, sub, every, input_derivatives, scheme, ite
     wall = time.perf_counter()
     for _ in range(len(names)):       # consistent interface values at t_0 (every scheme)
         exchange()
-    prev = inputs_now()
-    have_prev = False
-    hs = H / sub
+    hist["prev"] = inputs_now()
     try:
         for k in range(n_steps):
             tn = k * H
@@ -419,44 +495,9 @@ def _run(slaves, pairing, n_steps, H, sub, every, input_derivatives, scheme, ite
                 raise CosimError(f"wall-time budget of {max_wall:g} s exceeded at t = {tn:.9g} s")
             if k > 0:
                 sweep()
-            u_n = inputs_now()
-            du = derivatives(H, prev, have_prev) if input_derivatives else None
-            for n in snap:
-                s = slaves[n]
-                s.fmu.fmi2GetFMUstate(s.fmu.component, ctypes.byref(snap[n]))
-            for it in range(iterations + 1):
-                final = it == iterations
-                if it > 0:
-                    for n in snap:
-                        s = slaves[n]
-                        s.fmu.fmi2SetFMUstate(s.fmu.component, snap[n])     # restores x, modes, u (= u_n)
-                if final and (sub > 1 or k % every == 0):
-                    sample(tn)
-                for j in range(sub):
-                    t0 = tn + j * hs
-                    for n in names:
-                        s = slaves[n]
-                        if du is not None and put[n].n:
-                            b = put[n]
-                            dv = (ctypes.c_double * b.n)(*du[n])
-                            s.fmu.fmi2SetRealInputDerivatives(s.fmu.component, b.vr, b.n, b.order, dv)
-                        try:
-                            s.fmu.fmi2DoStep(s.fmu.component, t0, hs, 1)
-                        except FMICallException as e:
-                            raise CosimError(f"FMU {n} ({s.path}): doStep from t = {t0:.9g} s over {hs:g} s failed "
-                                             f"(status {e.status}); the coupling is probably unstable at this "
-                                             f"communication step: try a smaller one") from None
-                    if final and j < sub - 1:
-                        sample(t0 + hs)
-                if not final:
-                    # corrector: the interface values at t_{n+1} from this pass; redo the step with the
-                    # interpolating ramps u_n -> u_{n+1} instead of the extrapolated ones
-                    for _ in range(len(names)):
-                        exchange()
-                    u_end = inputs_now()
-                    du = {n: (u_end[n] - u_n[n]) / H for n in names}
-            prev = u_n
-            have_prev = True
+            if sub > 1 or k % every == 0:
+                sample(tn)
+            advance(tn, H, can_refine)
             if bar is not None and (k % 200 == 0):
                 bar.update(k - bar.n)
         sweep()
@@ -482,6 +523,8 @@ def _run(slaves, pairing, n_steps, H, sub, every, input_derivatives, scheme, ite
     inf.setdefault("tolerance", {n: s.tolerance for n, s in slaves.items()})
     inf.setdefault("input_derivatives", input_derivatives)
     inf.setdefault("iterations", iterations)
+    inf.setdefault("refine", refine if can_refine else 1)
+    inf["refined_steps"] = stats["refined"]
     return CosimResult(t=np.array(rec_t), data=data, step=H, scheme=scheme, wall=wall, n_steps=n_steps, info=inf)
 
 
@@ -518,6 +561,9 @@ def build_parser():
     ap.add_argument("--scheme", choices=("consistent", "jacobi"), default="consistent", help="master algorithm")
     ap.add_argument("--iterations", type=int, default=2,
                     help="corrector passes per step with FMU-state rollback (default 2; 0 = explicit)")
+    ap.add_argument("--refine", type=int, default=1,
+                    help="split a step into this many when the linearization's stiffness/damping jumps over it "
+                         "(a clutch stage change; default 1 = never)")
     ap.add_argument("--ensemble", type=int, default=1, help="runs from starts perturbed by 1e-9 rad (model only)")
     ap.add_argument("--compare", action="store_true", help="also run the monolithic model in-process (model only)")
     ap.add_argument("--fmu-dir", default=None, help="keep the exported FMUs (and the SSP) in this folder")
@@ -581,11 +627,14 @@ def cosim_main(argv=None) -> int:
         for i, sv in enumerate(starts):
             res = cosim_fmus(fmus, pairing, t_end, args.step, start_values=sv, tolerance=args.tolerance,
                              input_derivatives=not args.no_input_derivatives, scheme=args.scheme,
-                             iterations=args.iterations, progress=True, info=info, max_wall=args.max_wall)
+                             iterations=args.iterations, progress=True, info=info, max_wall=args.max_wall,
+                             refine=args.refine)
             first = first or res
             g = res.gear_indices()
             gis.append(g)
-            print(f"run {i}: {t_end:g} s in {res.wall:.2f} s ({res.time_per_simulated_second:.2f} s per simulated s): "
+            refined = res.info.get("refined_steps", 0)
+            print(f"run {i}: {t_end:g} s in {res.wall:.2f} s ({res.time_per_simulated_second:.2f} s per simulated s"
+                  + (f", {refined} steps refined" if refined else "") + "): "
                   + ", ".join(f"G.I. {m} {v:.3f}" for m, v in g.items()))
         from ..analysis.rattle import ensemble_stats
         if len(gis) > 1:

@@ -18,8 +18,9 @@ Where to cut
 For the paper's driveline ``cut_model(model, "clutch")`` gives
 
     engine  : engine, flywheel, clutch, MotionInput ``input_shaft`` at clutch.flange_b
-              inputs  input_shaft.phi [rad], input_shaft.w [rad/s]; output clutch.tau [N*m]
-              and the linearization input_shaft.stiffness / .damping / .tau_rate
+              inputs  input_shaft.phi [rad], input_shaft.w [rad/s]; outputs clutch.tau [N*m]
+              and input_shaft.tau (the same torque, on the shaft) with its linearization
+              input_shaft.stiffness / .damping / .tau_rate
     gearbox : pinion1, shaft, pinion2, mesh1, mesh2, wheel1, wheel2, drag1, drag2,
               TorqueInput ``clutch_torque`` (coupling="linearized") on pinion1
               inputs clutch_torque.tau [N*m] (+ .stiffness, .damping, .phi_ref, .w_ref);
@@ -27,7 +28,7 @@ For the paper's driveline ``cut_model(model, "clutch")`` gives
 
 with the pairing (``Cut.pairing``)::
 
-    gearbox.clutch_torque.tau       := engine.clutch.tau              (d/dt: engine.input_shaft.tau_rate)
+    gearbox.clutch_torque.tau       := engine.input_shaft.tau         (d/dt: engine.input_shaft.tau_rate)
     engine.input_shaft.phi          := gearbox.pinion1.phi            (d/dt: gearbox.pinion1.w)
     engine.input_shaft.w            := gearbox.pinion1.w              (d/dt: gearbox.pinion1.a)
     gearbox.clutch_torque.stiffness := engine.input_shaft.stiffness   (held over the step)
@@ -282,7 +283,7 @@ class Cut:
             elif n == f"{self.motion_input}.w":
                 u0[k] = info["motion_factor_mono"] * y[mono.index("output", f"{info['motion_inertia_mono']}.w")]
             elif n == f"{self.torque_input}.tau":
-                u0[k] = info["torque_factor"] * y[mono.index("output", f"{self.element}.tau")]
+                u0[k] = self._element_part_output(x_mono, f"{self.motion_input}.tau")
             elif n == f"{self.torque_input}.phi_ref":
                 u0[k] = info["motion_factor_mono"] * y[mono.index("output", f"{info['motion_inertia_mono']}.phi")]
             elif n == f"{self.torque_input}.w_ref":
@@ -486,9 +487,10 @@ def cut_model(model: Model, at, *, keep: str = "a", system=None, p=None, paramet
         pt.connect(f"{torque_input}.flange", o.path)
 
     # --- interface signals and factors -----------------------------------------------------------------
-    # torque: the body on the torque side feels +u; in the monolithic it felt -fb*tau (flange_b, fb
-    # folded into the body factor below), n*fa*tau (flange_a) or -f*tau (one flange), with
-    # <elem>.tau = -tau the output.  Port factors are 1 for components connected directly.
+    # torque: the body on the torque side feels +u = the torque the element part applies to its
+    # boundary flange (<motion input>.tau).  In terms of the element's output <elem>.tau = -tau:
+    # the body felt -fb*tau (flange_b, fb folded into the body factor below), n*fa*tau (flange_a)
+    # or -f*tau (one flange), so u = torque_factor * <elem>.tau for directly connected ports.
     if isinstance(elem, PartialOneFlange) or port.name == "flange_b":
         torque_factor = 1.0
     else:
@@ -511,7 +513,7 @@ def cut_model(model: Model, at, *, keep: str = "a", system=None, p=None, paramet
     elem_unit = "N*m"
     E, T, mi, ti = names["e"], names["t"], motion_input, torque_input
     pairing = [
-        Interface(E, f"{elem.name}.tau", T, f"{ti}.tau", elem_unit, f"{mi}.tau_rate", torque_factor),
+        Interface(E, f"{mi}.tau", T, f"{ti}.tau", elem_unit, f"{mi}.tau_rate"),
         Interface(T, f"{c_t.name}.phi", E, f"{mi}.phi", "rad", f"{c_t.name}.w", motion_factor),
         Interface(T, f"{c_t.name}.w", E, f"{mi}.w", "rad/s", f"{c_t.name}.a", motion_factor),
         # the engine side's linearization at the cut, about the motion it was evaluated at

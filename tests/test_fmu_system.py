@@ -166,8 +166,9 @@ def _w_cosim_configs(engine, gearbox, pairing, start, t_end, configs, record, to
     out = []
     for c in configs:
         r = cosim(engine, gearbox, pairing, t_end, c["step"], start_values=start, iterations=c["iterations"],
-                  input_derivatives=c["input_derivatives"], record=record, tolerance=tolerance)
-        out.append({k: v.tolist() for k, v in r.data.items()})
+                  input_derivatives=c.get("input_derivatives", True), record=record, tolerance=tolerance,
+                  refine=c.get("refine", 1))
+        out.append({**{k: v.tolist() for k, v in r.data.items()}, "refined_steps": r.info["refined_steps"]})
     return out
 
 
@@ -354,9 +355,19 @@ def test_cut_parts_reproduce_the_monolithic_model_at_any_state(sim):
               for spec, keep in (("mesh2", "b"), ("flywheel.flange_b--clutch.flange_a", "a"))}
     for other in others.values():
         assert _check_cut_exact(sim, other, rng, trials=2) > 50
+    # the torque handed over is the element part's torque on its boundary flange: for a mesh
+    # kept on its wheel side -r_P/r_S times the mesh torque, for a connection at flange_a -1 times
     n2 = mono.p0[mono.index("param", "mesh2.r_P")] / mono.p0[mono.index("param", "mesh2.r_S")]
-    assert others["mesh2"].pairing[0].factor == pytest.approx(-n2)
-    assert others["flywheel.flange_b--clutch.flange_a"].pairing[0].factor == -1.0
+    for other, elem, factor in ((others["mesh2"], "mesh2", -n2),
+                                (others["flywheel.flange_b--clutch.flange_a"], "clutch", -1.0)):
+        row = other.pairing[0]
+        assert row.output == f"{other.motion_input}.tau" and row.factor == 1.0
+        assert other._port_paths["torque_factor"] == pytest.approx(factor)
+        x = mono.x0 + rng.uniform(-1e-6, 1e-6, mono.nx)
+        sv = other.start_values(x)
+        y = _part_outputs(other, other.element_part, sv)
+        ym = dict(zip(mono.output_names, mono.outputs_at(0.0, x, sim.p, mono.u0, mono.init_modes(0.0, x, sim.p))))
+        assert y[row.output] == pytest.approx(factor * ym[f"{elem}.tau"], rel=1e-9, abs=1e-12)
     # the model handed in is not modified
     assert sim.model["clutch"].values["formulation"] == "stickslip"
     assert set(sim.model.components) == {"engine", "flywheel", "clutch", "pinion1", "shaft", "pinion2", "mesh1",
@@ -489,6 +500,24 @@ def test_cosim_converges_to_the_monolithic_trajectory(built, sim):
     assert errs["stair", 2.5e-5] < errs["stair", 1e-4] / 2, errs
 
 
+def test_refinement_at_clutch_stage_changes(built, sim):
+    """Over the first 20 ms (two clutch stage changes) the error of the 1e-4 s co-simulation is
+    dominated by the steps in which the stage changes; refining exactly those (the stiffness
+    handed over jumps) cuts it at least 2x, explicit and with 2 corrector passes."""
+    T = 0.02
+    ref = sim.solve(T, method="dopri5", rtol=1e-10, atol_scale=1e-4, sample_rate=1 / DT)
+    ph = sim.system.p0[sim.system.index("param", "clutch.phi")]
+    assert np.sum(np.diff((np.abs(ref["clutch.theta"]) > ph).astype(int)) != 0) >= 2
+    configs = [{"step": 1e-4, "iterations": it, "refine": rf} for it in (0, 2) for rf in (1, 8)]
+    out = _run_worker("cosim_configs", engine=built["engine"], gearbox=built["gearbox"], pairing=built["pairing"],
+                      start=built["start_cut0"], t_end=T, configs=configs, record={"gearbox": ["pinion1.w"]},
+                      tolerance=1e-10)
+    err = [float(np.max(np.abs(np.asarray(o["gearbox.pinion1.w"]) - ref["pinion1.w"])) / np.max(np.abs(ref["pinion1.w"])))
+           for o in out]
+    assert [o["refined_steps"] >= 2 for o in out] == [False, True, False, True]
+    assert err[1] < err[0] / 2 and err[3] < err[2] / 2, err
+
+
 def test_linearized_interface_stabilizes_the_explicit_coupling(built, sim):
     """The plain torque interface (no stiffness / damping handed over, the torque's slope
     extrapolated by the master) with explicit ramps doubles the gear index at 1e-4 s (the second
@@ -519,7 +548,7 @@ def test_ssp_package_runs_in_fmpy_as_a_staircase_jacobi_master(built, tmp_path):
     out = _run_worker("ssp", engine=built["engine"], gearbox=built["gearbox"], pairing=built["pairing"],
                       ssp=str(tmp_path / "Driveline.ssp"), t_end=0.01, step=1e-4)
     assert out["components"] == ["engine", "gearbox"]
-    assert "gearbox.mesh1.a_rel" in out["columns"] and "engine.clutch.tau" in out["columns"]
+    assert "gearbox.mesh1.a_rel" in out["columns"] and "engine.input_shaft.tau" in out["columns"]
     # fmpy's runner = our master with scheme="jacobi", no input derivatives, no iterations (its
     # zero start inputs change the first step only by ~1e-9 rad)
     for k, v in out["cmp"].items():
