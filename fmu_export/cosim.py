@@ -34,6 +34,12 @@ The master algorithm (``scheme="consistent"``, the default), at every communicat
    saved (``fmi2GetFMUstate``; the gearrattle FMUs restore them bit for bit), the interface values
    at t_{n+1} are taken from the pass just done, the FMUs are reset to t_n and the step is redone
    with the *interpolating* ramps ``u_n -> u_{n+1}``; k times.  Only the last pass is recorded.
+5. ``refine=m`` (default 1 = off): when the linearization's stiffness or damping handed over
+   changes by more than ``refine_tol`` (relative, default 0.5) over the step's first pass -- a
+   clutch stage change, where the stiffness jumps 5 -> 3.5e3 N*m/rad -- the step is redone as m
+   steps of H/m (each with its own exchange and passes).  It touches ~2 % of the steps of the
+   paper's driveline (~200 stage changes per second) and cuts the trajectory error over the first
+   20 ms 2-6x (tests/test_fmu_system.py); the samples stay on the grid of H.
 
 The linearized clutch interface (the pairing of :func:`~gearrattle.fmu_export.cut.cut_model`).
 The clutch's second stage (k_c2 = 3.5e3 N*m/rad against the 1.4e-5 ... 6.5e-5 kg*m^2 pinion side:
