@@ -7,9 +7,9 @@ pytest down.  The references are the in-process compiled solvers on the same mod
 
 The motion is chaotic (SPEC, Numerics): trajectories are compared over 10 ms only, gear indices
 as ensemble statistics.  "Within 2 standard errors" compares two ensemble means with the combined
-standard error sqrt(se_a^2 + se_b^2) (each ensemble: 8 runs from starts perturbed by 1e-9 rad;
-different seeds for the two sides).  The default set runs one representative statistical case per
-FMU path (starved, H = 0, 3 s, window [2, 3] s): CS in fmpy, and the two-FMU co-simulation at the
+standard error sqrt(se_a^2 + se_b^2) (each FMU ensemble: 8 runs from starts perturbed by 1e-9
+rad; the in-process reference: 24 runs, another seed).  The default set runs one representative
+statistical case per FMU path (starved, H = 0, 3 s, window [2, 3] s): CS in fmpy, and the two-FMU co-simulation at the
 issue's 1e-4 s communication step; benchmarks/bench_fmu.py runs the full set (ME too, full
 lubrication, hysteresis, the step convergence table).
 """
@@ -237,7 +237,8 @@ def statistics(built, sim):
                        t_end=3.0, window=[2.0, 3.0])
     co = _start_worker("cosim", engine=built["engine"], gearbox=built["gearbox"], pairing=built["pairing"],
                        starts=built["starts_cut"], t_end=COSIM_T, step=COSIM_STEP, window=list(COSIM_WINDOW))
-    runs = [sim.solve(3.0, x0=x0) for x0 in sim.perturbed_starts(N_ENS, seed=0)]
+    # the in-process reference: 3 x N_ENS runs (cheap), so that its own sampling error is small
+    runs = [sim.solve(3.0, x0=x0) for x0 in sim.perturbed_starts(3 * N_ENS, seed=0)]
     mono = {"late": [r.gear_indices() for r in runs],
             "cosim": [r.gear_indices(start=COSIM_WINDOW[0], stop=COSIM_WINDOW[1]) for r in runs]}
     return {"mono": mono, "cs": _finish_worker(cs, 600), "cosim": [o["gi"] for o in _finish_worker(co, 900)]}
