@@ -54,7 +54,7 @@ QUICK_STEPS = [1e-3, 2e-4, 1e-4, 5e-5, 1e-5]
 MESHES = ("mesh1", "mesh2")
 ALT_CASES = [("starved", (0.0, 0.0)), ("full", (0.0, 0.0))]
 ALT_H_BUDGET = 120.0
-CONV_BUDGET = 150.0       # wall s per run in the convergence table (an unstable coupling crawls)
+CONV_BUDGET = 40.0        # wall s per run in the convergence table (an unstable coupling crawls)
 
 
 def _case_label(lub, h):
