@@ -44,17 +44,19 @@ The master algorithm (``scheme="consistent"``, the default), at every communicat
 The linearized clutch interface (the pairing of :func:`~gearrattle.fmu_export.cut.cut_model`).
 The clutch's second stage (k_c2 = 3.5e3 N*m/rad against the 1.4e-5 ... 6.5e-5 kg*m^2 pinion side:
 7e3 ... 1.6e4 rad/s) acts across the FMU boundary.  Handed over as a torque alone it is seen once
-per step, and the 1e-4 s step is not converged (starved, H = 0: z = -3.5/-2.9 with the
-predictor-corrector; the explicit scheme doubles the gear index).  So the engine part also outputs
+per step: at 1e-4 s the starved H = 0 gear index is off by z = -3.5/-2.9 with one corrector
+pass and doubled by the explicit scheme (2 passes bring it within 2 s.e. too, at 5e-4 s it is
+off by +13 s.e.).  So the engine part also outputs
 the linearization of its torque at the cut (``input_shaft.stiffness``, ``.damping``: minus the
 derivatives with respect to the shaft angle and speed; ``.tau_rate``: the slope with the shaft
 frozen), and the gearbox's TorqueInput applies
 ``tau + stiffness (phi_ref - phi) + damping (w_ref - w)`` with phi_ref / w_ref its own angle and
 speed at t_n: the gearbox's integrator resolves the stiff mode itself, the exchange carries
 only what the linearization misses (stage changes within a step, the flywheel's acceleration).
-Measured (benchmarks/bench_fmu.py, 8 runs, 3 s, window [2, 3] s): at 1e-4 s within 2 s.e. for
-starved / full H = 0 and starved H = (0.2, 1) with 2 corrector passes (the default; 1.4 s per
-simulated s), explicit 0.55 s per simulated s but biased for the full case.  Masters without input
+Measured (benchmarks/bench_fmu_results.md, 8 runs, 3 s, window [2, 3] s): at 1e-4 s within
+2 s.e. for starved / full H = 0 and starved H = (0.2, 1) with 2 corrector passes (the default;
+1.3 s per simulated s) and with 1 pass (1.0 s); explicit (0.5 s) right for starved H = 0 only.
+With 2 passes stable from 1e-3 s and converged from 5e-4 s down (4-run ensembles).  Masters without input
 derivatives must not use the linearization (the torque's rate is part of it):
 :func:`~gearrattle.fmu_export.cut.plain_pairing` drops it, as the SSP package does.
 
