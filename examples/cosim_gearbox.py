@@ -30,8 +30,9 @@ What it does, step by step:
    computes the gear index of each mesh over [2, 3] s.  Why the linearization: the engine FMU hands
    the tiny first-speed pinion (1.4e-5 kg*m^2) the torque of the clutch's second stage
    (61 N*m/deg); seen once per step that is a ~2.5 kHz oscillator sampled by the exchange, and at
-   1e-4 s the starved H = 0 gear index is 15 % low (``--plain-interface``).  Handing over the
-   clutch's stiffness too lets the gearbox FMU's own integrator resolve it.
+   1e-4 s the starved H = 0 gear index is 15 % low with one corrector pass and doubled without
+   (``--plain-interface``).  Handing over the clutch's stiffness too lets the gearbox FMU's own
+   integrator resolve it (README: the measured table).
 4. Runs the monolithic model in-process from n other perturbed starts and compares the ensemble
    means (the motion is chaotic: single runs differ by 2-8 %, so means are compared, with the
    combined standard error), and plots the first 20 ms of mesh 1 (co-simulation vs monolithic:

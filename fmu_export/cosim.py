@@ -45,8 +45,8 @@ The linearized clutch interface (the pairing of :func:`~gearrattle.fmu_export.cu
 The clutch's second stage (k_c2 = 3.5e3 N*m/rad against the 1.4e-5 ... 6.5e-5 kg*m^2 pinion side:
 7e3 ... 1.6e4 rad/s) acts across the FMU boundary.  Handed over as a torque alone it is seen once
 per step: at 1e-4 s the starved H = 0 gear index is off by z = -3.5/-2.9 with one corrector
-pass and doubled by the explicit scheme (2 passes bring it within 2 s.e. too, at 5e-4 s it is
-off by +13 s.e.).  So the engine part also outputs
+pass and doubled by the explicit scheme (2 passes bring it within 2 s.e.; with 1 pass it was
++13 s.e. at 5e-4 s).  So the engine part also outputs
 the linearization of its torque at the cut (``input_shaft.stiffness``, ``.damping``: minus the
 derivatives with respect to the shaft angle and speed; ``.tau_rate``: the slope with the shaft
 frozen), and the gearbox's TorqueInput applies
