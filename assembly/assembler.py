@@ -312,6 +312,12 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
         if b.kinematic is not None:
             kc, f = b.kinematic
             accel[b.index] = kc.kinematics(t, psyms[kc.name], usyms)[2] / f
+            if not isinstance(kc, Fixed) and not accel[b.index].has(sp.nan):
+                # the source supplies what the body's inertia needs beyond the element torques
+                J = sum(psyms[c.name]["J"] * f * f for c, f in b.inertias)
+                power = (J * accel[b.index] - torque[b.index]) * W[b.index]
+                outputs.append((f"{kc.name}.power", power, "W"))
+                power_terms.append(power)
         else:
             J = sum(psyms[c.name]["J"] * f * f for c, f in b.inertias)
             accel[b.index] = torque[b.index] / J

@@ -11,7 +11,8 @@ from .base import ParameterError, ParamSpec, PartialRigid, POSITIVE
 
 
 class PrescribedSpeed(PartialRigid):
-    DOC = "Imposed motion w(t) = w0 + sum_k dw_k sin(k*w_c*t + phase_k), phi(0) = 0."
+    DOC = ("Imposed motion w(t) = w0 + sum_k dw_k sin(k*w_c*t + phase_k), phi(0) = 0. Output <name>.power: "
+           "the power the source delivers (counted in the energy balance).")
     PORTS = ("flange",)
     PARAMS = {
         "w0": ParamSpec("rad/s", doc="mean speed"),

@@ -264,6 +264,26 @@ def test_prescribed_speed_imposes_its_motion():
     assert y["k.a_rel"] == pytest.approx(-50.0 * 0.02 / 0.1 - a_d, rel=1e-12)
 
 
+def test_prescribed_speed_source_power_closes_the_energy_balance():
+    """PrescribedSpeed on an inertia -- damped spring -- inertia -- drag: the work the kinematic
+    source does (its reaction torque times its speed, <name>.power) equals the change of kinetic
+    and elastic energy plus the dissipated energy."""
+    from gearrattle.components import Damper
+    m = Model("pe", [PrescribedSpeed("drive", w0=40.0, w_c=40.0, orders=[1.0, 2.0], amplitudes=[3.0, 1.0]),
+                     Inertia("J0", J=0.02), SpringDamper("sd", k=400.0, d=0.3), Inertia("J1", J=0.05),
+                     Damper("loss", d=0.05), Fixed("ground")],
+              [("drive.flange", "J0.flange_a"), ("J0.flange_b", "sd.flange_a"), ("sd.flange_b", "J1.flange_a"),
+               ("J1.flange_b", "loss.flange_a"), ("loss.flange_b", "ground.flange")])
+    s = assemble(m, energy=True, w0=40.0)
+    assert "drive.power" in s.output_names
+    res = solve(s, 1.0, sample_rate=200, method="scipy-DOP853", rtol=1e-11)
+    E = res["total.kinetic_energy"] + res["total.potential_energy"]
+    W, D = res["energy.input_work"], res["energy.dissipated"]
+    # J1 starts at rest (its tree edge is the drag to ground): the source spins it up and drives the losses
+    assert E[-1] - E[0] > 10.0 and D[-1] > 10.0
+    np.testing.assert_allclose(E - E[0] + D, W, rtol=0, atol=1e-7 * W[-1])
+
+
 def test_periodic_start_speed_only_counts_the_roots_own_subsystem():
     """Two independent drivelines in one model: a source on J1, nothing on J2--k--J3. J1 starts at
     w0 + A sin(ph)/(J1 wc) (zero-mean swing); J2 has no excitation and must start at w0."""

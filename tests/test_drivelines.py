@@ -20,7 +20,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import cumulative_trapezoid
 
 import gearrattle
 from gearrattle import Model, Simulation
@@ -54,19 +53,20 @@ def _flank_impacts(res, mesh_comp, start=None, stop=None):
 def test_model_assembles_and_balances_energy(name):
     """Input work minus dissipated energy equals the change of kinetic + elastic energy (0.2 s).
 
-    The energy states count the work of torque sources only; a kinematic source (single_pair's
-    PrescribedSpeed) does work too, here integrated from the torque it must apply to its body,
-    J_P a_P + (r_P/r_S) T_mesh, sampled at 100 kHz."""
+    The input work counts torque sources and kinematic ones (single_pair's PrescribedSpeed: the
+    torque it must apply to its body times its speed); that source's power is checked against an
+    independent expression, (J_P a_P + (r_P/r_S) T_mesh) w_P, sampled at 100 kHz."""
     sim = Simulation(name, energy=True)
     assert sim.system.info["analysis"]["meshes"]
-    kinematic = any(isinstance(c, PrescribedSpeed) for c in sim.model.components.values())
-    res = sim.solve(0.2, sample_rate=1e5 if kinematic else None)
+    sources = [n for n, c in sim.model.components.items() if isinstance(c, PrescribedSpeed)]
+    res = sim.solve(0.2, sample_rate=1e5 if sources else None)
     stored = res["total.kinetic_energy"] + res["total.potential_energy"]
     work, lost = res["energy.input_work"], res["energy.dissipated"]
-    if kinematic:
+    if sources:
         mesh, pinion = sim.model["mesh"], sim.model["pinion"]
         torque = pinion.values["J"] * res["pinion.a"] + mesh.values["r_P"] / mesh.values["r_S"] * res["mesh.tau"]
-        work = work + cumulative_trapezoid(torque * res["pinion.w"], res.t, initial=0.0)
+        power = res[f"{sources[0]}.power"]
+        np.testing.assert_allclose(power, torque * res["pinion.w"], rtol=1e-9, atol=1e-9 * np.max(np.abs(power)))
     imbalance = (stored - stored[0]) - (work - lost)
     assert lost[-1] > 0
     assert np.max(np.abs(imbalance)) < 0.02 * lost[-1] + 1e-6 * np.max(np.abs(stored))
