@@ -439,7 +439,8 @@ def test_progress_bar_only_on_a_tty(tmp_path, monkeypatch):
 def test_ctrl_c_stops_the_workers_and_a_rerun_resumes(tmp_path):
     log = tmp_path / "log"
     log.mkdir()
-    spec = load_sweep(basic_sweep(tmp_path, options=f'log_dir = "{log}"\nsleep = 0.6'))
+    # cases of 1.5 s: a wide window for the interrupt even on a loaded machine
+    spec = load_sweep(basic_sweep(tmp_path, options=f'log_dir = "{log}"\nsleep = 1.5'))
     out = tmp_path / "r.sqlite"
     done = threading.Event()
 
@@ -447,7 +448,7 @@ def test_ctrl_c_stops_the_workers_and_a_rerun_resumes(tmp_path):
         while not any(log.iterdir()):
             if done.wait(0.01):
                 return
-        time.sleep(0.3)  # the first two cases are mid-sleep, ~1.5 s of work left
+        time.sleep(0.3)  # the first two cases are mid-sleep, ~4 s of work left
         if not done.is_set():
             os.kill(os.getpid(), signal.SIGINT)
 
