@@ -13,7 +13,6 @@ import sqlite3
 import subprocess
 import sys
 import textwrap
-import threading
 import time
 from pathlib import Path
 
@@ -439,27 +438,12 @@ def test_progress_bar_only_on_a_tty(tmp_path, monkeypatch):
 def test_ctrl_c_stops_the_workers_and_a_rerun_resumes(tmp_path):
     log = tmp_path / "log"
     log.mkdir()
-    # cases of 1.5 s: a wide window for the interrupt even on a loaded machine
-    spec = load_sweep(basic_sweep(tmp_path, options=f'log_dir = "{log}"\nsleep = 1.5'))
+    # the first case to start sends Ctrl-C to this process while it and its neighbour sleep 1.5 s
+    spec = load_sweep(basic_sweep(tmp_path, options=f'log_dir = "{log}"\nsleep = 1.5\n'
+                                                     f'interrupt_pid = {os.getpid()}'))
     out = tmp_path / "r.sqlite"
-    done = threading.Event()
-
-    def interrupt_once_running():
-        while not any(log.iterdir()):
-            if done.wait(0.01):
-                return
-        time.sleep(0.3)  # the first two cases are mid-sleep, ~4 s of work left
-        if not done.is_set():
-            os.kill(os.getpid(), signal.SIGINT)
-
-    t = threading.Thread(target=interrupt_once_running, daemon=True)
-    t.start()
-    try:
-        with pytest.raises(KeyboardInterrupt):
-            run_sweep(spec, sweep_helpers.oscillator, out, workers=2, progress=False)
-    finally:
-        done.set()
-        t.join()
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, sweep_helpers.oscillator, out, workers=2, progress=False)
     started = sum(executions(log).values())
     time.sleep(0.8)  # the running workers were stopped: no case finishes or starts any more
     assert sum(executions(log).values()) == started
