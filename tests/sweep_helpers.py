@@ -21,8 +21,9 @@ only channel that reaches every worker, local or Dask):
                   (and ``die_h2``, if given, the H2 values)
                   (a marker file in ``die_dir`` records the attempt)
 * ``death``    -- "exit" (os._exit, default), "sigkill", or "always-exit"
-* ``interrupt_pid`` -- the first case to start sends SIGINT (Ctrl-C) to this process
-                  (once: a marker file next to ``log_dir``), then sleeps as usual
+* ``interrupt_sweep`` -- the first case to start sends SIGINT (Ctrl-C) to the process
+                  whose pid is in $GR_TEST_SWEEP_PID (once: a marker file next to
+                  ``log_dir``), then sleeps as usual
 """
 
 from __future__ import annotations
@@ -56,13 +57,13 @@ def damped_response(zeta: float, w: float, t: np.ndarray) -> np.ndarray:
 def oscillator(case, spec) -> dict:
     _note_run(case, spec)
     opts = spec.options
-    if opts.get("interrupt_pid"):
+    if opts.get("interrupt_sweep") and os.environ.get("GR_TEST_SWEEP_PID"):
         try:
             os.close(os.open(Path(opts["log_dir"]).parent / "interrupted.marker", os.O_CREAT | os.O_EXCL))
         except FileExistsError:
             pass
         else:
-            os.kill(int(opts["interrupt_pid"]), signal.SIGINT)
+            os.kill(int(os.environ["GR_TEST_SWEEP_PID"]), signal.SIGINT)
     if opts.get("sleep"):
         time.sleep(float(opts["sleep"]))
     zeta = float(case["params"].get("clutch.H1", 0.0))

@@ -436,14 +436,20 @@ def test_progress_bar_only_on_a_tty(tmp_path, monkeypatch):
 
 
 def test_ctrl_c_stops_the_workers_and_a_rerun_resumes(tmp_path):
+    """Ctrl-C in a sweep process (its own interpreter: the interrupt must not depend on the state
+    the other tests leave in this one) stops it with KeyboardInterrupt; a rerun resumes."""
     log = tmp_path / "log"
     log.mkdir()
-    # the first case to start sends Ctrl-C to this process while it and its neighbour sleep 1.5 s
-    spec = load_sweep(basic_sweep(tmp_path, options=f'log_dir = "{log}"\nsleep = 1.5\n'
-                                                     f'interrupt_pid = {os.getpid()}'))
+    # the first case to start sends Ctrl-C to the sweep while it and its neighbour sleep 1.5 s
+    sweep_file = basic_sweep(tmp_path, options=f'log_dir = "{log}"\nsleep = 1.5\ninterrupt_sweep = true')
+    spec = load_sweep(sweep_file)
     out = tmp_path / "r.sqlite"
-    with pytest.raises(KeyboardInterrupt):
-        run_sweep(spec, sweep_helpers.oscillator, out, workers=2, progress=False)
+    code = ("import os, sys; sys.path.insert(0, sys.argv[1]); os.environ['GR_TEST_SWEEP_PID'] = str(os.getpid()); "
+            "import sweep_helpers; from gearrattle.study.sweep import load_sweep, run_sweep; "
+            "run_sweep(load_sweep(sys.argv[2]), sweep_helpers.oscillator, sys.argv[3], workers=2, progress=False)")
+    proc = subprocess.run([sys.executable, "-c", code, str(Path(__file__).parent), str(sweep_file), str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0 and "KeyboardInterrupt" in proc.stderr, proc.stderr[-2000:]
     started = sum(executions(log).values())
     time.sleep(0.8)  # the running workers were stopped: no case finishes or starts any more
     assert sum(executions(log).values()) == started
