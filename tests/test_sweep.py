@@ -444,7 +444,11 @@ def test_ctrl_c_stops_the_workers_and_a_rerun_resumes(tmp_path):
     sweep_file = basic_sweep(tmp_path, options=f'log_dir = "{log}"\nsleep = 1.5\ninterrupt_sweep = true')
     spec = load_sweep(sweep_file)
     out = tmp_path / "r.sqlite"
-    code = ("import os, sys; sys.path.insert(0, sys.argv[1]); os.environ['GR_TEST_SWEEP_PID'] = str(os.getpid()); "
+    # (SIGINT unblocked and its default handler set: a child inherits the signal mask and the
+    # ignored signals of the test process)
+    code = ("import os, signal, sys; signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT}); "
+            "signal.signal(signal.SIGINT, signal.default_int_handler); "
+            "sys.path.insert(0, sys.argv[1]); os.environ['GR_TEST_SWEEP_PID'] = str(os.getpid()); "
             "import sweep_helpers; from gearrattle.study.sweep import load_sweep, run_sweep; "
             "run_sweep(load_sweep(sys.argv[2]), sweep_helpers.oscillator, sys.argv[3], workers=2, progress=False)")
     proc = subprocess.run([sys.executable, "-c", code, str(Path(__file__).parent), str(sweep_file), str(out)],
