@@ -177,6 +177,15 @@ class Bench:
         self.data[label] = {"gi": gis, "wall": walls, "fail": fails}
         return _stats(gis), (float(np.mean(walls)) if walls else math.nan), fails
 
+    def reference(self, lub, h, bar):
+        """The in-process ensemble statistics of a case (from the gi section if it ran)."""
+        key = f"gi/{lub}/{h}/inproc"
+        if key in self.data:
+            return _stats(self.data[key]["gi"])
+        ref, _, _ = self.ensemble(key, lambda x: self.mono_run("stickslip", lub, h, x),
+                                  self.sim.perturbed_starts(self.n, seed=0), bar)
+        return ref
+
     def section_gi(self, bar):
         self.out(f"### G.I. ensembles: {self.n} runs each, 3 s, window [2, 3] s, mean ± standard error; "
                  f"z = difference / combined s.e. vs in-process")
@@ -212,12 +221,7 @@ class Bench:
                  f"window [2, 3] s (starved); z vs the in-process ensemble")
         self.out()
         for lub, h in CONV_CASES:
-            key = f"gi/{lub}/{h}/inproc"
-            if key in self.data:
-                ref = _stats(self.data[key]["gi"])
-            else:
-                ref, _, _ = self.ensemble(key, lambda x: self.mono_run("stickslip", lub, h, x),
-                                          self.sim.perturbed_starts(self.n, seed=0), bar)
+            ref = self.reference(lub, h, bar)
             self.out(f"{_case_label(lub, h)}: in-process G.I. " +
                      ", ".join(f"{m} {ref[m].mean:.2f} ± {ref[m].sem:.2f}" for m in MESHES))
             self.out()
@@ -248,12 +252,7 @@ class Bench:
         self.parts, self.cut = self.alt_parts, self.alt_cut
         try:
             for lub, h in ALT_CASES:
-                key = f"gi/{lub}/{h}/inproc"
-                if key in self.data:
-                    ref = _stats(self.data[key]["gi"])
-                else:
-                    ref, _, _ = self.ensemble(key, lambda x: self.mono_run("stickslip", lub, h, x),
-                                              self.sim.perturbed_starts(self.n, seed=0), bar)
+                ref = self.reference(lub, h, bar)
                 rows.append([_case_label(lub, h), "in-process", *_fmt_stats(ref), ""])
                 for step, it, name in ((1e-4, 2, "2 corrector passes"), (1e-4, 0, "explicit"), (1e-3, 0, "explicit")):
                     st, w, fails = self.ensemble(f"alt/{lub}/{h}/{step}/{it}",

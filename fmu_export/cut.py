@@ -277,27 +277,28 @@ class Cut:
                     x0[i] = y[mono.index("output", f"{c}.w")] / f - p[s.index("param", "w0")]
         u0 = np.array(s.u0, dtype=float)
         info = self._port_paths
+        # the removed port's angle and speed in the monolithic model (the motion at the cut)
+        motion = {q: info["motion_factor_mono"] * y[mono.index("output", f"{info['motion_inertia_mono']}.{q}")]
+                  for q in ("phi", "w")}
+        element_y = []                  # the element part's outputs at its start, computed once if needed
         for k, n in enumerate(s.input_names):
-            if n == f"{self.motion_input}.phi":
-                u0[k] = info["motion_factor_mono"] * y[mono.index("output", f"{info['motion_inertia_mono']}.phi")]
-            elif n == f"{self.motion_input}.w":
-                u0[k] = info["motion_factor_mono"] * y[mono.index("output", f"{info['motion_inertia_mono']}.w")]
-            elif n == f"{self.torque_input}.tau":
-                u0[k] = self._element_part_output(x_mono, f"{self.motion_input}.tau")
-            elif n == f"{self.torque_input}.phi_ref":
-                u0[k] = info["motion_factor_mono"] * y[mono.index("output", f"{info['motion_inertia_mono']}.phi")]
-            elif n == f"{self.torque_input}.w_ref":
-                u0[k] = info["motion_factor_mono"] * y[mono.index("output", f"{info['motion_inertia_mono']}.w")]
-            elif n in (f"{self.torque_input}.stiffness", f"{self.torque_input}.damping"):
-                u0[k] = self._element_part_output(x_mono, f"{self.motion_input}.{n.rpartition('.')[2]}")
+            comp, _, q = n.rpartition(".")
+            if comp == self.motion_input and q in motion:
+                u0[k] = motion[q]
+            elif comp == self.torque_input and q in ("phi_ref", "w_ref"):
+                u0[k] = motion[q[:-4]]
+            elif comp == self.torque_input and q in ("tau", "stiffness", "damping"):
+                if not element_y:
+                    element_y.append(self._element_part_outputs(x_mono))
+                e = self.system(self.element_part)
+                u0[k] = float(element_y[0][e.index("output", f"{self.motion_input}.{q}")])
         return x0, u0
 
-    def _element_part_output(self, x_mono, name):
-        """An output of the part that keeps the cut element, at the start mapped from x_mono."""
+    def _element_part_outputs(self, x_mono):
+        """The outputs of the part that keeps the cut element, at the start mapped from x_mono."""
         s = self.system(self.element_part)
         x0, u0 = self._part_start(self.element_part, s, x_mono)
-        y = s.outputs_at(0.0, x0, s.p0, u0, s.init_modes(0.0, x0, s.p0, u0))
-        return float(y[s.index("output", name)])
+        return s.outputs_at(0.0, x0, s.p0, u0, s.init_modes(0.0, x0, s.p0, u0))
 
     def start_values(self, x_mono=None, p_mono=None, linearized: bool = True) -> dict[str, dict[str, float]]:
         """{part: {state or input name: start value}} reproducing the monolithic start x_mono
