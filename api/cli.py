@@ -1,14 +1,105 @@
-"""The `gearrattle` command line. User mistakes give one line on stderr and exit code 2; a failed
-solve gives exit code 3 and keeps the partial result (with --out)."""
+"""The `gearrattle` command line. User mistakes (and compiler problems) give one line on stderr and
+exit code 2; a failed solve gives exit code 3 and keeps the partial result (with --out); stdout
+closed early (`| head`) ends quietly with exit code 1.  Every subcommand maps exceptions to exit
+codes through one table (:func:`_error_table`, :func:`run_command`)."""
 from __future__ import annotations
 
 import argparse
 import json
 import math
+import os
 import sys
 import time
 
-EXIT_USER, EXIT_SOLVE = 2, 3
+#: exit codes: user (or user-environment) error, failed solve, stdout closed early (Python's own
+#: code for EPIPE), Ctrl-C
+EXIT_USER, EXIT_SOLVE, EXIT_BROKEN_PIPE, EXIT_INTERRUPTED = 2, 3, 1, 130
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse with its usage errors on one line (exit 2)."""
+
+    def error(self, message):
+        self.exit(EXIT_USER, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {n}")
+    return n
+
+
+def _error_table():
+    """(exception classes, exit code, label, first line only) in match order: the one mapping of
+    exceptions to exit codes of every subcommand.  Compiler problems are the user's environment;
+    their messages' first line says what failed, the rest is compiler output."""
+    from .fmu_export.cosim import CosimError
+    from .fmu_export.fmu import FmuBuildError
+    from .solver import SolveError
+    from .solver.compiled import BuildError, CompilerNotFoundError
+    return (
+        ((SolveError,), EXIT_SOLVE, "solve failed", False),
+        ((CosimError,), EXIT_SOLVE, "co-simulation failed", False),
+        ((FmuBuildError,), EXIT_USER, "building the FMU failed", True),
+        ((BuildError, CompilerNotFoundError), EXIT_USER, "error", True),
+        ((ValueError, KeyError, OSError), EXIT_USER, "error", False),
+    )
+
+
+def error_message(e: BaseException, first_line: bool = False) -> str:
+    """The one line shown for an exception (KeyError's repr quotes removed, OSError as path: reason)."""
+    if isinstance(e, KeyError) and e.args:
+        msg = str(e.args[0])
+    elif isinstance(e, OSError) and e.strerror:
+        msg = f"{e.filename}: {e.strerror}" if e.filename is not None else e.strerror
+    else:
+        msg = str(e)
+    if first_line:
+        msg = next((ln for ln in msg.splitlines() if ln.strip()), "")
+    return " ".join(msg.split()) or type(e).__name__
+
+
+def report_error(prog: str, e: BaseException) -> int | None:
+    """Print the one line for a known exception and return its exit code; None if it is a bug."""
+    for classes, code, label, first_line in _error_table():
+        if isinstance(e, classes):
+            print(f"{prog}: {label}: {error_message(e, first_line)}", file=sys.stderr)
+            return code
+    return None
+
+
+def _silence_stdout() -> None:
+    """After EPIPE: point stdout at devnull so that the flush at exit does not fail again (Python
+    docs, "Note on SIGPIPE")."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
+def run_command(prog: str, func, *args) -> int:
+    """func(*args) -> exit code, with every known error as one line on stderr and its code."""
+    try:
+        rc = int(func(*args) or 0)
+        sys.stdout.flush()
+        return rc
+    except BrokenPipeError:
+        _silence_stdout()
+        return EXIT_BROKEN_PIPE
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as e:
+        rc = report_error(prog, e)
+        if rc is None:
+            raise
+        return rc
 
 
 def _parse_set(items):
@@ -82,16 +173,21 @@ def cmd_components(args):
     return 0
 
 
-def _dispatch(module, func):
-    def run(args):
+def _passthrough(module, func):
+    """The main function of a subcommand with its own parser (imported when it is run)."""
+    def run(argv):
         import importlib
-        mod = importlib.import_module(f"gearrattle.{module}")
-        return getattr(mod, func)(args.rest)
+        return getattr(importlib.import_module(f"gearrattle.{module}"), func)(argv)
     return run
 
 
+def _dispatch(module, func):
+    run = _passthrough(module, func)
+    return lambda args: run(args.rest)
+
+
 def build_parser():
-    ap = argparse.ArgumentParser(prog="gearrattle", description="Driveline torsional dynamics and gear rattle.")
+    ap = ArgumentParser(prog="gearrattle", description="Driveline torsional dynamics and gear rattle.")
     sub = ap.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("simulate", help="simulate a model file and print the gear index of each mesh")
@@ -102,7 +198,7 @@ def build_parser():
     s.add_argument("--method", default="auto", help="solver method (default: auto = fastest right one)")
     s.add_argument("--formulation", choices=("smooth", "stickslip"), default=None, help="clutch friction law")
     s.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance (default 1e-6)")
-    s.add_argument("--ensemble", type=int, default=1, help="runs with 1e-9 rad start perturbations (G.I. mean ± s.e.)")
+    s.add_argument("--ensemble", type=positive_int, default=1, help="runs with 1e-9 rad start perturbations (G.I. mean ± s.e.)")
     s.add_argument("--max-wall", type=float, default=0.0, help="wall-time budget [s] (0 = none)")
     s.add_argument("--max-steps", type=int, default=0, help="step budget (0 = none)")
     s.add_argument("--out", default=None, help="write the time histories to this .npz file")
@@ -135,31 +231,12 @@ PASSTHROUGH = {
 
 
 def main(argv=None) -> int:
-    from .assembly.model import ModelError
-    from .assembly.model_file import ModelFileError
-    from .components.base import ParameterError
-    from .components.units import UnitError
-    from .solver import SolveError
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] in PASSTHROUGH:        # argparse would swallow their leading options
-        import importlib
         module, func, _ = PASSTHROUGH[argv[0]]
-        return int(getattr(importlib.import_module(f"gearrattle.{module}"), func)(argv[1:]) or 0)
-    ap = build_parser()
-    args = ap.parse_args(argv)
-    try:
-        rc = args.func(args)
-    except (ModelFileError, ModelError, ParameterError, UnitError, ValueError, KeyError, FileNotFoundError) as e:
-        msg = str(e.args[0]) if isinstance(e, KeyError) and e.args else str(e)
-        print(f"gearrattle {args.command}: error: {msg}", file=sys.stderr)
-        return EXIT_USER
-    except SolveError as e:
-        print(f"gearrattle {args.command}: solve failed: {e}", file=sys.stderr)
-        return EXIT_SOLVE
-    except KeyboardInterrupt:
-        print("gearrattle: interrupted", file=sys.stderr)
-        return 130
-    return int(rc or 0)
+        return run_command(f"gearrattle {argv[0]}", _passthrough(module, func), argv[1:])
+    args = build_parser().parse_args(argv)
+    return run_command(f"gearrattle {args.command}", args.func, args)
 
 
 if __name__ == "__main__":

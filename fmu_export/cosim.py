@@ -540,7 +540,8 @@ def _run(slaves, pairing, n_steps, H, sub, every, input_derivatives, scheme, ite
 # command line
 
 def build_parser():
-    ap = argparse.ArgumentParser(
+    from ..cli import ArgumentParser, positive_int
+    ap = ArgumentParser(
         prog="gearrattle cosim",
         description="Co-simulate the two parts of a cut driveline as FMUs in fmpy (fixed communication step, "
                     "input derivatives). Give a model file (the FMUs are exported first) or --fmus + --pairing.",
@@ -569,10 +570,10 @@ def build_parser():
     ap.add_argument("--scheme", choices=("consistent", "jacobi"), default="consistent", help="master algorithm")
     ap.add_argument("--iterations", type=int, default=2,
                     help="corrector passes per step with FMU-state rollback (default 2; 0 = explicit)")
-    ap.add_argument("--refine", type=int, default=1,
+    ap.add_argument("--refine", type=positive_int, default=1,
                     help="split a step into this many when the linearization's stiffness/damping jumps over it "
                          "(a clutch stage change; default 1 = never)")
-    ap.add_argument("--ensemble", type=int, default=1, help="runs from starts perturbed by 1e-9 rad (model only)")
+    ap.add_argument("--ensemble", type=positive_int, default=1, help="runs from starts perturbed by 1e-9 rad (model only)")
     ap.add_argument("--compare", action="store_true", help="also run the monolithic model in-process (model only)")
     ap.add_argument("--fmu-dir", default=None, help="keep the exported FMUs (and the SSP) in this folder")
     ap.add_argument("--ssp", default=None, metavar="FILE.ssp", help="also write an SSP 1.0 package of the system")
@@ -582,24 +583,22 @@ def build_parser():
 
 
 def cosim_main(argv=None) -> int:
-    """`gearrattle cosim ...`: 0 ok, 2 user error (one line), 3 co-simulation failed."""
-    from ..assembly.model import ModelError
-    from ..assembly.model_file import ModelFileError
-    from ..components.base import ParameterError
-    from ..components.units import UnitError
-    from .export import ExportError, _message, _parse_set
+    """`gearrattle cosim ...`: 0 ok, 2 user error or compiler problem (one line), 3 co-simulation failed."""
+    from ..cli import run_command
     argv = list(sys.argv[1:] if argv is None else argv)
-    ap = build_parser()
     try:
-        args = ap.parse_args(argv)
+        args = build_parser().parse_args(argv)
     except SystemExit as e:
         return int(e.code or 0)
+    return run_command("gearrattle cosim", _cosim_command, args)
+
+
+def _cosim_command(args) -> int:
+    from .export import _parse_set
     tmp = None
     try:
         if (args.model is None) == (args.fmus is None):
             raise CosimUserError("give either a model file or --fmus ENGINE_FMU GEARBOX_FMU (with --pairing)")
-        if args.ensemble < 1:
-            raise CosimUserError(f"--ensemble {args.ensemble}: must be >= 1")
         params = _parse_set(args.set)
         plain = args.plain_interface or args.no_input_derivatives
         if args.fmus:
@@ -661,13 +660,6 @@ def cosim_main(argv=None) -> int:
         if args.out:
             first.to_npz(args.out)
             print(f"signals written to {args.out}")
-    except (CosimUserError, ExportError, ModelFileError, ModelError, ParameterError, UnitError, KeyError,
-            ValueError, FileNotFoundError) as e:
-        print(f"gearrattle cosim: error: {_message(e)}", file=sys.stderr)
-        return 2
-    except CosimError as e:
-        print(f"gearrattle cosim: co-simulation failed: {e}", file=sys.stderr)
-        return 3
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)

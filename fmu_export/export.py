@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import hashlib
 import json
 import re
 import sys
@@ -48,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .fmu import FmuMetadata, InputVar, ModeVar, OutputVar, ParameterVar, StateVar, build_fmu
+from .fmu import MAX_IDENTIFIER, FmuMetadata, InputVar, ModeVar, OutputVar, ParameterVar, StateVar, build_fmu
 
 __all__ = ["export_fmu", "export_cut_fmus", "export_main", "system_metadata", "fmi_unit", "fmu_output_name", "choose_cs_method", "load_for_export"]
 
@@ -174,9 +175,14 @@ def default_experiment(system) -> tuple[float, float, float, float]:
 
 
 def _identifier(name: str) -> str:
+    """The modelIdentifier of a name: identifier-safe and at most MAX_IDENTIFIER characters (it
+    names files and goes into C); a shortened one ends in a hash of the whole name."""
     ident = re.sub(r"[^A-Za-z0-9_]", "_", name)
     if not ident or not (ident[0].isalpha() or ident[0] == "_"):
         ident = "m_" + ident
+    if len(ident) > MAX_IDENTIFIER:
+        digest = hashlib.sha256(name.encode("utf-8", "surrogatepass")).hexdigest()[:8]
+        ident = f"{ident[:MAX_IDENTIFIER - 9]}_{digest}"
     return ident
 
 
@@ -304,14 +310,9 @@ def _parse_set(items):
         raise ExportError(str(e)) from None
 
 
-def _message(e: BaseException) -> str:
-    """One line for a user error (KeyError's repr quotes removed)."""
-    msg = str(e.args[0]) if isinstance(e, KeyError) and e.args else str(e)
-    return " ".join(msg.split()) or type(e).__name__
-
-
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    from ..cli import ArgumentParser
+    ap = ArgumentParser(
         prog="gearrattle export-fmu",
         description="Export a model (or one part of it, cut at a compliant component) as a standalone "
                     "FMI 2.0 FMU (Model Exchange + Co-Simulation, linux64 binary + sources).",
@@ -337,36 +338,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def export_main(argv=None) -> int:
-    """`gearrattle export-fmu ...`; exit 0 ok, 2 user error (one line), 1 build failure."""
-    from ..assembly.model import ModelError
-    from ..assembly.model_file import ModelFileError
-    from ..components.base import ParameterError
-    from ..components.units import UnitError
-    from .fmu import FmuBuildError
+    """`gearrattle export-fmu ...`; exit 0 ok, 2 user error or compiler problem (one line)."""
+    from ..cli import run_command
     argv = list(sys.argv[1:] if argv is None else argv)
-    ap = build_parser()
     try:
-        args = ap.parse_args(argv)
+        args = build_parser().parse_args(argv)
     except SystemExit as e:
         return int(e.code or 0)
-    try:
-        if args.cut is None and args.side != "gearbox":
-            raise ExportError("--side needs --cut")
-        if args.pairing and args.cut is None:
-            raise ExportError("--pairing needs --cut")
-        if not args.out.endswith(".fmu"):
-            raise ExportError(f"--out {args.out!r}: the file name must end in .fmu")
-        path, cut = export_fmu(args.model, args.out, preset=args.preset, parameters=_parse_set(args.set),
-                               cut=args.cut, side=args.side, keep=args.keep,
-                               model_identifier=args.model_identifier, cs_method=args.cs_method,
-                               formulation=args.formulation, return_cut=True)
-    except (ExportError, ModelFileError, ModelError, ParameterError, UnitError, KeyError, ValueError,
-            FileNotFoundError) as e:
-        print(f"gearrattle export-fmu: error: {_message(e)}", file=sys.stderr)
-        return 2
-    except FmuBuildError as e:
-        print(f"gearrattle export-fmu: building the FMU failed: {str(e).splitlines()[0]}", file=sys.stderr)
-        return 1
+    return run_command("gearrattle export-fmu", _export_command, args)
+
+
+def _export_command(args) -> int:
+    if args.cut is None and args.side != "gearbox":
+        raise ExportError("--side needs --cut")
+    if args.pairing and args.cut is None:
+        raise ExportError("--pairing needs --cut")
+    if not args.out.endswith(".fmu"):
+        raise ExportError(f"--out {args.out!r}: the file name must end in .fmu")
+    path, cut = export_fmu(args.model, args.out, preset=args.preset, parameters=_parse_set(args.set),
+                           cut=args.cut, side=args.side, keep=args.keep,
+                           model_identifier=args.model_identifier, cs_method=args.cs_method,
+                           formulation=args.formulation, return_cut=True)
     print(f"wrote {path}")
     if cut is not None:
         print(cut.describe())

@@ -80,6 +80,12 @@ LOG_CATEGORIES = (
 
 _CS_METHODS = {"dopri5": "GR_DOPRI5", "rodas4": "GR_RODAS4"}
 _IDENT_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+#: longest modelIdentifier: it names files (<id>_model.c, <id>.so) and must stay far below NAME_MAX
+MAX_IDENTIFIER = 64
+#: characters XML 1.0 cannot carry (even as character references)
+_XML_ILLEGAL = re.compile("[^\t\n\r\x20-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
+#: wall-time bound of one compiler or probe run [s] (a hung compiler must not hang the export)
+COMPILE_TIMEOUT = 600.0
 
 
 class FmuBuildError(RuntimeError):
@@ -93,9 +99,14 @@ class FmuBuildError(RuntimeError):
 def _check_name(name: Any, what: str) -> str:
     if not isinstance(name, str) or not name:
         raise ValueError(f"{what}: name must be a non-empty string, got {name!r}")
-    if any(ch in name for ch in "\r\n\t"):
-        raise ValueError(f"{what}: name {name!r} contains a tab or line break")
+    if not name.isprintable():        # names must be exact in XML and C: refuse, never strip
+        raise ValueError(f"{what}: name {name!r} contains a control or unprintable character")
     return name
+
+
+def xml_text(s: str) -> str:
+    """s without the characters XML 1.0 cannot carry (free text: descriptions, the model name)."""
+    return _XML_ILLEGAL.sub("", s)
 
 
 def _check_float(v: Any, what: str) -> float:
@@ -195,6 +206,8 @@ def _coerce(cls, entry: Any, what: str):
     for f in ("unit", "description"):
         if hasattr(obj, f) and not isinstance(getattr(obj, f), str):
             raise ValueError(f"{what} {obj.name!r}: {f} must be a string")
+    if getattr(obj, "unit", ""):
+        _check_name(obj.unit, f"{what} {obj.name!r} unit")
     if hasattr(obj, "start"):
         object.__setattr__(obj, "start", _check_float(obj.start, f"{what} {obj.name!r} start"))
     if cls is StateVar:
@@ -445,9 +458,38 @@ def _find_cc(cc: str | None) -> str:
 
 
 def _run(cmd: list[str], cwd: Path, what: str) -> None:
-    r = subprocess.run(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        r = subprocess.run(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                           timeout=COMPILE_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        raise FmuBuildError(f"{what} did not finish within {COMPILE_TIMEOUT:g} s ({' '.join(cmd)})") from None
     if r.returncode != 0:
         raise FmuBuildError(f"{what} failed ({' '.join(cmd)}):\n{r.stdout}")
+
+
+def _build_root(build_dir: str | os.PathLike) -> Path:
+    """build_dir made ready for a build tree: created, or existing and empty (never cleared)."""
+    root = Path(build_dir).absolute()
+    if root.exists() and (not root.is_dir() or any(root.iterdir())):
+        raise ValueError(f"build_dir {str(root)!r}: exists and is not an empty directory "
+                         "(the build tree is kept there: give a new or empty directory)")
+    root.mkdir(parents=True, exist_ok=True)
+    return root
+
+
+def _missing_parents(path: Path) -> list[Path]:
+    """The ancestors of path that do not exist yet, deepest first (removed again on failure)."""
+    return [d for d in path.absolute().parents if not d.exists()]
+
+
+def _reserve_output(out_path: Path) -> Path:
+    """Check the output path and create the (unique) .part file the archive is written to."""
+    if out_path.is_dir():
+        raise ValueError(f"{str(out_path)!r} is a directory, not an .fmu file name")
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    part = out_path.with_name(f".{out_path.name[:100]}.{os.getpid()}.{uuid.uuid4().hex[:8]}.part")
+    os.close(os.open(part, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))     # the umask applies, as for open()
+    return part
 
 
 # ----------------------------------------------------------------------------------------------
@@ -475,15 +517,19 @@ def build_fmu(
     ----------
     c_model_source : C source defining ``const gr_model GR_MODEL`` (may ``#include "gr_model.h"``).
     meta : variable metadata in model-array order (:class:`FmuMetadata` or dict, see module doc).
-    out_path : the ``.fmu`` file to write (parent directories are created).
-    model_identifier : C identifier; names the shared library and the model source in sources/.
+    out_path : the ``.fmu`` file to write (parent directories are created).  The archive is
+        written to a hidden ``.<name>.<pid>.<random>.part`` file beside it and renamed at the end;
+        on any failure the .part file and the parent directories this call created are removed.
+    model_identifier : C identifier of at most ``MAX_IDENTIFIER`` (64) characters; names the
+        shared library and the model source in sources/.
     description : modelDescription description (default: ``meta.description``).
     default_experiment : (startTime, stopTime, stepSize, tolerance).  The tolerance is also the
         reference tolerance the model's atol are meant for (see fmi2_wrapper.c).
     cs_method : "rodas4" (stiff, default) or "dopri5" -- the integrator used by fmi2DoStep.
     cc, extra_cflags : C compiler (default $CC / cc / gcc) and additional flags (used for compiling
         and linking, e.g. sanitizers).
-    build_dir : keep the build tree there (default: a temporary directory, removed).
+    build_dir : keep the build tree there; it must be new or an empty directory (never cleared).
+        Default: a temporary directory, removed.
     max_steps_per_do_step : integrator step budget of one fmi2DoStep; beyond it the step returns
         fmi2Discard (protects a master from a practically endless step).
     """
@@ -492,6 +538,8 @@ def build_fmu(
         raise ValueError("c_model_source must be C source text defining `const gr_model GR_MODEL`")
     if not isinstance(model_identifier, str) or not _IDENT_RE.match(model_identifier):
         raise ValueError(f"model_identifier {model_identifier!r} must be a C identifier")
+    if len(model_identifier) > MAX_IDENTIFIER:
+        raise ValueError(f"model_identifier {model_identifier[:20]!r}...: longer than {MAX_IDENTIFIER} characters")
     if not isinstance(max_steps_per_do_step, int) or max_steps_per_do_step < 1:
         raise ValueError("max_steps_per_do_step must be a positive integer")
     if cs_method not in _CS_METHODS:
@@ -515,30 +563,37 @@ def build_fmu(
         if not f.is_file():
             raise FmuBuildError(f"missing C source {f}")
 
-    tmp = None
-    if build_dir is None:
-        tmp = tempfile.TemporaryDirectory(prefix="gr_fmu_")
-        root = Path(tmp.name)
-    else:
-        root = Path(build_dir)
-        if root.exists():
-            shutil.rmtree(root)
-        root.mkdir(parents=True)
+    root = None if build_dir is None else _build_root(build_dir)
+    new_dirs = _missing_parents(out_path)
+    part = tmp = None
     try:
-        return _build(c_model_source, meta, out_path, root, model_identifier=model_identifier,
-                      description=description, experiment=(t_start, t_stop, step, tol),
-                      cs_method=cs_method, compiler=compiler, extra_cflags=list(extra_cflags),
-                      plat=plat, ext=ext, fmu_csrc=fmu_csrc, solver_csrc=solver_csrc,
-                      generation_tool=generation_tool, max_steps=max_steps_per_do_step)
+        part = _reserve_output(out_path)
+        tmp = tempfile.TemporaryDirectory(prefix="gr_fmu_") if root is None else None
+        _build(c_model_source, meta, part, Path(tmp.name) if tmp else root, model_identifier=model_identifier,
+               description=description, experiment=(t_start, t_stop, step, tol),
+               cs_method=cs_method, compiler=compiler, extra_cflags=list(extra_cflags),
+               plat=plat, ext=ext, fmu_csrc=fmu_csrc, solver_csrc=solver_csrc,
+               generation_tool=generation_tool, max_steps=max_steps_per_do_step)
+        os.replace(part, out_path)
+    except BaseException:
+        if part is not None:
+            part.unlink(missing_ok=True)
+        for d in new_dirs:            # deepest first; only the ones this call created
+            try:
+                d.rmdir()
+            except OSError:
+                break
+        raise
     finally:
         if tmp is not None:
             tmp.cleanup()
+    return out_path
 
 
-def _build(c_src: str, meta: FmuMetadata, out_path: Path, root: Path, *, model_identifier: str,
+def _build(c_src: str, meta: FmuMetadata, archive: Path, root: Path, *, model_identifier: str,
            description: str | None, experiment: tuple[float, float, float, float], cs_method: str,
            compiler: str, extra_cflags: list[str], plat: str, ext: str, fmu_csrc: Path,
-           solver_csrc: Path, generation_tool: str, max_steps: int) -> Path:
+           solver_csrc: Path, generation_tool: str, max_steps: int) -> None:
     tree = root / "fmu"
     src = tree / "sources"
     obj = root / "obj"
@@ -561,15 +616,27 @@ def _build(c_src: str, meta: FmuMetadata, out_path: Path, root: Path, *, model_i
     }
     procs = {k: subprocess.Popen(v, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
              for k, v in jobs.items()}
-    for k, p in procs.items():
-        outp, _ = p.communicate()
-        if p.returncode != 0:
-            raise FmuBuildError(f"compiling the {k} failed ({' '.join(jobs[k])}):\n{outp}")
+    try:
+        for k, p in procs.items():
+            try:
+                outp, _ = p.communicate(timeout=COMPILE_TIMEOUT)
+            except subprocess.TimeoutExpired:
+                raise FmuBuildError(f"compiling the {k} did not finish within {COMPILE_TIMEOUT:g} s") from None
+            if p.returncode != 0:
+                raise FmuBuildError(f"compiling the {k} failed ({' '.join(jobs[k])}):\n{outp}")
+    finally:
+        for p in procs.values():      # none outlives a failed build
+            if p.poll() is None:
+                p.kill()
+                p.wait()
     (obj / "probe.c").write_text(_PROBE_C)
     _run([compiler, *cflags, str(obj / "probe.c"), str(obj / "model.o"), "-o", str(obj / "probe"), "-lm"],
          root, "linking the model probe")
-    r = subprocess.run([str(obj / "probe")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                       timeout=60)
+    try:
+        r = subprocess.run([str(obj / "probe")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           timeout=60)
+    except subprocess.TimeoutExpired:
+        raise FmuBuildError("the model probe did not finish within 60 s") from None
     if r.returncode != 0:
         raise FmuBuildError(f"the model probe failed:\n{r.stdout}{r.stderr}")
     info = json.loads(r.stdout)
@@ -661,15 +728,11 @@ def _build(c_src: str, meta: FmuMetadata, out_path: Path, root: Path, *, model_i
                              generation_tool=generation_tool)
     (tree / "modelDescription.xml").write_bytes(xml)
 
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    tmp_zip = out_path.with_name(out_path.name + ".part")
-    with zipfile.ZipFile(tmp_zip, "w", zipfile.ZIP_DEFLATED) as zf:
+    with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.write(tree / "modelDescription.xml", "modelDescription.xml")
         zf.write(lib, f"binaries/{plat}/{lib.name}")
         for f in sorted(src.iterdir()):
             zf.write(f, f"sources/{f.name}")
-    os.replace(tmp_zip, out_path)
-    return out_path
 
 
 def _fmt(v: float) -> str:
@@ -799,5 +862,8 @@ def _model_description(meta: FmuMetadata, lay: FmuLayout, modes: list[ModeVar], 
         for k in init:
             ET.SubElement(el, "Unknown", {"index": str(k)})
 
+    for el in root.iter():            # user text (model name, descriptions, paths) XML can carry
+        for k, v in el.attrib.items():
+            el.set(k, xml_text(v))
     ET.indent(root, space="  ")
     return ('<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n").encode("utf-8")
