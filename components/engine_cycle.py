@@ -39,6 +39,8 @@ import numpy as np
 from scipy.integrate import cumulative_simpson
 from scipy.interpolate import CubicSpline
 
+from .files import CSV_LIMIT, FileReadError, read_bounded, shown
+
 __all__ = [
     "CrankGeometry",
     "DieselCycle",
@@ -261,12 +263,15 @@ def load_pressure_csv(path, *, unit: str | None = None, column: int = 1,
         raise PressureTraceError(where + msg)
 
     if unit is not None and unit.strip().lower() not in _UNIT_FACTOR:
-        fail(f"unknown pressure unit {unit!r}; use 'bar', 'Pa', 'kPa' or 'MPa'")
+        fail(f"unknown pressure unit {shown(unit)}; use 'bar', 'Pa', 'kPa' or 'MPa'")
     try:
-        with open(src, newline="", encoding="utf-8-sig") as fh:
-            lines = fh.read().splitlines()
+        lines = read_bounded(src, CSV_LIMIT, "pressure CSV").decode("utf-8-sig").splitlines()
+    except FileReadError as exc:
+        raise PressureTraceError(str(exc)) from None
     except OSError as exc:
         fail(f"cannot read file ({exc.strerror or exc})")
+    except UnicodeDecodeError as exc:
+        fail(f"not UTF-8 text ({exc.reason} at byte {exc.start})")
 
     header_unit = None
     angles, pressures, linenos = [], [], []
@@ -293,11 +298,11 @@ def load_pressure_csv(path, *, unit: str | None = None, column: int = 1,
                 header_unit = m.group(1) if m else ""
                 linenos.append(lineno)  # mark header consumed
                 continue
-            fail(f"cannot read {fields[0]!r}, {fields[column]!r} as numbers", lineno)
+            fail(f"cannot read {shown(fields[0])}, {shown(fields[column])} as numbers", lineno)
         if not (math.isfinite(a) and math.isfinite(p)):
-            fail(f"non-finite value (angle {fields[0]}, pressure {fields[column]})", lineno)
+            fail(f"non-finite value (angle {a!r}, pressure {p!r})", lineno)
         if p <= 0.0:
-            fail(f"pressure {fields[column]} is not positive (absolute pressure required)", lineno)
+            fail(f"pressure {p:g} is not positive (absolute pressure required)", lineno)
         if angles and a <= angles[-1]:
             fail(f"angle {a:g} deg is not greater than the previous {angles[-1]:g} deg", lineno)
         angles.append(a)
@@ -310,7 +315,7 @@ def load_pressure_csv(path, *, unit: str | None = None, column: int = 1,
     u = unit.strip().lower() if unit is not None else None
     if header_unit:
         if u is not None and _UNIT_FACTOR[u] != _UNIT_FACTOR[header_unit]:
-            fail(f"header says pressure in {header_unit!r} but unit={unit!r} was passed")
+            fail(f"header says pressure in {header_unit!r} but unit={shown(unit)} was passed")
         u = header_unit
     if u is None:
         fail("pressure unit unknown: name it in the header (e.g. 'pressure_bar') or pass unit='bar'/'Pa'")

@@ -11,6 +11,11 @@ measured trace) with :meth:`HarmonicTorque.from_engine_cycle`.
 import sympy as sp
 
 from .base import POSITIVE, Law, ParameterError, ParamSpec, PartialOneFlange
+from .files import shown, shown_key
+
+#: most orders of one source (explicit lists and n_orders of an engine cycle): each order is a term
+#: of the generated equations, and order 200 at 750 rev/min is already 2.5 kHz
+MAX_ORDERS = 200
 
 
 class HarmonicTorque(PartialOneFlange):
@@ -42,10 +47,10 @@ class HarmonicTorque(PartialOneFlange):
         comb_keys = {f.name for f in dataclasses.fields(DieselCycle)}
         unknown = set(fields) - geo_keys - comb_keys - {"include_inertia", "crankcase_pressure_Pa"}
         if unknown:
-            raise ParameterError(f"{name}: unknown engine-cycle field(s) {', '.join(sorted(unknown))} "
+            raise ParameterError(f"{name}: unknown engine-cycle field(s) {', '.join(shown_key(k) for k in sorted(unknown))} "
                                  f"(known: {', '.join(sorted(geo_keys | comb_keys))})")
-        if not 1 <= n_orders <= 200:
-            raise ParameterError(f"{name}.n_orders = {n_orders!r}: must be within [1, 200]")
+        if not 1 <= n_orders <= MAX_ORDERS:
+            raise ParameterError(f"{name}.n_orders = {shown(n_orders)}: must be within [1, {MAX_ORDERS}]")
         try:
             geo = CrankGeometry(**{k: v for k, v in fields.items() if k in geo_keys})
             comb = DieselCycle(**{k: v for k, v in fields.items() if k in comb_keys})
@@ -67,6 +72,8 @@ class HarmonicTorque(PartialOneFlange):
     def validate(self):
         v = self.values
         n = len(v["orders"])
+        if n > MAX_ORDERS:
+            raise ParameterError(f"{self.name}.orders: {n} orders, more than the limit of {MAX_ORDERS}")
         if len(v["amplitudes"]) != n or (v["phases"] and len(v["phases"]) != n):
             raise ParameterError(f"{self.name}.amplitudes/phases: need one per order ({n} orders)")
         if any(k <= 0 for k in v["orders"]):
