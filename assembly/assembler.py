@@ -15,15 +15,16 @@ Steps (each a function below, each inspectable on its own):
 from __future__ import annotations
 
 import hashlib
+import inspect
 import math
-from collections import defaultdict
+from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import networkx as nx
 import sympy as sp
 
-from ..components.base import PartialCompliant, PartialOneFlange, PartialRigid
+from ..components.base import ParameterError, PartialCompliant, PartialOneFlange, PartialRigid, check_component_name
 from ..components.fixed import Fixed
 from ..components.harmonic_torque import HarmonicTorque
 from ..components.ideal_gear import IdealGear
@@ -33,6 +34,18 @@ from .model import Model, ModelError
 
 
 # --- 1. ports ------------------------------------------------------------------------------
+def check_names(model: Model):
+    """Every component name is valid and none is reserved (checked again here: a name attribute
+    may have been changed after the component was made)."""
+    for name, c in model.components.items():
+        try:
+            check_component_name(c.name)
+        except ParameterError as e:
+            raise ModelError(f"{model.name}: {e}") from None
+        if c.name != name:
+            raise ModelError(f"{model.name}: component {name!r} was renamed to {c.name!r} after it was added")
+
+
 def check_ports(model: Model):
     connected = set()
     for a, b in model.port_connections():
@@ -199,6 +212,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     model's ``experiment.speed`` or 0. ``energy=True`` appends two quadrature states, the
     dissipated energy and the input work, for energy-balance checks.
     """
+    check_names(model)
     check_ports(model)
     bodies, where = merge_bodies(model)
     sel = select_states(model, bodies, where)
@@ -379,7 +393,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     start_exprs = [sp.sympify(s[3]) for s in states]          # depend on parameters (e.g. the backlash)
     starts = [float(e.subs(numeric)) for e in start_exprs] + [0.0] * len(states)
     for i, r in enumerate(sel.roots):
-        starts[len(states) + i] = _periodic_start_speed(r, sel, bodies, where, comps, psyms, W, w0_val)
+        starts[len(states) + i] = _periodic_start_speed(r, sel, bodies, where, comps, psyms, W, w0_val, vel)
     atols = [s[4] for s in states] + [s[5] for s in states]
     units = ["rad"] * len(states) + ["rad/s"] * len(states)
     if energy:
@@ -396,11 +410,15 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     for name in balance:
         B, f = where[comps[name].flange.path]
         bal_speed[name] = final(f * W[B.index])
+    p_syms = [w0_sym] + [sp.Symbol(n, real=True) for n, *_ in params[1:]]
+    check_unique_signals(model.name, states=names, outputs=[o[0] for o in outputs], parameters=[p[0] for p in params],
+                         inputs=[i[0] for i in inputs], events=[e[0] for e in events],
+                         symbols=[s.name for s in [t, *xs, *p_syms, *usyms.values(), *modes]])
     return System(
         structure_key=structure_key(model, energy),
-        name=model.name, t=t, states=xs, state_names=names, state_units=units, x0=starts, atol=atols,
+        name=model.name, t=t, n_dof=len(pos), states=xs, state_names=names, state_units=units, x0=starts, atol=atols,
         start_exprs=start_exprs,
-        params=params, param_symbols=[w0_sym] + [sp.Symbol(n, real=True) for n, *_ in params[1:]],
+        params=params, param_symbols=p_syms,
         inputs=inputs, input_symbols=[usyms[n] for n, _, _ in inputs],
         rhs=rhs, outputs=[(n, final(e), u) for n, e, u in outputs], events=[(n, final(e)) for n, e in events],
         frictions=friction_elems, balance={n: bal_speed[n] for n in balance},
@@ -412,11 +430,21 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     )
 
 
+def check_unique_signals(model_name: str, **kinds):
+    """Each kind of signal (states, outputs, ...) and the symbol names are free of duplicates:
+    a second ``total.loss_power`` would silently shadow the first."""
+    for kind, names in kinds.items():
+        dup = [n for n, k in Counter(names).items() if k > 1]
+        if dup:
+            raise ModelError(f"{model_name}: duplicate {kind[:-1]} name {dup[0]!r} (two components or a component "
+                             f"and the assembler emit it); rename one")
+
+
 def _code_version() -> str:
     """Hash of the code that turns a model into equations (a change invalidates cached C)."""
     global _CODE_VERSION
     if _CODE_VERSION is None:
-        h = hashlib.sha256()
+        h = hashlib.sha256(f"sympy {sp.__version__}".encode())
         root = Path(__file__).resolve().parent.parent
         for pkg in ("components", "assembly", "system"):
             for f in sorted((root / pkg).glob("*.py")):
@@ -428,15 +456,42 @@ def _code_version() -> str:
 _CODE_VERSION = None
 
 
-def structure_key(model: Model, energy: bool) -> str:
-    """Identifies the generated equations: component types, names and construction values,
-    connections, options and the code version (runtime parameter changes keep the key)."""
+def _class_sources(model: Model) -> bytes | None:
+    """The defining files of every component class used (and their bases), so an edited or
+    subclassed law outside the package gets a new key; None when a class has no source file."""
+    files = {}
+    for c in model.components.values():
+        for cls in type(c).__mro__[:-1]:                  # all but object
+            try:
+                path = inspect.getsourcefile(cls)
+            except TypeError:
+                return None
+            if path is None:
+                return None
+            if path not in files:
+                try:
+                    files[path] = Path(path).read_bytes()
+                except OSError:
+                    return None
+    return b"".join(hashlib.sha256(files[p]).digest() for p in sorted(files))
+
+
+def structure_key(model: Model, energy: bool) -> str | None:
+    """Identifies the generated C: the model name, component types, names and construction values,
+    connections, options, the source of every component class and the code version (runtime
+    parameter changes keep the key).  None when a component class has no source to hash (its C
+    is then not cached on disk)."""
+    sources = _class_sources(model)
+    if sources is None:
+        return None
     h = hashlib.sha256(_code_version().encode())
+    h.update(sources)
+    h.update(repr(("model", model.name)).encode())
     # in declaration order: the order of components and connections fixes the state, parameter and
     # output layout of the generated code
     for name, c in model.components.items():
-        h.update(repr((type(c).__name__, name, sorted((k, repr(v)) for k, v in c.values.items()),
-                       getattr(c, "balance", None))).encode())
+        h.update(repr((type(c).__module__, type(c).__qualname__, name,
+                       sorted((k, repr(v)) for k, v in c.values.items()), getattr(c, "balance", None))).encode())
     h.update(repr(model.connections()).encode())
     h.update(repr(("energy", energy)).encode())
     return h.hexdigest()
@@ -454,13 +509,13 @@ def _subsystem(root, sel) -> set:
     return out
 
 
-def _periodic_start_speed(root, sel, bodies, where, comps, psyms, W, w0_val) -> float:
+def _periodic_start_speed(root, sel, bodies, where, comps, psyms, W, w0_val, vel) -> float:
     """Start speed deviation of a free root such that, for the driveline taken as rigid, the speed
     oscillation caused by the harmonic sources has zero mean (the idle speed holds at w0 on average
-    instead of drifting by half a swing)."""
+    instead of drifting by half a swing).  ``vel``: the speed state symbols (set to zero)."""
     numeric = {sym: c.values[k] for c in comps.values() for k, sym in psyms[c.name].items() if isinstance(sym, sp.Symbol)}
     numeric[sp.Symbol("w0", real=True)] = w0_val
-    zero = {s: 0 for e in W.values() for s in sp.sympify(e).free_symbols if s.name.endswith((".dw", ".w_rel"))}
+    zero = {s: 0 for s in vel}
     members = _subsystem(root, sel)                 # only bodies reached from this root count
     ratio = {}
     for b in bodies:

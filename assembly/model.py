@@ -7,18 +7,30 @@ from __future__ import annotations
 
 import networkx as nx
 
-from ..components.base import Component, Port
+from ..components.base import Component, ParameterError, Port, check_component_name, shown
 
 
 class ModelError(ValueError):
     """A wiring error: the message names the components and ports involved."""
 
 
+#: Longest model name (it names files, FMUs and messages).
+MODEL_NAME_MAX = 100
+
+
+def check_model_name(name) -> str:
+    """``name`` if it may name a model (printable text, 1 to 100 characters), else ModelError."""
+    if not isinstance(name, str) or not name.strip() or not name.isprintable() or len(name) > MODEL_NAME_MAX:
+        raise ModelError(f"model name {shown(name)} must be printable text of 1 to {MODEL_NAME_MAX} characters "
+                         f"(no control characters)")
+    return name
+
+
 class Model:
     """Components (graph nodes) and flange connections (graph edges, with the two port names)."""
 
     def __init__(self, name: str = "model", components=(), connections=()):
-        self.name = name
+        self.name = name                  # validated (property)
         self.graph = nx.MultiGraph()
         self.analysis: dict = {}          # e.g. {"reference": "flywheel", "meshes": [...]}
         self.experiment: dict = {}        # e.g. {"t_end": 3.0, "sample_rate": 1e4, "speed": 78.5}
@@ -28,11 +40,23 @@ class Model:
         for a, b in connections:
             self.connect(a, b)
 
+    @property
+    def name(self) -> str:
+        return self._name
+
+    @name.setter
+    def name(self, value):
+        self._name = check_model_name(value)
+
     # --- declaring ---------------------------------------------------------------------
     def add(self, *components: Component):
         for c in components:
             if not isinstance(c, Component):
                 raise ModelError(f"{self.name}: {c!r} is not a component")
+            try:
+                check_component_name(c.name)           # again: the attribute may have changed
+            except ParameterError as e:
+                raise ModelError(f"{self.name}: {e}") from None
             if c.name in self.graph:
                 raise ModelError(f"{self.name}: duplicate component name {c.name!r}")
             self.graph.add_node(c.name, component=c)

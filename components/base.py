@@ -11,6 +11,7 @@ system object, from which the numeric (Python) evaluation and the C source are b
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -19,6 +20,31 @@ import sympy as sp
 
 class ParameterError(ValueError):
     """An unphysical or malformed component parameter (the message names component and parameter)."""
+
+
+#: A component name forms the signal keys "name.param" and appears in generated code: an ASCII
+#: identifier of at most 64 characters.
+COMPONENT_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,63}")
+#: Names the assembler emits its own signals under (total.loss_power, energy.dissipated, the
+#: parameter w0, the time t): a component of that name would be confused with them.
+RESERVED_NAMES = frozenset({"total", "energy", "w0", "t", "time"})
+
+
+def shown(text, limit: int = 40) -> str:
+    """repr() of user text for a one-line message: escaped, and cut to ``limit`` characters."""
+    r = repr(text)
+    return r if len(r) <= limit else r[:limit - 4] + "...'"
+
+
+def check_component_name(name) -> str:
+    """``name`` if it may name a component, else ParameterError (one line)."""
+    if not isinstance(name, str) or not COMPONENT_NAME.fullmatch(name):
+        raise ParameterError(f"component name {shown(name)} must be a letter or _ followed by letters, digits "
+                             f"or _ (ASCII, at most 64 characters)")
+    if name in RESERVED_NAMES:
+        raise ParameterError(f"component name {name!r} is reserved: the assembler names its own signals "
+                             f"{', '.join(sorted(RESERVED_NAMES))} (choose another name)")
+    return name
 
 
 @dataclass(frozen=True)
@@ -149,9 +175,7 @@ class Component:
     DOC: ClassVar[str] = ""
 
     def __init__(self, name: str, **params):
-        if not isinstance(name, str) or not name.isidentifier():
-            raise ParameterError(f"component name {name!r} must be an identifier (letters, digits, _)")
-        self.name = name
+        self.name = check_component_name(name)
         unknown = set(params) - set(self.PARAMS)
         if unknown:
             raise ParameterError(f"{name}: unknown parameter(s) {', '.join(sorted(unknown))} for "

@@ -67,11 +67,10 @@ def default_method(system) -> str:
     """The fastest method that is right for the system (README, Solvers): the smoothed clutch law
     is stiff in stick phases and needs a Rosenbrock method; otherwise explicit DOPRI5 with events."""
     smooth = bool(system.info.get("smooth_friction"))
-    try:
-        from .compiled import find_compiler
-        find_compiler()
-        compiled = "dopri5" in METHODS
-    except Exception:
+    try:  # a missing or broken compiler: the scipy path, with a one-line note (build.compiler_usable)
+        from .build import compiler_usable
+        compiled = "dopri5" in METHODS and compiler_usable()
+    except ImportError:
         compiled = False
     if compiled:
         return "rodas4" if smooth else "dopri5"

@@ -15,16 +15,8 @@ All ctypes signatures are declared once, in ``_SIGNATURES``.
 from __future__ import annotations
 
 import ctypes
-import functools
-import hashlib
 import os
-import shlex
-import shutil
-import subprocess
-import sys
-import uuid
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -41,13 +33,19 @@ __all__ = [
     "find_compiler",
 ]
 
-CSRC_DIR = Path(__file__).parent / "csrc"
-INTEGRATORS_C = CSRC_DIR / "gr_integrators.c"
-HEADERS = (CSRC_DIR / "gr_model.h", CSRC_DIR / "gr_integrators.h")
-
-#: No -ffast-math: results must be bitwise reproducible.  -ffp-contract=off keeps the compiler from
-#: fusing multiply-adds, so results do not depend on whether the target has FMA.
-DEFAULT_CFLAGS: tuple[str, ...] = ("-O2", "-fPIC", "-shared", "-ffp-contract=off")
+# compiler discovery and the verified build cache live in build.py (re-exported here)
+from .build import (  # noqa: E402,F401
+    CSRC_DIR,
+    DEFAULT_CFLAGS,
+    HEADERS,
+    INTEGRATORS_C,
+    BuildError,
+    CompilerNotFoundError,
+    build_library,
+    cache_dir,
+    check_compiler,
+    find_compiler,
+)
 
 METHODS = {"dopri5": 0, "rodas4": 1}
 
@@ -61,122 +59,6 @@ STATUS_NAMES = {
     6: "bad_arguments",
     7: "zeno",
 }
-
-_HOWTO = (
-    "Install one: `apt-get install gcc` (Debian/Ubuntu), `xcode-select --install` (macOS command "
-    "line tools) or `conda install -c conda-forge c-compiler`, or point $CC at it. "
-    "The numeric solver path (method=\"scipy-...\") works without a compiler."
-)
-
-
-class CompilerNotFoundError(RuntimeError):
-    """No usable C compiler: the compiled solver path is unavailable."""
-
-
-class BuildError(RuntimeError):
-    """The C compiler rejected a generated model (the message holds its diagnostics)."""
-
-
-# ---------------------------------------------------------------------------------------------
-# Compiler and cache
-# ---------------------------------------------------------------------------------------------
-def _compiler_command() -> list[str]:
-    cc = os.environ.get("CC", "").strip()
-    if cc:
-        tokens = shlex.split(cc)
-        path = shutil.which(tokens[0])
-        if path is None:
-            raise CompilerNotFoundError(f"$CC={cc!r} is not an executable C compiler. {_HOWTO}")
-        return [path, *tokens[1:]]
-    for name in ("cc", "gcc", "clang"):
-        path = shutil.which(name)
-        if path is not None:
-            return [path]
-    raise CompilerNotFoundError(f"No C compiler found ($CC unset; no cc, gcc or clang on PATH). {_HOWTO}")
-
-
-def find_compiler() -> str:
-    """Path of the C compiler: ``$CC`` if set (it must exist), else the first of cc, gcc, clang
-    on PATH.  Raises :class:`CompilerNotFoundError` otherwise."""
-    return _compiler_command()[0]
-
-
-@functools.lru_cache(maxsize=None)
-def _compiler_version(path: str) -> str:
-    try:
-        res = subprocess.run([path, "--version"], capture_output=True, text=True, timeout=60)
-        return (res.stdout or res.stderr).strip()
-    except (OSError, subprocess.SubprocessError):
-        return ""
-
-
-def cache_dir() -> Path:
-    """Where compiled models live: ``$GEARRATTLE_CACHE`` or ``~/.cache/gearrattle``."""
-    env = os.environ.get("GEARRATTLE_CACHE")
-    return Path(env).expanduser() if env else Path.home() / ".cache" / "gearrattle"
-
-
-def _lib_suffix() -> str:
-    return ".dll" if sys.platform == "win32" else ".so"
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
-def build_library(
-    model_c_source: str,
-    *,
-    extra_sources: Iterable[str | os.PathLike] = (),
-    cflags: Sequence[str] = DEFAULT_CFLAGS,
-) -> Path:
-    """Compile a generated model with the integrators into a shared library; return its path.
-
-    The file name is the sha256 of the model source, the integrator sources and headers, the extra
-    sources, the flags and the compiler's identity, so a second call with the same inputs is a
-    cache hit (no compiler run).  The library is linked under a temporary name and moved into place
-    with ``os.replace``, so concurrent builds of the same model are safe.
-    """
-    cmd = _compiler_command()
-    extra = [Path(s) for s in extra_sources]
-    h = hashlib.sha256()
-
-    def feed(tag: str, data: bytes) -> None:
-        h.update(tag.encode() + b"\0" + str(len(data)).encode() + b"\0" + data)
-
-    feed("model", model_c_source.encode())
-    feed("integrators", INTEGRATORS_C.read_bytes())
-    for hdr in HEADERS:
-        feed(hdr.name, hdr.read_bytes())
-    for src in extra:
-        feed(f"extra:{src.name}", src.read_bytes())
-    feed("cflags", "\0".join(cflags).encode())
-    feed("compiler", ("\0".join(cmd) + "\0" + _compiler_version(cmd[0])).encode())
-    feed("platform", sys.platform.encode())
-    digest = h.hexdigest()
-
-    directory = cache_dir()
-    lib = directory / f"gr_{digest}{_lib_suffix()}"
-    if lib.exists():
-        return lib
-    directory.mkdir(parents=True, exist_ok=True)
-    model_c = directory / f"gr_{digest}_model.c"
-    _atomic_write(model_c, model_c_source.encode())
-    tmp = directory / f".gr_{digest}.{os.getpid()}.{uuid.uuid4().hex}{_lib_suffix()}"
-    args = [*cmd, *cflags, f"-I{CSRC_DIR}", str(model_c), str(INTEGRATORS_C), *map(str, extra),
-            "-o", str(tmp), "-lm"]
-    try:
-        res = subprocess.run(args, capture_output=True, text=True)
-        if res.returncode != 0:
-            raise BuildError(
-                f"compiling {model_c} failed (exit {res.returncode}):\n{' '.join(args)}\n{res.stderr}")
-        os.replace(tmp, lib)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return lib
 
 
 # ---------------------------------------------------------------------------------------------
@@ -282,9 +164,13 @@ class CompiledModel:
 
     def __init__(self, library: str | os.PathLike):
         self.path = Path(library)
-        self._lib = ctypes.CDLL(str(self.path))
-        _declare(self._lib)
-        self._model = _GrModel.in_dll(self._lib, "GR_MODEL")
+        try:
+            self._lib = ctypes.CDLL(str(self.path))
+            _declare(self._lib)
+            self._model = _GrModel.in_dll(self._lib, "GR_MODEL")
+        except (OSError, AttributeError, ValueError) as e:   # not a library, or not one of ours
+            raise BuildError(f"{self.path}: not a loadable gearrattle model library "
+                             f"({str(e).splitlines()[0] if str(e) else type(e).__name__})") from None
         self._mptr = ctypes.pointer(self._model)
         m = self._model
         self.nx, self.np, self.nu, self.ny, self.ng, self.nm = m.nx, m.np, m.nu, m.ny, m.ng, m.nm

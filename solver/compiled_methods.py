@@ -5,17 +5,33 @@ from __future__ import annotations
 import numpy as np
 
 from .base import Method, RawSolution, register
-from .compiled import CompiledModel, build_library
+from .build import discard
+from .compiled import BuildError, CompiledModel, build_library
 
 _LOADED: dict[str, CompiledModel] = {}
 
 
 def compiled_model(system) -> CompiledModel:
-    """The system's compiled library, built (or found in the cache) on first use."""
+    """The system's compiled library, built (or found in the cache) on first use and checked
+    against the system: the cache cannot hand one model another model's code."""
     key = system.content_hash
     if key not in _LOADED:
-        _LOADED[key] = CompiledModel(build_library(system.c_source))
+        cm = CompiledModel(build_library(system.c_source, content_hash=key))
+        _check_library(cm, system)
+        _LOADED[key] = cm
     return _LOADED[key]
+
+
+def _check_library(cm: CompiledModel, system) -> None:
+    """GR_MODEL's content hash and sizes must be the system's (else the entry is discarded)."""
+    want = dict(content_hash=system.content_hash, nx=system.nx, np=system.np_, nu=system.nu, ny=system.ny,
+                ng=system.ng, nm=system.nm)
+    got = dict(content_hash=cm.content_hash, nx=cm.nx, np=cm.np, nu=cm.nu, ny=cm.ny, ng=cm.ng, nm=cm.nm)
+    bad = [k for k in want if want[k] != got[k]]
+    if bad:
+        discard(cm.path)
+        raise BuildError(f"{cm.path}: the cached library is not the one built for system {system.name!r} "
+                         f"({bad[0]} {got[bad[0]]!r}, expected {want[bad[0]]!r}); it was discarded, run again")
 
 
 class _CompiledMethod(Method):

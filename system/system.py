@@ -10,10 +10,8 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
 from dataclasses import dataclass
 from functools import cached_property
-from pathlib import Path
 
 import numpy as np
 import sympy as sp
@@ -44,10 +42,13 @@ STICK_SPEED = 1e-9
 
 
 class System:
-    def __init__(self, *, structure_key=None, start_exprs=None, name, t, states, state_names, state_units, x0, atol, params, param_symbols, inputs,
-                 input_symbols, rhs, outputs, events, frictions, balance, info):
+    def __init__(self, *, structure_key=None, start_exprs=None, name, t, n_dof, states, state_names, state_units, x0, atol,
+                 params, param_symbols, inputs, input_symbols, rhs, outputs, events, frictions, balance, info):
         self.name = name
         self.structure_key = structure_key
+        self.n_dof = int(n_dof)              # x = [n_dof positions, n_dof velocities, quadratures]
+        if not 0 <= 2 * self.n_dof <= len(states):
+            raise ValueError(f"{name}: n_dof = {n_dof} does not fit {len(states)} states")
         self.t = t
         self.x_symbols = list(states)
         self.state_names = list(state_names)
@@ -255,29 +256,26 @@ class System:
                 changed = True
         return changed, x, mode
 
-    @cached_property
-    def n_dof(self) -> int:
-        """Number of position (= velocity) states; x = [positions, velocities, energy quadratures]."""
-        return (self.nx - sum(1 for n in self.state_names if n.startswith("energy."))) // 2
-
     # --- code generation -------------------------------------------------------------------------
     @cached_property
     def c_source(self) -> str:
         """C source for solver/csrc/gr_model.h; cached on disk by structure key (sympy codegen
-        takes seconds, a sweep case should not pay it)."""
+        takes seconds, a sweep case should not pay it) as csrc/<key>.c with a record of its size
+        and sha256 beside it: a damaged or foreign entry is regenerated."""
+        from ..solver.build import read_verified, store_verified, writable_cache_dir
         from .codegen import generate_c
-        path = _c_cache_path(self.structure_key)
-        if path is not None and path.exists():
-            return path.read_text()
-        src = generate_c(self)
-        if path is not None:
+        key = self.structure_key
+        if not key:
+            return generate_c(self)
+        rel = f"csrc/{key}.c"
+        data = read_verified(writable_cache_dir() / rel, key)
+        if data is not None:
             try:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                tmp = path.with_suffix(f".{os.getpid()}.tmp")
-                tmp.write_text(src)
-                os.replace(tmp, path)
-            except OSError:
+                return data.decode("utf-8")
+            except UnicodeError:
                 pass
+        src = generate_c(self)
+        store_verified(rel, src.encode("utf-8"), key)
         return src
 
     @cached_property
@@ -285,18 +283,13 @@ class System:
         """Hash of the symbolic system (the structure key when the assembler gave one)."""
         if self.structure_key:
             return self.structure_key
-        h = hashlib.sha256()
+        h = hashlib.sha256(repr((self.name, self.n_dof)).encode())
         for part in (self.state_names, self.param_names, self.input_names, self.output_names, self.event_names):
-            h.update("\n".join(part).encode())
-        for part in (self.rhs_exprs, self.output_exprs, self.event_exprs):
+            h.update(repr(part).encode())
+        for part in (self.rhs_exprs, self.output_exprs, self.event_exprs,
+                     [(f.vel_index, f.Fstar, f.limit, f.impulse) for f in self.frictions]):
             h.update(sp.srepr(part).encode())
         h.update(self.x0.tobytes())
         h.update(self.atol.tobytes())
         return h.hexdigest()
 
-
-def _c_cache_path(key):
-    if not key:
-        return None
-    base = os.environ.get("GEARRATTLE_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "gearrattle")
-    return Path(base) / "csrc" / f"{key}.c"

@@ -14,7 +14,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from gearrattle.solver import compiled
+from gearrattle.solver import build, compiled
 from gearrattle.solver.compiled import (
     CompiledModel,
     CompilerNotFoundError,
@@ -380,7 +380,7 @@ def test_build_cache_hit_without_recompiling(cache, monkeypatch):
             raise AssertionError("compiler version must be cached")
         raise AssertionError("cache miss: the compiler ran again")
 
-    monkeypatch.setattr(compiled.subprocess, "run", no_compiler_run)
+    monkeypatch.setattr(build.subprocess, "run", no_compiler_run)
     assert build_library(src) == lib and lib.stat().st_mtime_ns == mtime
     monkeypatch.undo()
     other = build_library(src, cflags=(*compiled.DEFAULT_CFLAGS, "-DGR_UNUSED_FLAG"))

@@ -1,0 +1,507 @@
+"""Compiler discovery and the verified, self-healing cache of generated C and compiled models.
+
+Cache layout (:func:`cache_dir`: ``$GEARRATTLE_CACHE``, else ``~/.cache/gearrattle``)::
+
+    gr_<digest>.so            a generated model compiled with the integrators
+    gr_<digest>.so.sha256     its record: "<sha256 of the file> <size in bytes> <digest>"
+    gr_<digest>_model.c       the C that was compiled (for inspection)
+    gr_<digest>.log           command and full compiler output of a failed build
+    csrc/<key>.c (+ .sha256)  the generated C of a System, by structure key (system/system.py)
+
+``<digest>`` is the sha256 of everything that goes into the library (model C, integrator sources
+and headers, flags, compiler identity, platform).  Every entry is checked against its record
+(size, hash, key) before it is used; a damaged or mismatched entry is rebuilt and replaced.
+A cache directory that cannot be written (read-only, full, not a directory, or writable by other
+users) is replaced by a private temporary one (``tempfile.mkdtemp``, mode 0700) with a one-line
+note on stderr, once per process.  Temporary files of an interrupted build (older than
+:data:`STALE_SECONDS`, or whose process on this host has ended) are removed by the next build.
+"""
+from __future__ import annotations
+
+import atexit
+import functools
+import hashlib
+import os
+import re
+import shlex
+import shutil
+import socket
+import stat
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+from typing import Iterable, Sequence
+
+CSRC_DIR = Path(__file__).parent / "csrc"
+INTEGRATORS_C = CSRC_DIR / "gr_integrators.c"
+HEADERS = (CSRC_DIR / "gr_model.h", CSRC_DIR / "gr_integrators.h")
+
+#: No -ffast-math: results must be bitwise reproducible.  -ffp-contract=off keeps the compiler from
+#: fusing multiply-adds, so results do not depend on whether the target has FMA.
+DEFAULT_CFLAGS: tuple[str, ...] = ("-O2", "-fPIC", "-shared", "-ffp-contract=off")
+
+#: A temporary file in the cache older than this [s] belongs to a build that will not finish.
+STALE_SECONDS = 3600.0
+#: Bound on one compiler run [s] (the paper's driveline compiles in well under a minute).
+COMPILE_TIMEOUT = 900.0
+#: Below this free space [bytes] a failed compile is blamed on the cache directory (it is retried
+#: in a private temporary cache).
+MIN_FREE_BYTES = 64 * 2**20
+#: Bound on a record file and on a cached artifact read for verification [bytes].
+_MAX_RECORD = 4096
+_MAX_ARTIFACT = 1 << 30
+
+_HOWTO = (
+    "install one (`apt-get install gcc`, `xcode-select --install` or `conda install -c conda-forge "
+    "c-compiler`) or point $CC at it; the numeric solver path (method=\"scipy-...\") works without one"
+)
+
+
+class CompilerNotFoundError(RuntimeError):
+    """No usable C compiler: the compiled solver path is unavailable."""
+
+
+class BuildError(RuntimeError):
+    """Compiling or loading a generated model failed.  str() is one line; ``output`` holds the full
+    compiler output and ``log_path`` the file it was saved to (None if it could not be saved)."""
+
+    def __init__(self, message: str, output: str = "", log_path: Path | None = None):
+        super().__init__(message)
+        self.output = output
+        self.log_path = log_path
+
+
+# ---------------------------------------------------------------------------------------------
+# Notes (one line each, once per process)
+# ---------------------------------------------------------------------------------------------
+_NOTED: set[str] = set()
+
+
+def note_once(kind: str, message: str) -> None:
+    """Print ``gearrattle: note: <message>`` on stderr the first time ``kind`` is noted."""
+    if kind not in _NOTED:
+        _NOTED.add(kind)
+        print(f"gearrattle: note: {message}", file=sys.stderr)
+
+
+# ---------------------------------------------------------------------------------------------
+# Compiler
+# ---------------------------------------------------------------------------------------------
+def _compiler_command() -> list[str]:
+    cc = os.environ.get("CC", "").strip()
+    if cc:
+        try:
+            tokens = shlex.split(cc)
+        except ValueError:
+            tokens = []
+        path = shutil.which(tokens[0]) if tokens else None
+        if path is None:
+            raise CompilerNotFoundError(f"$CC={cc!r} is not an executable C compiler: {_HOWTO}")
+        return [path, *tokens[1:]]
+    for name in ("cc", "gcc", "clang"):
+        path = shutil.which(name)
+        if path is not None:
+            return [path]
+    raise CompilerNotFoundError(f"no C compiler found ($CC unset; no cc, gcc or clang on PATH): {_HOWTO}")
+
+
+def find_compiler() -> str:
+    """Path of the C compiler: ``$CC`` if set (it must exist), else the first of cc, gcc, clang
+    on PATH.  Raises :class:`CompilerNotFoundError` otherwise."""
+    return _compiler_command()[0]
+
+
+@functools.lru_cache(maxsize=None)
+def _compiler_version(path: str) -> str:
+    try:
+        res = subprocess.run([path, "--version"], capture_output=True, text=True, timeout=60,
+                             stdin=subprocess.DEVNULL)
+        return (res.stdout or res.stderr).strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
+_PROBE_C = "int gr_probe(int x) { return x + 1; }\n"
+
+
+@functools.lru_cache(maxsize=None)
+def _probe(cmd: tuple[str, ...]) -> str:
+    """'' if ``cmd`` compiles and links a tiny shared library that loads, else why not."""
+    import ctypes
+    with tempfile.TemporaryDirectory(prefix="gearrattle-probe-") as d:
+        src, lib = Path(d) / "probe.c", Path(d) / f"probe{_lib_suffix()}"
+        src.write_text(_PROBE_C)
+        try:
+            res = subprocess.run([*cmd, *DEFAULT_CFLAGS, str(src), "-o", str(lib)], capture_output=True,
+                                 text=True, timeout=120, stdin=subprocess.DEVNULL)
+        except (OSError, subprocess.SubprocessError) as e:
+            return f"{cmd[0]} cannot be run ({e})"
+        if res.returncode != 0:
+            return f"{cmd[0]} cannot compile a test file ({_summary(res.stdout + res.stderr, res.returncode)})"
+        try:
+            if ctypes.CDLL(str(lib)).gr_probe(41) != 42:
+                return f"a library built by {cmd[0]} computes wrong results"
+        except (OSError, AttributeError) as e:
+            return f"a library built by {cmd[0]} does not load ({e})"
+    return ""
+
+
+def check_compiler() -> None:
+    """Raise :class:`CompilerNotFoundError` unless the C compiler builds a shared library that
+    loads (tried once per process and compiler)."""
+    cmd = _compiler_command()
+    why = _probe(tuple(cmd))
+    if why:
+        raise CompilerNotFoundError(f"the C compiler is not usable: {why}")
+
+
+def compiler_usable() -> bool:
+    """Whether the compiled solver path works here; if not, a one-line note says why (once)."""
+    try:
+        check_compiler()
+        return True
+    except CompilerNotFoundError as e:
+        note_once("no-compiler", f"{e}; using the scipy path")
+        return False
+
+
+# ---------------------------------------------------------------------------------------------
+# Cache directory (with a private fall-back)
+# ---------------------------------------------------------------------------------------------
+_FALLBACK: dict[Path, Path] = {}      # configured directory -> private temporary replacement
+_CHECKED: set[Path] = set()           # configured directories found writable
+
+
+def configured_cache_dir() -> Path:
+    """``$GEARRATTLE_CACHE`` or ``~/.cache/gearrattle`` (where the cache lives when writable)."""
+    env = os.environ.get("GEARRATTLE_CACHE")
+    return Path(env).expanduser() if env else Path.home() / ".cache" / "gearrattle"
+
+
+def cache_dir() -> Path:
+    """Where compiled models live: the configured directory, or this process's private
+    replacement once that one proved unusable."""
+    configured = configured_cache_dir()
+    return _FALLBACK.get(configured, configured)
+
+
+def _unsafe_owner(directory: Path) -> str:
+    """Why a directory must not hold code this process loads ('' if it may)."""
+    if os.name != "posix":
+        return ""
+    st = directory.stat()
+    if st.st_uid != os.getuid() and st.st_uid != 0:
+        return "it belongs to another user"
+    if st.st_mode & stat.S_IWOTH:
+        return "other users can write to it"
+    return ""
+
+
+def writable_cache_dir() -> Path:
+    """The cache directory, created and checked once per process; the private fall-back when the
+    configured one cannot be written or is not private."""
+    configured = configured_cache_dir()
+    if configured in _FALLBACK:
+        return _FALLBACK[configured]
+    if configured not in _CHECKED:
+        try:
+            configured.mkdir(parents=True, exist_ok=True)
+            why = _unsafe_owner(configured)
+            if why:
+                return use_fallback(why)
+            probe = configured / _temp_name("probe")
+            probe.write_bytes(b"ok")
+            probe.unlink()
+        except OSError as e:
+            return use_fallback(_reason(e))
+        _CHECKED.add(configured)
+    return configured
+
+
+def _reason(e: OSError) -> str:
+    return e.strerror or str(e) or type(e).__name__
+
+
+def use_fallback(reason: str) -> Path:
+    """Switch this process to a private temporary cache (removed at exit) and say so once."""
+    configured = configured_cache_dir()
+    if configured not in _FALLBACK:
+        private = Path(tempfile.mkdtemp(prefix="gearrattle-cache-"))
+        _FALLBACK[configured] = private
+        owner = os.getpid()
+        atexit.register(lambda: os.getpid() == owner and shutil.rmtree(private, ignore_errors=True))
+        note_once("cache-fallback", f"cache directory {configured} is not usable ({reason}); "
+                                    f"using the private temporary cache {private}")
+    return _FALLBACK[configured]
+
+
+# ---------------------------------------------------------------------------------------------
+# Verified artifacts: a record "<sha256> <size> <key>" beside each file
+# ---------------------------------------------------------------------------------------------
+_HOST = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
+# .<name>.<host>-<pid>.<uuid>[.tmp|.so]; older releases wrote .<name>.<pid>.<uuid>.{so,tmp} and
+# csrc/<key>.<pid>.tmp
+_TEMP = re.compile(r"^\..+?\.(?:(?P<host>[0-9a-f]{8})-)?(?P<pid>\d+)\.[0-9a-f]{32}(?:\.tmp|\.so|\.dll|\.dylib)?$"
+                   r"|^[0-9a-f]{64}\.(?P<pid2>\d+)\.tmp$")
+
+
+def _lib_suffix() -> str:
+    return ".dll" if sys.platform == "win32" else ".so"
+
+
+def _temp_name(name: str) -> str:
+    return f".{name}.{_HOST}-{os.getpid()}.{uuid.uuid4().hex}.tmp"
+
+
+def record_path(path: Path) -> Path:
+    return path.with_name(path.name + ".sha256")
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and ``os.replace`` (readers see the old
+    file or the new one, never a part)."""
+    tmp = path.with_name(_temp_name(path.name))
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _record(data: bytes, key: str) -> bytes:
+    return f"{hashlib.sha256(data).hexdigest()} {len(data)} {key}\n".encode()
+
+
+def _read_regular(path: Path, limit: int) -> bytes | None:
+    """The bytes of a regular file of at most ``limit`` bytes (None for anything else)."""
+    try:
+        st = path.stat()
+        if not stat.S_ISREG(st.st_mode) or st.st_size > limit:
+            return None
+        return path.read_bytes()
+    except OSError:
+        return None
+
+
+def read_verified(path: Path, key: str) -> bytes | None:
+    """The content of a cached artifact if its record matches it (size, sha256) and ``key``;
+    None when it is missing, damaged or another entry's."""
+    rec = _read_regular(record_path(path), _MAX_RECORD)
+    if rec is None:
+        return None
+    try:
+        digest, size, rec_key = rec.decode("ascii").split()
+        size = int(size)
+    except (UnicodeError, ValueError):
+        return None
+    if rec_key != key:
+        return None
+    data = _read_regular(path, min(size, _MAX_ARTIFACT))
+    if data is None or len(data) != size or hashlib.sha256(data).hexdigest() != digest:
+        return None
+    return data
+
+
+def discard(path: Path) -> None:
+    """Remove a cache entry and its record (a rebuild then replaces them)."""
+    for p in (record_path(path), path):
+        try:
+            p.unlink()
+        except OSError:
+            pass
+
+
+def store_verified(relpath: str, data: bytes, key: str) -> Path | None:
+    """Write an artifact and its record under the cache (falling back to the private cache when
+    the configured one cannot be written).  Returns its path, or None if nothing could be written
+    (the cache is an optimisation: the caller still has ``data``)."""
+    for _ in range(2):
+        path = writable_cache_dir() / relpath
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write(record_path(path), _record(data, key))   # record first: see read_verified
+            atomic_write(path, data)
+            return path
+        except OSError as e:
+            if cache_dir() != configured_cache_dir():
+                return None
+            use_fallback(_reason(e))
+    return None
+
+
+def clean_stale_temp(directory: Path) -> None:
+    """Remove temporary files and build folders of builds that will not finish: older than
+    STALE_SECONDS, or left by a process of this host that no longer runs."""
+    try:
+        entries = list(os.scandir(directory))
+    except OSError:
+        return
+    now = time.time()
+    for entry in entries:
+        m = _TEMP.match(entry.name)
+        if m is None:
+            continue
+        pid = int(m.group("pid") or m.group("pid2"))
+        local = m.group("host") in (None, _HOST)
+        try:
+            old = now - entry.stat(follow_symlinks=False).st_mtime > STALE_SECONDS
+        except OSError:
+            continue
+        if old or (local and not _pid_alive(pid)):
+            try:
+                if entry.is_dir(follow_symlinks=False):
+                    shutil.rmtree(entry.path, ignore_errors=True)
+                else:
+                    os.unlink(entry.path)
+            except OSError:
+                pass
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid <= 0:
+        return False
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:          # EPERM: it runs, as another user
+        return True
+    return True
+
+
+# ---------------------------------------------------------------------------------------------
+# Building a library
+# ---------------------------------------------------------------------------------------------
+def _digest(cmd, model_c_source: str, extra: list[Path], cflags: Sequence[str]) -> str:
+    h = hashlib.sha256()
+
+    def feed(tag: str, data: bytes) -> None:
+        h.update(tag.encode() + b"\0" + str(len(data)).encode() + b"\0" + data)
+
+    feed("model", model_c_source.encode())
+    feed("integrators", INTEGRATORS_C.read_bytes())
+    for hdr in HEADERS:
+        feed(hdr.name, hdr.read_bytes())
+    for src in extra:
+        feed(f"extra:{src.name}", src.read_bytes())
+    feed("cflags", "\0".join(cflags).encode())
+    feed("compiler", ("\0".join(cmd) + "\0" + _compiler_version(cmd[0])).encode())
+    feed("platform", sys.platform.encode())
+    return h.hexdigest()
+
+
+def _cached(lib: Path, digest: str, content_hash: str | None) -> bool:
+    data = read_verified(lib, digest)
+    return data is not None and (content_hash is None or content_hash.encode() in data)
+
+
+def build_library(
+    model_c_source: str,
+    *,
+    extra_sources: Iterable[str | os.PathLike] = (),
+    cflags: Sequence[str] = DEFAULT_CFLAGS,
+    content_hash: str | None = None,
+) -> Path:
+    """Compile a generated model with the integrators into a shared library; return its path.
+
+    The file name is the sha256 of the model source, the integrator sources and headers, the extra
+    sources, the flags and the compiler's identity, so a second call with the same inputs is a
+    cache hit (no compiler run) -- if the cached file still matches its record (size, sha256) and,
+    when ``content_hash`` (the model's ``GR_MODEL.content_hash``) is given, embeds it; otherwise
+    it is rebuilt.  The library is built in a private folder and moved into place with
+    ``os.replace``, so concurrent builds of the same model are safe.
+    """
+    cmd = _compiler_command()
+    extra = [Path(s) for s in extra_sources]
+    digest = _digest(cmd, model_c_source, extra, cflags)
+    name = f"gr_{digest}{_lib_suffix()}"
+    lib = cache_dir() / name
+    if _cached(lib, digest, content_hash):
+        return lib
+    for _ in range(2):
+        directory = writable_cache_dir()
+        try:
+            return _compile(cmd, directory, name, digest, model_c_source, extra, cflags)
+        except _CacheUnusable as e:
+            if directory != configured_cache_dir():
+                raise BuildError(f"cannot write the compiled model to {directory}: {e}") from None
+            use_fallback(str(e))
+    raise AssertionError("unreachable")
+
+
+class _CacheUnusable(Exception):
+    """Writing into the cache directory failed (read-only, full, vanished)."""
+
+
+def _compile(cmd, directory: Path, name: str, digest: str, source: str, extra, cflags) -> Path:
+    clean_stale_temp(directory)
+    lib, model_c = directory / name, directory / f"gr_{digest}_model.c"
+    try:
+        build = directory / f".build.{_HOST}-{os.getpid()}.{uuid.uuid4().hex}"
+        build.mkdir(mode=0o700)
+    except OSError as e:
+        raise _CacheUnusable(_reason(e)) from None
+    try:
+        src, out = build / "model.c", build / name
+        try:
+            src.write_text(source)
+        except OSError as e:
+            raise _CacheUnusable(_reason(e)) from None
+        args = [*cmd, *cflags, f"-I{CSRC_DIR}", str(src), str(INTEGRATORS_C), *map(str, extra), "-o", str(out), "-lm"]
+        try:
+            res = subprocess.run(args, capture_output=True, text=True, errors="replace", timeout=COMPILE_TIMEOUT,
+                                 stdin=subprocess.DEVNULL)
+        except subprocess.TimeoutExpired:
+            raise BuildError(f"compiling the generated model with {cmd[0]} took more than {COMPILE_TIMEOUT:g} s "
+                             f"(COMPILE_TIMEOUT); gave up") from None
+        except OSError as e:
+            raise BuildError(f"cannot run the C compiler {cmd[0]}: {_reason(e)}") from None
+        if res.returncode != 0 or not out.is_file():
+            if _low_on_space(directory):
+                raise _CacheUnusable("no space left")
+            _fail(cmd, args, res, directory, digest, src, model_c)
+        data = out.read_bytes()
+        try:
+            os.replace(src, model_c)
+            atomic_write(record_path(lib), _record(data, digest))   # record first: see read_verified
+            os.replace(out, lib)
+        except OSError as e:
+            raise _CacheUnusable(_reason(e)) from None
+        return lib
+    finally:
+        shutil.rmtree(build, ignore_errors=True)
+
+
+def _low_on_space(directory: Path) -> bool:
+    try:
+        return shutil.disk_usage(directory).free < MIN_FREE_BYTES
+    except OSError:
+        return True
+
+
+def _summary(output: str, returncode: int) -> str:
+    lines = [ln.strip() for ln in output.splitlines() if ln.strip()]
+    first = next((ln for ln in lines if "error" in ln.lower()), lines[0] if lines else "")
+    first = first if len(first) <= 200 else first[:197] + "..."
+    return f"exit {returncode}: {first}" if first else f"exit {returncode}, no output"
+
+
+def _fail(cmd, args, res, directory: Path, digest: str, src: Path, model_c: Path):
+    """Raise a one-line BuildError; the command and full output go to gr_<digest>.log."""
+    output = (res.stdout or "") + (res.stderr or "")
+    log = directory / f"gr_{digest}.log"
+    try:
+        os.replace(src, model_c)
+        atomic_write(log, f"{shlex.join(args)}\n{output}".encode())
+        where = f"; full output in {log}"
+    except OSError:
+        log, where = None, ""
+    raise BuildError(f"compiling the generated model with {cmd[0]} failed ({_summary(output, res.returncode)})"
+                     f"{where}", output=output, log_path=log)
+
