@@ -99,6 +99,11 @@ from .cut import Interface, plain_pairing
 __all__ = ["cosim", "cosim_fmus", "CosimResult", "CosimError", "cosim_main", "load_pairing"]
 
 
+#: most communication steps of one run (~3.6 h at the default 1e-4 s step): checked before anything
+#: is recorded, so that a mistyped t_end is an error, not hours of work and an unbounded record
+MAX_STEPS = 10**8
+
+
 class CosimError(RuntimeError):
     """A co-simulation failed (an FMU step failed, the master was given inconsistent data)."""
 
@@ -298,6 +303,8 @@ def cosim_fmus(fmus: dict, pairing, t_end: float, step: float, *, sample_interva
         raise CosimUserError(f"t_end = {t_end!r}: must be a positive time")
     if not (math.isfinite(step) and 0 < step <= t_end):
         raise CosimUserError(f"step = {step!r}: must be in (0, t_end]")
+    if t_end / step > MAX_STEPS:
+        raise CosimUserError(f"t_end / step = {t_end:g} s / {step:g} s: more than {MAX_STEPS:.0e} communication steps")
     n_steps = int(round(t_end / step))
     if not math.isclose(n_steps * step, t_end, rel_tol=1e-9):
         raise CosimUserError(f"t_end = {t_end:g} s is not a multiple of the communication step {step:g} s")
@@ -610,7 +617,7 @@ def _cosim_command(args) -> int:
             pairing = load_pairing(args.pairing)
             if plain:
                 pairing = plain_pairing(pairing)
-            t_end = args.t_end or 3.0
+            t_end = 3.0 if args.t_end is None else args.t_end
             starts, info, sim = [None], {}, None
         else:
             from .export import export_cut_fmus
@@ -621,7 +628,7 @@ def _cosim_command(args) -> int:
                                              parameters=params)
             pairing = plain_pairing(cut.pairing) if plain else cut.pairing
             exp = cut.mono.info.get("experiment", {})
-            t_end = args.t_end or float(exp.get("t_end", 3.0))
+            t_end = float(exp.get("t_end", 3.0)) if args.t_end is None else args.t_end
             info = cosim_info(cut)
             starts = [cut.start_values(x, linearized=not plain) for x in sim.perturbed_starts(args.ensemble, seed=1)]
             print(cut.describe())

@@ -35,6 +35,7 @@ arrays x / y / u / p / mode and have the model's sizes (checked against the comp
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -485,11 +486,33 @@ def _missing_parents(path: Path) -> list[Path]:
 def _reserve_output(out_path: Path) -> Path:
     """Check the output path and create the (unique) .part file the archive is written to."""
     if out_path.is_dir():
-        raise ValueError(f"{str(out_path)!r} is a directory, not an .fmu file name")
+        raise ValueError(f"{str(out_path)!r} is a directory, not a file name")
     out_path.parent.mkdir(parents=True, exist_ok=True)
     part = out_path.with_name(f".{out_path.name[:100]}.{os.getpid()}.{uuid.uuid4().hex[:8]}.part")
     os.close(os.open(part, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))     # the umask applies, as for open()
     return part
+
+
+@contextlib.contextmanager
+def replacing(out_path: str | os.PathLike):
+    """Yield a unique hidden .part path beside out_path, renamed to out_path at the end; on any
+    failure the .part file and the parent folders created for it are removed."""
+    out_path = Path(out_path)
+    new_dirs = _missing_parents(out_path)
+    part = None
+    try:
+        part = _reserve_output(out_path)
+        yield part
+        os.replace(part, out_path)
+    except BaseException:
+        if part is not None:
+            part.unlink(missing_ok=True)
+        for d in new_dirs:            # deepest first; only the ones created here
+            try:
+                d.rmdir()
+            except OSError:
+                break
+        raise
 
 
 # ----------------------------------------------------------------------------------------------
@@ -564,29 +587,13 @@ def build_fmu(
             raise FmuBuildError(f"missing C source {f}")
 
     root = None if build_dir is None else _build_root(build_dir)
-    new_dirs = _missing_parents(out_path)
-    part = tmp = None
-    try:
-        part = _reserve_output(out_path)
-        tmp = tempfile.TemporaryDirectory(prefix="gr_fmu_") if root is None else None
-        _build(c_model_source, meta, part, Path(tmp.name) if tmp else root, model_identifier=model_identifier,
+    tree = tempfile.TemporaryDirectory(prefix="gr_fmu_") if root is None else contextlib.nullcontext(root)
+    with replacing(out_path) as part, tree as tree_root:
+        _build(c_model_source, meta, part, Path(tree_root), model_identifier=model_identifier,
                description=description, experiment=(t_start, t_stop, step, tol),
                cs_method=cs_method, compiler=compiler, extra_cflags=list(extra_cflags),
                plat=plat, ext=ext, fmu_csrc=fmu_csrc, solver_csrc=solver_csrc,
                generation_tool=generation_tool, max_steps=max_steps_per_do_step)
-        os.replace(part, out_path)
-    except BaseException:
-        if part is not None:
-            part.unlink(missing_ok=True)
-        for d in new_dirs:            # deepest first; only the ones this call created
-            try:
-                d.rmdir()
-            except OSError:
-                break
-        raise
-    finally:
-        if tmp is not None:
-            tmp.cleanup()
     return out_path
 
 

@@ -43,7 +43,7 @@ linearized interface) or a step of 2e-5 s or less with fmpy's SSP runner.
 """
 from __future__ import annotations
 
-import os
+import re
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -56,6 +56,8 @@ SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 GR_NS = "http://gearrattle.org/ssp/master"
+#: an SSP component name (it is also the file name resources/<name>.fmu in the archive)
+_COMPONENT_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
 
 
 def _variables(path):
@@ -83,7 +85,7 @@ def write_ssp(path, fmus: dict, connections, *, name: str = "driveline", stop_ti
     """
     from .cosim import load_pairing
     from .export import fmi_unit
-    from .fmu import _BASE, _parse_unit
+    from .fmu import _BASE, _check_name, _parse_unit, replacing, xml_text
     from .cut import plain_pairing
     conns = plain_pairing(load_pairing(connections))
     path = Path(path)
@@ -91,6 +93,8 @@ def write_ssp(path, fmus: dict, connections, *, name: str = "driveline", stop_ti
         raise ValueError("write_ssp: no FMUs given")
     info = {}
     for comp, f in fmus.items():
+        if not _COMPONENT_RE.match(_check_name(comp, "write_ssp: component")):   # it names a file in the archive
+            raise ValueError(f"write_ssp: component name {comp!r}: use letters, digits, '_', '-' and '.'")
         if not Path(f).is_file():
             raise ValueError(f"write_ssp: {f}: no such FMU (component {comp!r})")
         info[comp] = _variables(f)
@@ -123,6 +127,7 @@ def write_ssp(path, fmus: dict, connections, *, name: str = "driveline", stop_ti
     ET.register_namespace("ssv", SSV_NS)
     ET.register_namespace("gr", GR_NS)
     q = lambda ns, tag: f"{{{ns}}}{tag}"      # noqa: E731
+    name = xml_text(name)
     root = ET.Element(q(SSD_NS, "SystemStructureDescription"), {"version": "1.0", "name": name,
                                                                    "generationTool": "gearrattle"})
     system = ET.SubElement(root, q(SSD_NS, "System"), {"name": name})
@@ -176,11 +181,8 @@ def write_ssp(path, fmus: dict, connections, *, name: str = "driveline", stop_ti
             ET.SubElement(a, q(GR_NS, "FixedStepMaster"), {"communicationStepSize": repr(float(step_size))})
     ET.indent(root, space="  ")
     xml = '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+    with replacing(path) as part, zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.writestr("SystemStructure.ssd", xml)
         for comp, f in fmus.items():
             zf.write(f, f"resources/{comp}.fmu")
-    os.replace(tmp, path)
     return path

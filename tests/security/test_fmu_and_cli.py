@@ -153,6 +153,24 @@ def test_model_identifiers_are_identifier_safe_bounded_and_distinct(tmp_path):
         build_fmu(GAIN_C, gain_meta(), tmp_path / "g.fmu", model_identifier="m" * (MAX_IDENTIFIER + 1))
 
 
+@pytest.mark.parametrize("comp", ["../evil", "a/b", "x\x01"])
+def test_an_ssp_component_name_that_is_no_plain_file_name_is_refused(tmp_path, comp):
+    from gearrattle.fmu_export.ssp import write_ssp
+    fmu = build_fmu(GAIN_C, gain_meta(), tmp_path / "g.fmu", model_identifier="gain")
+    with pytest.raises(ValueError, match="component"):        # resources/<name>.fmu in the archive
+        write_ssp(tmp_path / "s.ssp", {comp: fmu}, [(comp, "y", comp, "u")])
+    assert leftovers(tmp_path) == ["g.fmu"]
+
+
+def test_an_ssp_over_an_existing_directory_is_refused_without_leftovers(tmp_path):
+    from gearrattle.fmu_export.ssp import write_ssp
+    fmu = build_fmu(GAIN_C, gain_meta(), tmp_path / "g.fmu", model_identifier="gain")
+    (tmp_path / "s.ssp").mkdir()
+    with pytest.raises(ValueError, match="is a directory"):
+        write_ssp(tmp_path / "s.ssp", {"gain": fmu}, [("gain", "y", "gain", "u")])
+    assert leftovers(tmp_path) == ["g.fmu"]
+
+
 def _hostile_model(name):
     """A shipped model renamed after it was built (past any validation when a model is read)."""
     from gearrattle.assembly.model_file import load_model
@@ -162,7 +180,7 @@ def _hostile_model(name):
     return model
 
 
-@pytest.mark.parametrize("name", [HOSTILE, INJECTED + "\x01", "n" * 300])
+@pytest.mark.parametrize("name", [HOSTILE, "n" * 300, INJECTED, 'a</fmiModelDescription>&"*/??/\\'])
 def test_a_hostile_model_name_is_refused_or_exported_safely(tmp_path, name, monkeypatch):
     monkeypatch.setenv("GEARRATTLE_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "m.fmu"
@@ -180,7 +198,7 @@ def test_a_hostile_model_name_is_refused_or_exported_safely(tmp_path, name, monk
         (tmp_path / "m.so").write_bytes(z.read(so))
     ident = root.find("CoSimulation").get("modelIdentifier")
     assert ident.isidentifier() and len(ident) <= MAX_IDENTIFIER
-    assert "\x01" not in root.get("modelName")
+    assert root.get("modelName") == name.replace("\x01", "")
     lib = ctypes.CDLL(str(tmp_path / "m.so"))
     assert not hasattr(lib, "gr_injected_probe"), "the model name was compiled as C"
 
