@@ -5,6 +5,8 @@ the graph can be inspected, drawn and checked before any equation is formed.
 """
 from __future__ import annotations
 
+import re
+
 import networkx as nx
 
 from ..components.base import Component, ParameterError, Port, check_component_name, shown
@@ -16,13 +18,16 @@ class ModelError(ValueError):
 
 #: Longest model name (it names files, FMUs and messages).
 MODEL_NAME_MAX = 100
+#: Letters and digits of any script, space and _ - . , + ( ) [ ]: no quote, slash, star, brace,
+#: backslash or control character that could end a comment or string in generated code or XML.
+_MODEL_NAME = re.compile(r"[\w .,+()\[\]-]{1,%d}" % MODEL_NAME_MAX)
 
 
 def check_model_name(name) -> str:
-    """``name`` if it may name a model (printable text, 1 to 100 characters), else ModelError."""
-    if not isinstance(name, str) or not name.strip() or not name.isprintable() or len(name) > MODEL_NAME_MAX:
-        raise ModelError(f"model name {shown(name)} must be printable text of 1 to {MODEL_NAME_MAX} characters "
-                         f"(no control characters)")
+    """``name`` if it may name a model, else ModelError (one line)."""
+    if not isinstance(name, str) or not _MODEL_NAME.fullmatch(name) or not name.strip():
+        raise ModelError(f"model name {shown(name)} must be 1 to {MODEL_NAME_MAX} letters, digits, spaces "
+                         f"or _ - . , + ( ) [ ]")
     return name
 
 

@@ -17,21 +17,26 @@ def compiled_model(system) -> CompiledModel:
     key = system.content_hash
     if key not in _LOADED:
         cm = CompiledModel(build_library(system.c_source, content_hash=key))
-        _check_library(cm, system)
+        if _mismatch(cm, system):          # discard the library and the C it came from, once
+            discard(cm.path)
+            system.forget_c_source()
+            cm = CompiledModel(build_library(system.c_source, content_hash=key))
+            bad = _mismatch(cm, system)
+            if bad:
+                discard(cm.path)
+                raise BuildError(f"{cm.path}: the library is not the one built for system {system.name!r} "
+                                 f"({bad}); it was discarded")
         _LOADED[key] = cm
     return _LOADED[key]
 
 
-def _check_library(cm: CompiledModel, system) -> None:
-    """GR_MODEL's content hash and sizes must be the system's (else the entry is discarded)."""
+def _mismatch(cm: CompiledModel, system) -> str:
+    """'' if GR_MODEL's content hash and sizes are the system's, else the first difference."""
     want = dict(content_hash=system.content_hash, nx=system.nx, np=system.np_, nu=system.nu, ny=system.ny,
                 ng=system.ng, nm=system.nm)
     got = dict(content_hash=cm.content_hash, nx=cm.nx, np=cm.np, nu=cm.nu, ny=cm.ny, ng=cm.ng, nm=cm.nm)
     bad = [k for k in want if want[k] != got[k]]
-    if bad:
-        discard(cm.path)
-        raise BuildError(f"{cm.path}: the cached library is not the one built for system {system.name!r} "
-                         f"({bad[0]} {got[bad[0]]!r}, expected {want[bad[0]]!r}); it was discarded, run again")
+    return f"{bad[0]} {got[bad[0]]!r}, expected {want[bad[0]]!r}" if bad else ""
 
 
 class _CompiledMethod(Method):

@@ -267,16 +267,32 @@ class System:
         key = self.structure_key
         if not key:
             return generate_c(self)
-        rel = f"csrc/{key}.c"
-        data = read_verified(writable_cache_dir() / rel, key)
+        data = read_verified(writable_cache_dir() / self._c_cache_name, key)
         if data is not None:
-            try:
-                return data.decode("utf-8")
-            except UnicodeError:
-                pass
+            text = data.decode("utf-8", errors="replace")
+            if self._c_matches(text):
+                return text
         src = generate_c(self)
-        store_verified(rel, src.encode("utf-8"), key)
+        store_verified(self._c_cache_name, src.encode("utf-8"), key)
         return src
+
+    @property
+    def _c_cache_name(self) -> str:
+        return f"csrc/{self.structure_key}.c"
+
+    def _c_matches(self, text: str) -> bool:
+        """Whether C source states this system's content hash and sizes (a cache entry recorded
+        under the right key may still hold another system's C)."""
+        sizes = dict(NX=self.nx, NP=self.np_, NU=self.nu, NY=self.ny, NG=self.ng, NM=self.nm, NDOF=self.n_dof)
+        return (f'    "{self.content_hash}"\n' in text
+                and all(f"\n#define GR_{k} {v}\n" in text for k, v in sizes.items()))
+
+    def forget_c_source(self) -> None:
+        """Drop the C source (in memory and in the cache): the next use regenerates it."""
+        self.__dict__.pop("c_source", None)
+        if self.structure_key:
+            from ..solver.build import discard, writable_cache_dir
+            discard(writable_cache_dir() / self._c_cache_name)
 
     @cached_property
     def content_hash(self) -> str:
