@@ -10,6 +10,7 @@ import math
 import os
 import sys
 import time
+from pathlib import Path
 
 #: exit codes: user (or user-environment) error, failed solve, stdout closed early (Python's own
 #: code for EPIPE), Ctrl-C
@@ -119,9 +120,24 @@ def _parse_set(items):
     return out
 
 
+def check_output(path, option: str) -> None:
+    """Refuse an output file that cannot be written before the work, not after it."""
+    if path is None:
+        return
+    p = Path(path)
+    folder = p.parent if str(p.parent) else Path(".")
+    if p.is_dir():
+        raise ValueError(f"{option} {path}: is a directory")
+    if not folder.is_dir():
+        raise ValueError(f"{option} {path}: {folder} is not an existing folder")
+    if not os.access(folder, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise ValueError(f"{option} {path}: not writable")
+
+
 def cmd_simulate(args):
     from .simulation import Simulation
     from .solver import SolveError
+    check_output(args.out, "--out")
     sim = Simulation(args.model, preset=args.preset, parameters=_parse_set(args.set), formulation=args.formulation)
     t0 = time.perf_counter()
     try:

@@ -601,7 +601,9 @@ def cosim_main(argv=None) -> int:
 
 
 def _cosim_command(args) -> int:
+    from ..cli import check_output
     from .export import _parse_set
+    check_output(args.out, "--out")
     tmp = None
     try:
         if (args.model is None) == (args.fmus is None):

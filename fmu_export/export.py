@@ -349,12 +349,14 @@ def export_main(argv=None) -> int:
 
 
 def _export_command(args) -> int:
+    from ..cli import check_output
     if args.cut is None and args.side != "gearbox":
         raise ExportError("--side needs --cut")
     if args.pairing and args.cut is None:
         raise ExportError("--pairing needs --cut")
     if not args.out.endswith(".fmu"):
         raise ExportError(f"--out {args.out!r}: the file name must end in .fmu")
+    check_output(args.pairing, "--pairing")
     path, cut = export_fmu(args.model, args.out, preset=args.preset, parameters=_parse_set(args.set),
                            cut=args.cut, side=args.side, keep=args.keep,
                            model_identifier=args.model_identifier, cs_method=args.cs_method,

@@ -248,6 +248,20 @@ def test_export_fmu_error_paths_are_one_line_exit_2(tmp_path, capsys):
     assert leftovers(tmp_path) == [] and afile.read_text() == ""
 
 
+@pytest.mark.parametrize("argv", [["simulate", "single_pair", "--t-end", "0.01"], ["cosim", "single_pair"],
+                                  ["export-fmu", "single_pair", "--out", "x.fmu", "--cut", "mesh"]])
+def test_an_unwritable_output_is_refused_before_the_work(tmp_path, argv, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    option = "--pairing" if argv[0] == "export-fmu" else "--out"
+    assert main([*argv, option, str(afile / "x.out")]) == EXIT_USER
+    out, err = capsys.readouterr()
+    assert out == ""                             # nothing was simulated or exported first
+    assert f"{option} {afile / 'x.out'}" in one_line(err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
 def test_export_fmu_compiler_failure_is_one_line_exit_2(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("CC", "false")            # a "compiler" that fails every time
     monkeypatch.setenv("GEARRATTLE_CACHE", str(tmp_path / "cache"))
