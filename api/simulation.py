@@ -47,8 +47,10 @@ def find_model_file(name) -> Path:
 
 class Simulation:
     def __init__(self, model, *, preset: str | None = None, parameters: dict | None = None,
-                 formulation: str | None = None, energy: bool = False):
-        self.presets = {}
+                 formulation: str | None = None, energy: bool = False, presets: dict | None = None):
+        """``model``: a Model (with its ``presets``, e.g. from ``parse_model``), a model file or
+        the name of a shipped model."""
+        self.presets = dict(presets or {})
         if isinstance(model, Model):
             self.model = model
         else:
@@ -84,7 +86,7 @@ class Simulation:
         """n start states differing by ~perturbation rad in the relative angles (member 0 unperturbed),
         for the parameter vector ``p`` (default: this simulation's)."""
         rng = np.random.default_rng(seed)
-        idx = [i for i, nm in enumerate(self.system.state_names) if nm.endswith(".phi_rel")]
+        idx = self.relative_angle_states()
         starts = []
         for k in range(n):
             x0 = self.system.start_state(self.p if p is None else p)
@@ -92,6 +94,11 @@ class Simulation:
                 x0[idx] += perturbation * rng.uniform(-1, 1, size=len(idx))
             starts.append(x0)
         return starts
+
+    def relative_angle_states(self) -> list[int]:
+        """State indices of the relative angles: one per tree edge the assembler chose
+        (``info["tree_edges"]``), never guessed from the spelling of state names."""
+        return [self.system.index("state", f"{e}.phi_rel") for e in self.system.info["tree_edges"]]
 
     def ensemble(self, n: int = 8, *, perturbation: float = 1e-9, seed: int = 0, t_end=None, **kwargs):
         """G.I. mean and standard error over n runs whose starts differ by ~perturbation (SPEC, Numerics)."""

@@ -27,7 +27,8 @@ Options (``[options]`` of the sweep file; all optional)::
     rtol = 1e-6
     atol_scale = 1.0
     sample_rate = 1e4      # Hz, default the model's
-    max_wall = 0.0         # s per run (0: no budget)
+    max_wall = 0.0         # s per run (0: the solver's default); never more than is left of the
+                           # sweep's case timeout
     output_grid = "full"   # "full": samples from t = 0 at sample_rate (what Simulation.solve does);
                            # "window": only t = 0 and the analysis window (the transient's steps
                            # are then not clipped to a sample grid: ~3-5 % fewer steps)
@@ -93,15 +94,12 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
-import tempfile
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["run_case", "OPTION_DEFAULTS", "equivalent_mass", "wheel_of", "simulation_for", "configure"]
+__all__ = ["run_case", "OPTION_DEFAULTS", "equivalent_mass", "wheel_of", "simulation_for", "verified_model", "configure"]
 
 #: The options ``run_case`` understands and their defaults (None: the model's own value).
 OPTION_DEFAULTS: dict[str, Any] = {
@@ -127,7 +125,7 @@ OPTION_DEFAULTS: dict[str, Any] = {
 
 FLANKS = ("drive", "coast")
 
-#: (model file sha256, formulation) -> Simulation, per process.
+#: (model file sha256, its inputs, formulation) -> Simulation, per process.
 _SIMS: dict[tuple, Any] = {}
 _MAX_CACHED = 4
 
@@ -135,44 +133,52 @@ _MAX_CACHED = 4
 # ---------------------------------------------------------------------------------------------
 # Simulation cache and parameters
 # ---------------------------------------------------------------------------------------------
-def _model_path(spec) -> Path:
-    """The model file of the sweep as this process sees it.
-
-    The spec carries the model's text (a Dask worker on another host may not see the file); if
-    the file at ``spec.model`` is missing or differs, the text is written to a private temporary
-    file (relative references inside the model file then resolve beside it, not beside the
-    original)."""
-    p = Path(spec.model)
-    try:
-        if hashlib.sha256(p.read_bytes()).hexdigest() == spec.model_sha256:
-            return p
-    except OSError:
-        pass
-    d = Path(tempfile.gettempdir()) / f"gearrattle-models-{os.getuid() if hasattr(os, 'getuid') else 0}"
-    d.mkdir(parents=True, exist_ok=True)
-    q = d / f"{spec.model_sha256[:16]}-{p.name}"
-    if not q.exists():
-        tmp = q.with_name(f".{q.name}.{os.getpid()}")
-        tmp.write_text(spec.model_text, encoding="utf-8")
-        os.replace(tmp, q)
-    return q
-
-
 def simulation_for(spec, formulation: str | None = None):
     """The cached Simulation of the sweep's model (no preset, no overrides) and the seconds spent
-    assembling it now (0 on a cache hit)."""
-    key = (spec.model_sha256, formulation)
+    assembling it now (0 on a cache hit); the model is read by :func:`verified_model`."""
+    key = (spec.model_sha256, tuple(getattr(spec, "inputs", ())), formulation)
     sim = _SIMS.get(key)
     if sim is not None:
         return sim, 0.0
     from ..simulation import Simulation
 
     t0 = time.perf_counter()
-    sim = Simulation(_model_path(spec), formulation=formulation)
+    model, presets = verified_model(spec)
+    sim = Simulation(model, presets=presets, formulation=formulation)
     while len(_SIMS) >= _MAX_CACHED:
         _SIMS.pop(next(iter(_SIMS)))
     _SIMS[key] = sim
     return sim, time.perf_counter() - t0
+
+
+def verified_model(spec):
+    """(Model, presets) of the sweep's model, read from the text the spec carries (what the case
+    id was computed from; a Dask worker on another host need not see the file).  Relative
+    references resolve beside ``spec.model``, and every file the model reads must have the
+    content recorded in ``spec.inputs``: nothing is read from a temporary path, and a file
+    changed since the sweep started fails the case instead of being recorded under the old id."""
+    from ..assembly.model_file import ModelFileError, parse_model
+    from ..components.files import recording_reads
+
+    if hashlib.sha256(spec.model_text.encode("utf-8")).hexdigest() != spec.model_sha256:
+        raise ModelFileError(f"{spec.model}: the model text sent with the case does not match its hash")
+    with recording_reads() as reads:
+        model, presets = parse_model(spec.model_text, str(spec.model))
+    _check_inputs(spec, reads)
+    return model, presets
+
+
+def _check_inputs(spec, reads: dict) -> None:
+    """The files the model read are the ones (and have the content) the case id was made of."""
+    from ..assembly.model_file import ModelFileError
+
+    expected = {path: sha for _, path, sha in getattr(spec, "inputs", ())}
+    for path, sha in reads.items():
+        if path not in expected:
+            raise ModelFileError(f"{spec.model}: reads {path}, which is not part of the case identity")
+        if sha != expected[path]:
+            raise ModelFileError(f"{path}: changed since the sweep started (content hash differs); "
+                                 f"rerun the sweep")
 
 
 def configure(sim, preset: str | None, params: dict) -> tuple[np.ndarray, dict]:
@@ -257,6 +263,22 @@ def _options(spec) -> dict:
     return opts
 
 
+def _run_budget(spec, opts, t_start: float, span: float, n_samples: int) -> float:
+    """max_wall of the next run: options.max_wall (0: the solver's default budget), and never beyond
+    what is left of the sweep's case timeout (``spec.case_timeout``), so that the solver stops by
+    itself before the sweep has to stop the worker."""
+    from ..solver.base import default_budgets
+
+    budget = float(opts["max_wall"]) or default_budgets(span, n_samples)[1]
+    timeout = getattr(spec, "case_timeout", None)
+    if timeout:
+        left = float(timeout) - (time.perf_counter() - t_start)
+        if left <= 0:
+            raise TimeoutError(f"the case timeout of {float(timeout):g} s is used up")
+        budget = min(budget, left)
+    return budget
+
+
 def _check_wanted(spec, opts) -> None:
     if opts["ensemble"] < 2:
         for name in spec.outputs or ():
@@ -313,6 +335,7 @@ def run_case(case: dict, spec) -> dict:
     m_eq = {m: equivalent_mass(sim, p, m) for m in meshes}
     half_b = {m: float(p[system.index("param", f"{m}.b")]) for m in meshes}
 
+    n_samples = len(t_out) if t_out is not None else int(t_end * fs) + 1
     n = opts["ensemble"]
     gis: dict[str, list] = {m: [] for m in meshes}
     rates = {(m, f): [] for m in meshes for f in FLANKS}
@@ -331,7 +354,7 @@ def run_case(case: dict, spec) -> dict:
     for k, x0 in enumerate(sim.perturbed_starts(n, opts["perturbation"], int(opts["seed"]), p=p)):
         res = solve(system, None if t_out is not None else t_end, t_out=t_out, x0=x0, p=p,
                     method=opts["method"], rtol=float(opts["rtol"]), atol_scale=float(opts["atol_scale"]),
-                    sample_rate=fs, max_wall=float(opts["max_wall"]))
+                    sample_rate=fs, max_wall=_run_budget(spec, opts, t_start, t_end, n_samples))
         solve_time += float(res.stats.get("wall", 0.0))
         for key in ("steps", "rejected", "n_rhs", "events", "mode_switches"):
             v = res.stats.get(key)

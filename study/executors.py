@@ -23,6 +23,7 @@ import abc
 import concurrent.futures as cf
 import multiprocessing
 import os
+import time
 import uuid
 from collections.abc import Iterable, Iterator, Sequence
 from typing import Any
@@ -72,8 +73,9 @@ class CaseExecutor(abc.ABC):
         """Schedule ``fn(*args)`` in a worker process; return a future."""
 
     @abc.abstractmethod
-    def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]:
-        """Yield the given futures as they finish."""
+    def as_completed(self, futures: Iterable[Any], timeout: float | None = None) -> Iterator[Any]:
+        """Yield the given futures as they finish; raise TimeoutError once ``timeout`` seconds
+        have passed with some still unfinished."""
 
     @abc.abstractmethod
     def outcome(self, future: Any) -> Any:
@@ -81,6 +83,12 @@ class CaseExecutor(abc.ABC):
 
     def recover(self) -> None:
         """Make the executor usable again after a ``WorkerLost(pool_broken=True)``."""
+
+    def stop(self, futures: Sequence[Any]) -> bool:
+        """Stop the workers running ``futures`` (cases past their timeout).  True if every other
+        task in flight was stopped too (it must be submitted again)."""
+        self.recover()
+        return True
 
     @abc.abstractmethod
     def close(self, *, cancel: bool = False) -> None:
@@ -97,12 +105,47 @@ class CaseExecutor(abc.ABC):
 # --------------------------------------------------------------------------- local
 
 
-def _worker_init(sweep_pid: int) -> None:  # runs in each fresh worker process
+#: set to 1 while an executor lives (see _hold_safe_path)
+_SAFE_PATH = "PYTHONSAFEPATH"
+_safe_path_users = 0
+_safe_path_saved: str | None = None
+
+
+def _hold_safe_path() -> str | None:
+    """PYTHONSAFEPATH=1 in this process's environment while an executor lives, so that the
+    interpreters multiprocessing and Dask start with ``python -c`` (fork server, resource
+    tracker, spawned workers) do not put the working directory first on sys.path: their
+    bootstrap would import a ``socket.py`` lying there.  Returns the user's own value."""
+    global _safe_path_users, _safe_path_saved
+    if _safe_path_users == 0:
+        _safe_path_saved = os.environ.get(_SAFE_PATH)
+        os.environ[_SAFE_PATH] = "1"
+    _safe_path_users += 1
+    return _safe_path_saved
+
+
+def _release_safe_path() -> None:
+    global _safe_path_users
+    _safe_path_users -= 1
+    if _safe_path_users == 0:
+        _restore_env(_SAFE_PATH, _safe_path_saved)
+
+
+def _restore_env(name: str, value: str | None) -> None:
+    if value is None:
+        os.environ.pop(name, None)
+    else:
+        os.environ[name] = value
+
+
+def _worker_init(sweep_pid: int, safe_path: str | None = None) -> None:  # runs in each fresh worker process
     import signal
 
     # Ctrl-C goes to the whole foreground process group; the parent handles it and
     # stops the workers, so a worker must not turn it into a failed case.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # the case sees the user's environment (PYTHONSAFEPATH was only for our bootstrap)
+    _restore_env(_SAFE_PATH, safe_path)
     _exit_with(sweep_pid)
 
 
@@ -174,6 +217,8 @@ class LocalProcessExecutor(CaseExecutor):
             # in importable modules anyway.
             mods = ["gearrattle.study.sweep", *preload]
             self._ctx.set_forkserver_preload(list(dict.fromkeys(mods)))
+        self._user_safe_path = _hold_safe_path()
+        self._released = False
         self._pool = self._new_pool()
 
     def _new_pool(self) -> cf.ProcessPoolExecutor:
@@ -182,7 +227,7 @@ class LocalProcessExecutor(CaseExecutor):
             mp_context=self._ctx,
             max_tasks_per_child=None if self.reuse_workers else 1,
             initializer=_worker_init,
-            initargs=(os.getpid(),),
+            initargs=(os.getpid(), self._user_safe_path),
         )
 
     def submit(self, fn, /, *args):
@@ -194,8 +239,8 @@ class LocalProcessExecutor(CaseExecutor):
             fut.set_exception(exc)
             return fut
 
-    def as_completed(self, futures):
-        return cf.as_completed(list(futures))
+    def as_completed(self, futures, timeout=None):
+        return cf.as_completed(list(futures), timeout=timeout)
 
     def outcome(self, future):
         try:
@@ -212,8 +257,18 @@ class LocalProcessExecutor(CaseExecutor):
         self._shutdown(self._pool, cancel=True)
         self._pool = self._new_pool()
 
+    def stop(self, futures) -> bool:
+        # No way to learn which pool process runs a task: stop them all.
+        self.recover()
+        return True
+
     def close(self, *, cancel: bool = False) -> None:
-        self._shutdown(self._pool, cancel=cancel)
+        try:
+            self._shutdown(self._pool, cancel=cancel)
+        finally:
+            if not self._released:
+                self._released = True
+                _release_safe_path()
 
     @staticmethod
     def _shutdown(pool: cf.ProcessPoolExecutor, *, cancel: bool) -> None:
@@ -230,6 +285,9 @@ class LocalProcessExecutor(CaseExecutor):
             for p in procs:
                 try:
                     p.join(timeout=5)
+                    if p.is_alive():  # SIGTERM caught or blocked: the case must still end
+                        p.kill()
+                        p.join(timeout=5)
                 except Exception:  # pragma: no cover
                     pass
         else:
@@ -282,13 +340,18 @@ class DaskExecutor(CaseExecutor):
                 msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
                 raise ExecutorError(f"cannot connect to Dask scheduler {address!r}: {msg}") from exc
         else:
-            self._cluster = distributed.LocalCluster(
-                n_workers=workers or _cpu_count(),
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-            )
-            self.client = distributed.Client(self._cluster)
+            _hold_safe_path()  # the spawned worker processes (see _hold_safe_path)
+            try:
+                self._cluster = distributed.LocalCluster(
+                    n_workers=workers or _cpu_count(),
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                )
+                self.client = distributed.Client(self._cluster)
+            except BaseException:
+                _release_safe_path()
+                raise
         try:
             nthreads = sum(self.client.nthreads().values())
         except Exception:  # pragma: no cover - scheduler without workers yet
@@ -299,11 +362,41 @@ class DaskExecutor(CaseExecutor):
         key = f"gearrattle-case-{uuid.uuid4().hex}"
         return self.client.submit(fn, *args, key=key, pure=False, retries=0)
 
-    def as_completed(self, futures):
+    def as_completed(self, futures, timeout=None):
         futures = list(futures)
         if not futures:
             return iter(())
-        return iter(self._distributed.as_completed(futures))
+        if timeout is None:
+            return iter(self._distributed.as_completed(futures))
+        return self._completed_within(futures, timeout)
+
+    def _completed_within(self, futures, timeout):
+        end = time.monotonic() + timeout
+        pending = futures
+        while pending:
+            try:
+                done, pending = self._distributed.wait(pending, timeout=max(0.0, end - time.monotonic()),
+                                                       return_when="FIRST_COMPLETED")
+            except Exception as exc:  # dask's TimeoutError class differs between versions
+                if "Timeout" in type(exc).__name__:
+                    raise TimeoutError(str(exc)) from None
+                raise
+            pending = list(pending)
+            yield from done
+
+    def stop(self, futures) -> bool:
+        """Cancel the tasks and restart the worker processes running them (a thread cannot be
+        stopped; the nanny restarts the process).  Best effort: the cases are recorded as failed
+        whatever happens here."""
+        keys = {f.key for f in futures}
+        try:
+            busy = [w for w, ks in self.client.processing().items() if keys & set(ks)]
+            self.client.cancel(list(futures), force=True)
+            if busy:
+                self.client.restart_workers(busy)
+        except Exception:  # noqa: BLE001 - e.g. workers without a nanny cannot be restarted
+            pass
+        return False
 
     def outcome(self, future):
         try:
@@ -323,7 +416,11 @@ class DaskExecutor(CaseExecutor):
                 self.client.close()
             finally:
                 if self._cluster is not None:
-                    self._cluster.close()
+                    try:
+                        self._cluster.close()
+                    finally:
+                        self._cluster = None
+                        _release_safe_path()
 
 
 def make_executor(

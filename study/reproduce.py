@@ -28,7 +28,6 @@ there is and names them), 130 interrupted (rerun to resume).
 from __future__ import annotations
 
 import argparse
-import concurrent.futures as cf
 import csv
 import json
 import math
@@ -186,17 +185,11 @@ def write_sweep_file(path: Path, model: Path, options: dict, cases: Sequence[tup
 # A local pool that keeps its workers (the Simulation cache of run_case then pays off)
 # ---------------------------------------------------------------------------------------------
 def _persistent_executor(workers: int):
-    from .executors import LocalProcessExecutor, _worker_init
+    """Local workers that run many cases each (the Simulation is assembled once per worker)."""
+    from .executors import LocalProcessExecutor
 
-    class PersistentLocalExecutor(LocalProcessExecutor):
-        """LocalProcessExecutor whose workers run many cases (no max_tasks_per_child)."""
-
-        def _new_pool(self):
-            return cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=self._ctx,
-                                          initializer=_worker_init, initargs=(os.getpid(),))
-
-    return PersistentLocalExecutor(workers, preload=["gearrattle.study.cases", "gearrattle.simulation",
-                                                     "gearrattle.analysis.rattle"])
+    return LocalProcessExecutor(workers, reuse_workers=True, preload=[
+        "gearrattle.study.cases", "gearrattle.simulation", "gearrattle.analysis.rattle"])
 
 
 def _cpus() -> int:

@@ -18,12 +18,24 @@ the case function, and the cases: a full-factorial ``[grid]`` and/or explicit
 
 :func:`load_sweep` parses and validates it into a :class:`SweepSpec`;
 :meth:`SweepSpec.cases` expands it into cases ``{"id", "index", "params"}``.
-A case id is the sha256 of the canonical JSON of (model file content hash,
-preset, options, the case's parameters), so a rerun recognises finished cases
-whatever the order of the grid.
+A case id is the sha256 of the canonical JSON of (model file content hash, the
+content hash of every file the model file refers to (``pressure_csv``), the
+gearrattle version and code hash, preset, options, the case's parameters), so a
+rerun recognises finished cases whatever the order of the grid, and reruns them
+when anything they were computed from has changed.  Only regular files of
+bounded size are read (sweep file 4 MiB, model file 1 MiB, referenced files
+64 MiB; :mod:`gearrattle.components.files`).
+
+``case_timeout`` in ``[options]`` (or ``--case-timeout``) bounds every case:
+a case still running that long after its submission is recorded as failed
+("CaseTimeout: timed out after N s"), its worker is stopped and the sweep goes
+on.  Default: 600 s + 60 s x ``t_end`` x ``ensemble`` of ``[options]``.  It is
+not passed to the case function as an option and is not part of the case id.
 
 :func:`run_sweep` runs ``case_fn(case, spec) -> dict`` for every case not yet
-finished, each in its own worker process (see :mod:`gearrattle.study.executors`),
+finished, each in its own worker process (see :mod:`gearrattle.study.executors`;
+the case function is imported by name from ``sys.path`` -- the working directory is
+not added -- or loaded from ``path/to/file.py:function``),
 and records each result as it arrives -- in one SQLite transaction, written by
 the parent process only -- in the ``cases`` table of the results file.  Failed
 cases (an exception in the case function, a worker that died twice) are
@@ -90,6 +102,7 @@ __all__ = [
     "SweepSpecError",
     "build_parser",
     "case_id",
+    "default_case_timeout",
     "load_sweep",
     "resolve_case_fn",
     "run_sweep",
@@ -101,6 +114,10 @@ log = logging.getLogger(__name__)
 DEFAULT_CASE_FN = "gearrattle.study.cases:run_case"
 SCHEMA_VERSION = 1
 MAX_CASES = 1_000_000
+#: per-case timeout (s) without --case-timeout / [options] case_timeout: this plus
+#: CASE_TIMEOUT_PER_SECOND per simulated second and run (see default_case_timeout)
+DEFAULT_CASE_TIMEOUT = 600.0
+CASE_TIMEOUT_PER_SECOND = 60.0
 #: times a case whose worker process died *while running alone* is resubmitted
 #: before it is recorded as failed (a failed case is retried on the next run)
 CRASH_RESUBMITS = 1
@@ -148,9 +165,13 @@ def _canonical_json(obj: Any) -> str:
     return json.dumps(_canon(obj), sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
 
 
-def case_id(model_sha256: str, preset: str | None, options: Mapping[str, Any], params: Mapping[str, Any]) -> str:
-    """The stable id of a case: sha256 hex of the canonical JSON of its inputs."""
-    doc = {"model": model_sha256, "preset": preset, "options": options, "params": params}
+def case_id(model_sha256: str, preset: str | None, options: Mapping[str, Any], params: Mapping[str, Any], *,
+            inputs: Sequence[Sequence[str]] = (), version: str = "") -> str:
+    """The stable id of a case: sha256 hex of the canonical JSON of its inputs -- the model file's
+    content, the content of every file it refers to (``inputs``: (where, sha256) pairs), the
+    gearrattle version and code hash, preset, options and the case's parameters."""
+    doc = {"model": model_sha256, "inputs": [list(i) for i in inputs], "version": version, "preset": preset,
+           "options": options, "params": params}
     return hashlib.sha256(_canonical_json(doc).encode("utf-8")).hexdigest()
 
 
@@ -162,7 +183,11 @@ class SweepSpec:
     """A validated sweep file.  Picklable: it is sent to the workers with each case.
 
     ``model_text`` carries the model file's content so that workers on other
-    hosts need not see the file system of the submitting machine.
+    hosts need not see the file system of the submitting machine.  ``inputs`` are
+    the files the model file refers to, ``(where, resolved path, sha256)``;
+    ``version`` is the gearrattle version and code hash; both are part of every
+    case id.  ``case_timeout`` (s) is ``[options] case_timeout`` (None: the default,
+    :func:`default_case_timeout`); it is not an option of the case function.
     """
 
     path: Path
@@ -174,6 +199,9 @@ class SweepSpec:
     options: dict = field(default_factory=dict)
     grid: dict = field(default_factory=dict)
     extra_cases: tuple = ()
+    inputs: tuple = ()
+    version: str = ""
+    case_timeout: float | None = None
 
     @property
     def name(self) -> str:
@@ -188,7 +216,8 @@ class SweepSpec:
         return list(names)
 
     def case_id(self, params: Mapping[str, Any]) -> str:
-        return case_id(self.model_sha256, self.preset, self.options, params)
+        return case_id(self.model_sha256, self.preset, self.options, params,
+                       inputs=[(where, sha) for where, _, sha in self.inputs], version=self.version)
 
     def cases(self) -> list[dict]:
         """All cases: the grid's full factorial (first key varies slowest), then the
@@ -238,10 +267,14 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
     def fail(msg: str) -> SweepSpecError:
         return SweepSpecError(f"{fname}: {msg}")
 
+    from ..components.files import MODEL_FILE_LIMIT, SWEEP_FILE_LIMIT, FileReadError, read_bounded, shown
+
     try:
-        raw = path.read_bytes()
+        raw = read_bounded(path, SWEEP_FILE_LIMIT, "sweep file")
     except FileNotFoundError:
         raise fail("sweep file not found") from None
+    except FileReadError as exc:
+        raise SweepSpecError(str(exc)) from None
     except OSError as exc:
         raise fail(f"cannot read sweep file: {exc.strerror or exc}") from None
     try:
@@ -250,66 +283,75 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
         raise fail(f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise fail(f"invalid TOML: {str(exc).splitlines()[0]}") from None
+    except RecursionError:
+        raise fail("invalid TOML: nested too deeply") from None
 
     for key in doc:
         if key not in _TOP_KEYS:
-            raise fail(f"unknown key {key!r} (allowed: {', '.join(_TOP_KEYS)})")
+            raise fail(f"unknown key {shown(key)} (allowed: {', '.join(_TOP_KEYS)})")
 
     # model
     if "model" not in doc:
         raise fail("missing required key 'model' (path of the model file, relative to the sweep file)")
     model_rel = doc["model"]
     if not isinstance(model_rel, str) or not model_rel.strip():
-        raise fail(f"key 'model' must be a file path string, got {model_rel!r}")
+        raise fail(f"key 'model' must be a file path string, got {shown(model_rel)}")
     model = (path.parent / model_rel).resolve()
     try:
-        model_bytes = model.read_bytes()
-    except (FileNotFoundError, IsADirectoryError, NotADirectoryError):
-        raise fail(f"key 'model': model file {model_rel!r} not found (looked for {model})") from None
+        model_bytes = read_bounded(model, MODEL_FILE_LIMIT, "model file")
+    except (FileNotFoundError, NotADirectoryError):
+        raise fail(f"key 'model': model file {shown(model_rel)} not found (looked for {model})") from None
+    except FileReadError as exc:
+        raise fail(f"key 'model': {exc}") from None
     except OSError as exc:
-        raise fail(f"key 'model': cannot read model file {model_rel!r}: {exc.strerror or exc}") from None
+        raise fail(f"key 'model': cannot read model file {shown(model_rel)}: {exc.strerror or exc}") from None
     try:
         model_text = model_bytes.decode("utf-8")
     except UnicodeDecodeError:
-        raise fail(f"key 'model': model file {model_rel!r} is not UTF-8 text") from None
+        raise fail(f"key 'model': model file {shown(model_rel)} is not UTF-8 text") from None
+    inputs = _model_inputs(model, model_text, fail)
 
     # preset
     preset = doc.get("preset")
     if preset is not None and not isinstance(preset, str):
-        raise fail(f"key 'preset' must be a string, got {preset!r}")
+        raise fail(f"key 'preset' must be a string, got {shown(preset)}")
 
     # outputs
     outputs = doc.get("outputs", [])
     if not isinstance(outputs, list):
-        raise fail(f"key 'outputs' must be a list of output names, got {outputs!r}")
+        raise fail(f"key 'outputs' must be a list of output names, got {shown(outputs)}")
     for i, name in enumerate(outputs):
         if not isinstance(name, str) or not name:
-            raise fail(f"outputs[{i}]: output names must be non-empty strings, got {name!r}")
+            raise fail(f"outputs[{i}]: output names must be non-empty strings, got {shown(name)}")
     if len(set(outputs)) != len(outputs):
         dup = next(n for n in outputs if outputs.count(n) > 1)
-        raise fail(f"outputs: {dup!r} is listed twice")
+        raise fail(f"outputs: {shown(dup)} is listed twice")
 
     # options
     options = doc.get("options", {})
     if not isinstance(options, dict):
-        raise fail(f"key 'options' must be a table, got {options!r}")
+        raise fail(f"key 'options' must be a table, got {shown(options)}")
+    options = dict(options)
+    case_timeout = options.pop("case_timeout", None)
+    if case_timeout is not None and not _is_positive_seconds(case_timeout):
+        raise fail(f"options.case_timeout: must be a positive number of seconds, got {shown(case_timeout)}")
 
     # grid
     grid_raw = doc.get("grid", {})
     if not isinstance(grid_raw, dict):
-        raise fail(f"key 'grid' must be a table of parameter = [values], got {grid_raw!r}")
+        raise fail(f"key 'grid' must be a table of parameter = [values], got {shown(grid_raw)}")
     grid: dict[str, list] = {}
     for name, values in _flatten(grid_raw).items():
         where = f"grid[{json.dumps(name)}]"
         if not isinstance(values, list):
-            raise fail(f"{where}: must be a list of numbers, got {values!r}")
+            raise fail(f"{where}: must be a list of numbers, got {shown(values)}")
         if not values:
             raise fail(f"{where}: empty list of values")
         for j, v in enumerate(values):
             if not _is_number(v):
-                raise fail(f"{where}[{j}]: non-numeric value {v!r}")
+                raise fail(f"{where}[{j}]: non-numeric value {shown(v)}")
             if not math.isfinite(v):
-                raise fail(f"{where}[{j}]: non-finite value {v!r}")
+                raise fail(f"{where}[{j}]: non-finite value {shown(v)}")
         grid[name] = values
 
     # explicit cases
@@ -324,9 +366,9 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
         for name, v in flat.items():
             where = f"cases[{i}][{json.dumps(name)}]"
             if not _is_number(v):
-                raise fail(f"{where}: non-numeric value {v!r}")
+                raise fail(f"{where}: non-numeric value {shown(v)}")
             if not math.isfinite(v):
-                raise fail(f"{where}: non-finite value {v!r}")
+                raise fail(f"{where}: non-finite value {shown(v)}")
         extra.append(flat)
 
     if not grid and not extra:
@@ -351,39 +393,123 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
         options=options,
         grid=grid,
         extra_cases=tuple(extra),
+        inputs=inputs,
+        version=_code_version(),
+        case_timeout=None if case_timeout is None else float(case_timeout),
     )
+
+
+def _model_inputs(model: Path, model_text: str, fail) -> tuple:
+    """(where, resolved path, sha256) of every file the model file refers to (read bounded)."""
+    from ..assembly.model_file import referenced_files
+    from ..components.files import CSV_LIMIT, FileReadError, read_bounded
+
+    out = []
+    for where, ref in referenced_files(model_text, str(model)):
+        try:
+            data = read_bounded(ref, CSV_LIMIT, "file")
+        except FileReadError as exc:
+            raise fail(f"key 'model': {where}: {exc}") from None
+        except OSError as exc:
+            raise fail(f"key 'model': {where}: cannot read {ref}: {exc.strerror or exc}") from None
+        out.append((where, str(ref.resolve()), hashlib.sha256(data).hexdigest()))
+    return tuple(out)
+
+
+def _code_version() -> str:
+    """gearrattle's version and the hash of the code that turns a model into equations."""
+    from .. import __version__
+    from ..assembly.assembler import _code_version as assembler_code_version
+
+    return f"{__version__}+{assembler_code_version()[:16]}"
+
+
+def _is_positive_seconds(v: Any) -> bool:
+    return _is_number(v) and math.isfinite(v) and v > 0
+
+
+def default_case_timeout(options: Mapping[str, Any]) -> float:
+    """The per-case timeout when none is given: 600 s plus 60 s per simulated second and run
+    (``options`` ``t_end`` x ``ensemble``; both taken as 0 and 1 when absent or not numbers).
+    60 s per simulated second is over 100x what a paper_idle run takes (0.5 s on 2 cores)."""
+    t_end, n = options.get("t_end", 0.0), options.get("ensemble", 1)
+    t_end = float(t_end) if _is_positive_seconds(t_end) else 0.0
+    n = float(n) if _is_positive_seconds(n) else 1.0
+    return DEFAULT_CASE_TIMEOUT + CASE_TIMEOUT_PER_SECOND * t_end * n
 
 
 # --------------------------------------------------------------------------- case functions
 
 
 def resolve_case_fn(ref: str) -> Callable:
-    """Import ``"package.module:function"`` (or ``"package.module.function"``)."""
+    """Import ``"package.module:function"`` (or ``"package.module.function"``), or load
+    ``"path/to/file.py:function"``.
+
+    Modules are imported from ``sys.path`` as it is: the working directory is not added (a
+    ``fcntl.py`` lying there must not be imported); a case function in a loose file is named
+    by its path."""
     if not isinstance(ref, str) or not ref.strip():
-        raise SweepError(f"case function must be given as 'module:function', got {ref!r}")
-    if ":" in ref:
+        raise SweepError(f"case function must be given as 'module:function', got {_shown(ref)}")
+    if ".py:" in ref:
+        mod_name, _, attr = ref.rpartition(":")
+    elif ":" in ref:
         mod_name, _, attr = ref.partition(":")
     else:
         mod_name, _, attr = ref.rpartition(".")
     if not mod_name or not attr:
-        raise SweepError(f"case function must be given as 'module:function', got {ref!r}")
+        raise SweepError(f"case function must be given as 'module:function', got {_shown(ref)}")
     try:
-        obj: Any = importlib.import_module(mod_name)
+        obj: Any = _import_file(mod_name) if mod_name.endswith(".py") else importlib.import_module(mod_name)
     except Exception as exc:
-        raise SweepError(f"cannot import case function {ref!r}: {_one_line(exc)}") from None
+        hint = ("; the working directory is not searched: name a file as path/to/file.py:function"
+                if isinstance(exc, ModuleNotFoundError) else "")
+        raise SweepError(f"cannot import case function {_shown(ref)}: {_one_line(exc)}{hint}") from None
     try:
         for part in attr.split("."):
             obj = getattr(obj, part)
     except AttributeError:
-        raise SweepError(f"cannot import case function {ref!r}: module {mod_name!r} has no {attr!r}") from None
+        raise SweepError(f"cannot import case function {_shown(ref)}: module {_shown(mod_name)} "
+                         f"has no {_shown(attr)}") from None
     if not callable(obj):
-        raise SweepError(f"case function {ref!r} is not callable")
+        raise SweepError(f"case function {_shown(ref)} is not callable")
     return obj
+
+
+_FILE_MODULE_PREFIX = "gearrattle_case_file_"
+
+
+def _import_file(path: str):
+    """The module of a case-function file, loaded once per process under a name of its own."""
+    import importlib.util
+
+    p = Path(path).resolve()
+    if not p.is_file():
+        raise FileNotFoundError(f"no such file {p}")
+    name = _FILE_MODULE_PREFIX + hashlib.sha256(str(p).encode()).hexdigest()[:16]
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, p)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        try:
+            spec.loader.exec_module(module)
+        except BaseException:
+            del sys.modules[name]
+            raise
+    return sys.modules[name]
+
+
+def _shown(value: Any) -> str:
+    from ..components.files import shown
+
+    return shown(value, 200)
 
 
 def _case_fn_ref(case_fn: Callable | str) -> tuple[str | Callable, Callable]:
     """(what to send to the workers, the callable).  Importable functions travel by name."""
     if isinstance(case_fn, str):
+        if ".py:" in case_fn:  # the workers need the absolute path (their directory may differ)
+            file, _, attr = case_fn.rpartition(":")
+            case_fn = f"{Path(file).resolve()}:{attr}"
         return case_fn, resolve_case_fn(case_fn)
     if not callable(case_fn):
         raise SweepError(f"case function must be callable or 'module:function', got {case_fn!r}")
@@ -570,14 +696,24 @@ class ResultStore:
 
     @contextlib.contextmanager
     def transaction(self):
-        self.conn.execute("BEGIN IMMEDIATE")
+        """One write transaction; a failure of SQLite (disk full, file locked too long ...) is a
+        one-line :class:`SweepError`, and what was committed before stays."""
+        try:
+            self.conn.execute("BEGIN IMMEDIATE")
+        except sqlite3.Error as exc:
+            raise self._write_error(exc) from None
         try:
             yield self.conn
-        except BaseException:
-            self.conn.execute("ROLLBACK")
-            raise
-        else:
             self.conn.execute("COMMIT")
+        except BaseException as exc:
+            with contextlib.suppress(sqlite3.Error):
+                self.conn.execute("ROLLBACK")
+            if isinstance(exc, sqlite3.Error):
+                raise self._write_error(exc) from None
+            raise
+
+    def _write_error(self, exc: sqlite3.Error) -> SweepError:
+        return SweepError(f"{self.path}: cannot write the results file ({_one_line(exc)})")
 
     def _check_version(self) -> None:
         try:
@@ -685,6 +821,7 @@ def _sql_str(s: str) -> str:
 @contextlib.contextmanager
 def _results_lock(results_path: Path):
     """Refuse a second concurrent run on the same results file (released even on SIGKILL)."""
+    results_path = results_path.resolve()
     lock_path = results_path.with_name(results_path.name + ".lock")
     try:
         import fcntl
@@ -910,6 +1047,7 @@ def run_sweep(
     progress: bool = True,
     store_histories: bool = False,
     reuse_workers: bool = False,
+    case_timeout: float | None = None,
 ) -> SweepResult:
     """Run every not-yet-finished case of ``spec`` through ``case_fn`` and record the results.
 
@@ -937,6 +1075,14 @@ def run_sweep(
     ``reuse_workers`` (local executor) keeps the worker processes for the whole
     sweep instead of one fresh process per case: faster when the case function
     caches set-up per process, less isolated (Dask workers are always reused).
+    ``case_timeout`` (s; default ``spec.case_timeout``, else :func:`default_case_timeout`)
+    bounds each case from its submission: a case still running then is recorded as
+    failed ("timed out after N s"), its worker is stopped and the sweep moves on; the
+    case function sees the budget as ``spec.case_timeout``.
+
+    The results file is locked on its resolved path (two runs reaching it through
+    different links exclude each other).  A failure to write it (a full disk) raises
+    :class:`SweepError`; every case recorded before stays recorded.
     """
     t_start = time.perf_counter()
     if not isinstance(spec, SweepSpec):
@@ -944,16 +1090,22 @@ def run_sweep(
     fn_ref, fn = _case_fn_ref(case_fn)
     if workers is not None and (not isinstance(workers, int) or workers < 1):
         raise SweepError(f"workers must be a positive integer, got {workers!r}")
-    results_path = Path(results_path)
-    hist_dir = _histories_dir(results_path)
+    if case_timeout is None:
+        case_timeout = spec.case_timeout if spec.case_timeout is not None else default_case_timeout(spec.options)
+    if not _is_positive_seconds(case_timeout):
+        raise SweepError(f"case_timeout must be a positive number of seconds, got {case_timeout!r}")
+    given_path = Path(results_path)
     cases = spec.cases()
 
     with contextlib.ExitStack() as stack:
         try:
-            results_path.parent.mkdir(parents=True, exist_ok=True)
+            given_path.parent.mkdir(parents=True, exist_ok=True)
+            # one file, one lock, one SQLite journal, whatever link it was reached through
+            results_path = given_path.resolve()
             stack.enter_context(_results_lock(results_path))
         except OSError as exc:
-            raise SweepError(f"{results_path}: cannot create results file: {exc.strerror or exc}") from None
+            raise SweepError(f"{given_path}: cannot create results file: {exc.strerror or exc}") from None
+        hist_dir = _histories_dir(results_path)
         store = ResultStore(results_path)
         try:
             _remove_stale_temp_files(hist_dir)
@@ -980,7 +1132,8 @@ def run_sweep(
                         " use a top-level function of an importable module"
                     ) from None
             mod = getattr(fn, "__module__", None)
-            preload = [mod] if mod and mod != "__main__" and mod in sys.modules else []
+            preload = [mod] if mod and mod != "__main__" and mod in sys.modules \
+                and not mod.startswith(_FILE_MODULE_PREFIX) else []
             try:
                 ex = make_executor(executor, scheduler=scheduler, workers=workers, preload=preload,
                                    reuse_workers=reuse_workers)
@@ -991,7 +1144,8 @@ def run_sweep(
             bar = _Progress(progress, len(cases), result.n_skipped, spec.name)
             status = "error"
             try:
-                _drive(ex, store, spec, fn_ref, todo, hist_dir, store_histories, run_id, result, bar)
+                _drive(ex, store, spec, fn_ref, todo, hist_dir, store_histories, run_id, result, bar,
+                       float(case_timeout))
                 status = "finished"
             except KeyboardInterrupt:
                 status = "interrupted"
@@ -1014,26 +1168,31 @@ def run_sweep(
             store.close()
 
 
-def _drive(ex, store, spec, fn_ref, todo, hist_dir, keep_histories, run_id, result, bar) -> None:
+def _drive(ex, store, spec, fn_ref, todo, hist_dir, keep_histories, run_id, result, bar, timeout) -> None:
     """Keep up to ``ex.capacity`` cases in flight; record each result as it arrives.
 
     When a local worker dies the whole pool goes down with every case in flight;
     those cases become *suspects* and are re-run one at a time, so that a
     further crash is pinned on the one case running.  Such a case is resubmitted
     ``CRASH_RESUBMITS`` times, then recorded as failed (retried on the next run).
+    A case still running ``timeout`` seconds after it was submitted is recorded
+    as failed and its worker stopped (:meth:`CaseExecutor.stop`); cases stopped
+    with it are submitted again.
     """
     suspects: deque = deque()
     crashes: dict[str, int] = {}
     lost: dict[str, int] = {}
     in_flight: dict[Any, tuple[dict, bool]] = {}
+    deadlines: dict[Any, float] = {}
     n_failed = 0
 
     # The workers get the spec without its list of cases (each task carries its own).
-    worker_spec = dataclasses.replace(spec, grid={}, extra_cases=())
+    worker_spec = dataclasses.replace(spec, grid={}, extra_cases=(), case_timeout=timeout)
 
     def submit(case: dict, alone: bool) -> None:
         fut = ex.submit(_execute_case, fn_ref, case, worker_spec, keep_histories)
         in_flight[fut] = (case, alone)
+        deadlines[fut] = time.monotonic() + timeout
 
     def record(case: dict, res: dict) -> None:
         nonlocal n_failed
@@ -1047,7 +1206,12 @@ def _drive(ex, store, spec, fn_ref, todo, hist_dir, keep_histories, run_id, resu
                 except OSError as exc:
                     res = dict(res, status="failed", outputs=None, error=f"cannot write history: {_one_line(exc)}")
                     history = None
-        store.record(case, res, history, run_id)
+        try:
+            store.record(case, res, history, run_id)
+        except (SweepError, sqlite3.Error, OSError) as exc:  # e.g. the disk is full: what is recorded stays
+            msg = str(exc) if isinstance(exc, SweepError) else f"{store.path}: cannot record a result ({_one_line(exc)})"
+            raise SweepError(f"{msg}; the {result.n_run} case(s) recorded by this run are kept, "
+                             f"rerun to resume") from None
         result.n_run += 1
         if res["status"] != "ok":
             n_failed += 1
@@ -1055,6 +1219,58 @@ def _drive(ex, store, spec, fn_ref, todo, hist_dir, keep_histories, run_id, resu
 
     def crashed(case: dict, message: str) -> None:
         record(case, {"status": "failed", "error": f"WorkerDied: {message}", "finished_at": _utcnow()})
+
+    def handle(fut) -> bool:
+        """Record a finished future; True if the pool broke with it."""
+        case, alone = in_flight.pop(fut)
+        deadlines.pop(fut, None)
+        try:
+            res = ex.outcome(fut)
+        except WorkerLost as exc:
+            cid = case["id"]
+            if exc.pool_broken:
+                if alone:
+                    crashes[cid] = crashes.get(cid, 0) + 1
+                    if crashes[cid] > CRASH_RESUBMITS:
+                        log.warning("case %s: %s; recorded as failed", cid[:12], exc)
+                        crashed(case, f"{exc} ({crashes[cid]} times, running alone)")
+                        return True
+                log.info("case %s: %s; will be re-run alone", cid[:12], exc)
+                suspects.append(case)
+                return True
+            if exc.retried:
+                crashed(case, str(exc))
+            else:
+                lost[cid] = lost.get(cid, 0) + 1
+                if lost[cid] > CRASH_RESUBMITS:
+                    crashed(case, f"{exc} ({lost[cid]} times)")
+                else:
+                    todo.appendleft(case)
+            return False
+        record(case, res)
+        return False
+
+    def expire() -> bool:
+        """Record the cases past their deadline as failed and stop their workers; True if
+        the pool still needs recovering."""
+        broken = any([handle(f) for f in list(in_flight) if f.done()])
+        now = time.monotonic()
+        overdue = [f for f in in_flight if deadlines[f] <= now]
+        if not overdue:
+            return broken
+        for f in overdue:
+            case, _ = in_flight.pop(f)
+            del deadlines[f]
+            log.warning("case %s: timed out after %g s; recorded as failed", case["id"][:12], timeout)
+            record(case, {"status": "failed", "wall_time": timeout, "finished_at": _utcnow(),
+                          "error": f"CaseTimeout: timed out after {timeout:g} s (its worker was stopped; "
+                                   f"see --case-timeout / [options] case_timeout)"})
+        if ex.stop(overdue):  # the others in flight were stopped too: run them again
+            for f in list(in_flight):
+                todo.appendleft(in_flight.pop(f)[0])
+                del deadlines[f]
+            return False
+        return broken
 
     while todo or suspects or in_flight:
         if suspects:
@@ -1064,34 +1280,14 @@ def _drive(ex, store, spec, fn_ref, todo, hist_dir, keep_histories, run_id, resu
             while todo and len(in_flight) < ex.capacity:
                 submit(todo.popleft(), False)
         broken = False
-        for fut in ex.as_completed(list(in_flight)):
-            case, alone = in_flight.pop(fut)
-            try:
-                res = ex.outcome(fut)
-            except WorkerLost as exc:
-                cid = case["id"]
-                if exc.pool_broken:
-                    broken = True
-                    if alone:
-                        crashes[cid] = crashes.get(cid, 0) + 1
-                        if crashes[cid] > CRASH_RESUBMITS:
-                            log.warning("case %s: %s; recorded as failed", cid[:12], exc)
-                            crashed(case, f"{exc} ({crashes[cid]} times, running alone)")
-                            continue
-                    log.info("case %s: %s; will be re-run alone", cid[:12], exc)
-                    suspects.append(case)
-                elif exc.retried:
-                    crashed(case, str(exc))
-                else:
-                    lost[cid] = lost.get(cid, 0) + 1
-                    if lost[cid] > CRASH_RESUBMITS:
-                        crashed(case, f"{exc} ({lost[cid]} times)")
-                    else:
-                        todo.appendleft(case)
-                continue
-            record(case, res)
-            if not broken and (todo or suspects) and len(in_flight) < ex.capacity:
-                break  # refill the window
+        wait = max(0.0, min(deadlines.values()) - time.monotonic()) if deadlines else None
+        try:
+            for fut in ex.as_completed(list(in_flight), timeout=wait):
+                broken = handle(fut) or broken
+                if not broken and (todo or suspects) and len(in_flight) < ex.capacity:
+                    break  # refill the window
+        except TimeoutError:
+            broken = expire() or broken
         if broken:
             ex.recover()
 
@@ -1116,6 +1312,16 @@ def _positive_int(text: str) -> int:
     if n < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
     return n
+
+
+def _positive_seconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not _is_positive_seconds(v):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
+    return v
 
 
 def build_parser(prog: str = "gearrattle sweep") -> argparse.ArgumentParser:
@@ -1143,7 +1349,11 @@ def build_parser(prog: str = "gearrattle sweep") -> argparse.ArgumentParser:
                    help="also store each case's time histories as <results stem>.histories/<case id>.npz")
     p.add_argument("--csv", metavar="FILE", help="also export the results of this sweep to a CSV file")
     p.add_argument("--case-fn", default=DEFAULT_CASE_FN, metavar="MODULE:FUNCTION",
-                   help=f"case function (default: {DEFAULT_CASE_FN})")
+                   help=f"case function: an importable module (the current directory is not searched) "
+                   f"or path/to/file.py:function (default: {DEFAULT_CASE_FN})")
+    p.add_argument("--case-timeout", type=_positive_seconds, metavar="SECONDS",
+                   help="stop a case still running after this long and record it as failed (default: "
+                   "[options] case_timeout of the sweep file, else 600 s + 60 s x t_end x ensemble)")
     return p
 
 
@@ -1161,9 +1371,6 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
     try:
         spec = load_sweep(args.sweep_file)
         out = Path(args.out) if args.out else Path("results") / f"{spec.name}.sqlite"
-        # Like `python -m`: let --case-fn name modules of the current directory.
-        if "" not in sys.path and os.getcwd() not in sys.path:
-            sys.path.insert(0, os.getcwd())
         resolve_case_fn(args.case_fn)
         result = run_sweep(
             spec,
@@ -1175,6 +1382,7 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
             progress=not args.no_progress,
             store_histories=args.histories,
             reuse_workers=args.reuse_workers,
+            case_timeout=args.case_timeout,
         )
         if args.csv:
             result.to_csv(args.csv)

@@ -21,6 +21,8 @@ only channel that reaches every worker, local or Dask):
                   (and ``die_h2``, if given, the H2 values)
                   (a marker file in ``die_dir`` records the attempt)
 * ``death``    -- "exit" (os._exit, default), "sigkill", or "always-exit"
+* ``hang_h1``  -- list of H1 values whose case never ends (``hangs_for``; with
+                  ``ignore_sigterm`` it ignores SIGTERM too)
 * ``interrupt_sweep`` -- the first case to start sends SIGINT (Ctrl-C) to the process
                   whose pid is in $GR_TEST_SWEEP_PID (once: a marker file next to
                   ``log_dir``), then sleeps as usual
@@ -111,3 +113,24 @@ def dies_once(case, spec) -> dict:
 
 def not_a_dict(case, spec):
     return [1.0, 2.0]
+
+
+def hangs_for(case, spec) -> dict:
+    """A case that never ends for H1 in ``hang_h1`` (with ``ignore_sigterm``: not even on SIGTERM)."""
+    opts = spec.options
+    if case["params"].get("clutch.H1") in opts.get("hang_h1", []):
+        _note_run(case, spec)
+        if opts.get("ignore_sigterm"):
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        while True:
+            time.sleep(3600)
+    return oscillator(case, spec)
+
+
+def engine_mean(case, spec) -> dict:
+    """The indicated mean torque of the model's engine (read through the worker's checked reader)."""
+    from gearrattle.study.cases import verified_model
+
+    _note_run(case, spec)
+    model, _ = verified_model(spec)
+    return {"indicated_mean": float(model.components["engine"].indicated_mean_torque)}
