@@ -35,6 +35,19 @@ def positive_int(text: str) -> int:
     return n
 
 
+def step_budget(text: str) -> float:
+    """argparse type: a step count >= 0, or inf (no budget)."""
+    if text.strip().lower() in ("inf", "infinity"):
+        return math.inf
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer (or inf)") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0 (0: the default budget), got {n}")
+    return n
+
+
 def _error_table():
     """(exception classes, exit code, label, first line only) in match order: the one mapping of
     exceptions to exit codes of every subcommand.  Compiler problems are the user's environment;
@@ -141,12 +154,12 @@ def cmd_simulate(args):
     sim = Simulation(args.model, preset=args.preset, parameters=_parse_set(args.set), formulation=args.formulation)
     t0 = time.perf_counter()
     try:
+        opts = dict(method=args.method, rtol=args.rtol, max_wall=args.max_wall, max_steps=args.max_steps)
         if args.ensemble > 1:
-            stats, results = sim.ensemble(args.ensemble, t_end=args.t_end, method=args.method, rtol=args.rtol)
+            stats, results = sim.ensemble(args.ensemble, t_end=args.t_end, **opts)
             res = results[0]
         else:
-            res = sim.solve(args.t_end, method=args.method, rtol=args.rtol, max_wall=args.max_wall,
-                            max_steps=args.max_steps)
+            res = sim.solve(args.t_end, **opts)
             stats = None
     except SolveError as e:
         if args.out and e.result is not None:
@@ -215,8 +228,10 @@ def build_parser():
     s.add_argument("--formulation", choices=("smooth", "stickslip"), default=None, help="clutch friction law")
     s.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance (default 1e-6)")
     s.add_argument("--ensemble", type=positive_int, default=1, help="runs with 1e-9 rad start perturbations (G.I. mean ± s.e.)")
-    s.add_argument("--max-wall", type=float, default=0.0, help="wall-time budget [s] (0 = none)")
-    s.add_argument("--max-steps", type=int, default=0, help="step budget (0 = none)")
+    s.add_argument("--max-wall", type=float, default=0.0,
+                   help="wall-time budget [s] (default 0: the solver's default, derived from the simulated time; inf: none)")
+    s.add_argument("--max-steps", type=step_budget, default=0,
+                   help="step budget (default 0: the solver's default, derived from the simulated time; inf: none)")
     s.add_argument("--out", default=None, help="write the time histories to this .npz file")
     s.add_argument("--json", action="store_true", help="also print a JSON line")
     s.set_defaults(func=cmd_simulate)

@@ -333,3 +333,10 @@ def test_one_table_maps_exceptions_to_exit_codes(capsys):
         assert line.startswith("gearrattle t: ")
     with pytest.raises(ZeroDivisionError):      # a bug is not a user error: its traceback stays
         run_command("gearrattle t", raising(ZeroDivisionError()))
+
+
+@pytest.mark.parametrize("ensemble", ["1", "2"])
+def test_the_step_budget_holds_for_single_runs_and_ensembles(ensemble, capsys):
+    rc = main(["simulate", "single_pair", "--t-end", "0.01", "--ensemble", ensemble, "--max-steps", "10"])
+    assert rc == EXIT_SOLVE
+    assert "budget" in one_line(capsys.readouterr().err)
