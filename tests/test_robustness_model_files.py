@@ -2,8 +2,10 @@
 
 A property-based fuzz (hypothesis) mutates the paper's model file: lines dropped or duplicated,
 values replaced by garbage (wrong types, wrong units, NaN, infinities, out-of-range numbers), keys
-renamed, bytes flipped. Every outcome must be either a model that passes the wiring checks or a
-ModelFileError whose message is one line and names the file.
+renamed, bytes flipped, hostile model and component names (code injection, reserved names, dots,
+control characters, overlong, non-ASCII). Every outcome must be either a model that passes the
+wiring checks (and whose names pass the name rules) or a ModelFileError whose message is one line
+and names the file.
 """
 from __future__ import annotations
 
@@ -16,6 +18,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gearrattle.assembly import ModelError, check_ports, merge_bodies, select_states
+from gearrattle.assembly.model import check_model_name
+from gearrattle.components.base import ParameterError, check_component_name
 from gearrattle.assembly.model_file import ModelFileError, load_model
 from gearrattle.cli import main
 
@@ -58,7 +62,70 @@ def mutated_file(draw):
             text = lines[i]
             pos = draw(st.integers(0, max(0, len(text) - 1)))
             lines[i] = text[:pos] + draw(st.sampled_from(["\x00", "[", "]", "=", "\"", "\\", "é", "#"])) + text[pos + 1:]
-    return "\n".join(lines) + "\n"
+    text = "\n".join(lines) + "\n"
+    if draw(st.integers(0, 4)) == 0:          # and a hostile component name
+        text = renamed(text, draw(st.sampled_from(COMPONENTS)), draw(HOSTILE_NAMES))
+    return text
+
+
+# --- hostile names ------------------------------------------------------------------------------
+INJECTION = '*/ __attribute__((constructor)) static void x(void){system("touch PWNED");} /*'
+COMPONENTS = re.findall(r"^\[components\.(\w+)\]", PAPER.read_text(), flags=re.M)
+HOSTILE_NAMES = st.one_of(
+    st.sampled_from([INJECTION, "total", "energy", "w0", "t", "time", "a.b", "x" * 65, "x" * 64, "", " ", "naïve",
+                     "a\nb", "*/", "??/", "\\", "a\x00b", "ok_name", "_A1", "1st", "a-b", "x" * 101, "Idle (v2)"]),
+    st.text(st.characters(blacklist_categories=("Cs",)), max_size=80),
+    st.from_regex(r"[A-Za-z_][A-Za-z0-9_]{0,70}", fullmatch=True),
+)
+
+
+def toml_str(s: str) -> str:
+    """s as a TOML basic string."""
+    esc = {'"': '\\"', "\\": "\\\\"}
+    return '"' + "".join(esc.get(c) or (f"\\u{ord(c):04x}" if ord(c) < 0x20 or ord(c) == 0x7F else c) for c in s) + '"'
+
+
+def renamed(text: str, old: str, new: str) -> str:
+    """The paper's file with component ``old`` renamed to ``new`` everywhere it is referred to."""
+    text = text.replace(f"[components.{old}]", f"[components.{toml_str(new)}]")
+    return re.sub(rf'"{old}(\.\w+)?"', lambda m: toml_str(new + (m.group(1) or "")), text)
+
+
+@st.composite
+def hostile_name_file(draw):
+    """(file text, 'model' or the renamed component, the new name)."""
+    name = draw(HOSTILE_NAMES)
+    text = PAPER.read_text()
+    if draw(st.booleans()):
+        return re.sub(r'^name = ".*"$', lambda _: f"name = {toml_str(name)}", text, count=1, flags=re.M), "model", name
+    old = draw(st.sampled_from(COMPONENTS))
+    return renamed(text, old, name), old, name
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                    HealthCheck.too_slow])
+@given(case=hostile_name_file())
+def test_hostile_model_and_component_names_are_rejected_in_one_line_or_kept_exactly(tmp_path_factory, case):
+    text, where, name = case
+    path = tmp_path_factory.mktemp("names") / "model.toml"
+    path.write_text(text, encoding="utf-8")
+    try:
+        (check_model_name if where == "model" else check_component_name)(name)
+        valid = where == "model" or name == where or name not in COMPONENTS
+    except (ModelError, ParameterError):
+        valid = False
+    try:
+        model, _ = load_model(path)
+    except ModelFileError as e:
+        msg = str(e)
+        assert not valid, (name, msg)
+        assert "\n" not in msg and "\r" not in msg and str(path) in msg and len(msg) < 1000, msg
+        return
+    assert valid, name
+    if where == "model":
+        assert model.name == name
+    else:
+        assert name in model.components and (name == where or where not in model.components)
 
 
 def _outcome(path: Path):
@@ -71,6 +138,9 @@ def _outcome(path: Path):
         return "error"
     for values in presets.values():
         assert all(math.isfinite(v) for v in values.values())
+    check_model_name(model.name)
+    for name, c in model.components.items():
+        assert check_component_name(c.name) == name
     for c in model.components.values():
         for k, v in c.values.items():
             if isinstance(v, float):
@@ -122,7 +192,6 @@ def test_cli_exit_code_2_and_one_line(tmp_path, capsys):
 
 # --- physical consistency checks -------------------------------------------------------------------
 from gearrattle.components import GearMesh  # noqa: E402
-from gearrattle.components.base import ParameterError  # noqa: E402
 from gearrattle.components.gear_mesh import contact_ratios  # noqa: E402
 
 DEG = math.pi / 180
