@@ -101,7 +101,7 @@ def _check_name(name: Any, what: str) -> str:
     if not isinstance(name, str) or not name:
         raise ValueError(f"{what}: name must be a non-empty string, got {name!r}")
     if not name.isprintable():        # names must be exact in XML and C: refuse, never strip
-        raise ValueError(f"{what}: name {name!r} contains a control or unprintable character")
+        raise ValueError(f"{what}: name {name[:60]!r} contains a control or unprintable character")
     return name
 
 
