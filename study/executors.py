@@ -275,8 +275,10 @@ class LocalProcessExecutor(CaseExecutor):
         if cancel:
             # Stop running workers too: nobody will record their results.  There is
             # no public API for this before Python 3.14 (terminate_workers).
+            # Workers first, then shutdown(wait=True): the pool's thread sees them die and ends;
+            # shutdown(wait=False) first races with that thread replacing a finished worker
+            # (TypeError traceback from concurrent.futures on stderr).
             procs = list((getattr(pool, "_processes", None) or {}).values())
-            pool.shutdown(wait=False, cancel_futures=True)
             for p in procs:
                 try:
                     p.terminate()
@@ -290,6 +292,7 @@ class LocalProcessExecutor(CaseExecutor):
                         p.join(timeout=5)
                 except Exception:  # pragma: no cover
                     pass
+            pool.shutdown(wait=True, cancel_futures=True)
         else:
             pool.shutdown(wait=True)
 
