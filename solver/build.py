@@ -421,7 +421,7 @@ def build_library(
     extra = [Path(s) for s in extra_sources]
     digest = _digest(cmd, model_c_source, extra, cflags)
     name = f"gr_{digest}{_lib_suffix()}"
-    lib = cache_dir() / name
+    lib = writable_cache_dir() / name          # checked first: never load from an unsafe directory
     if _cached(lib, digest, content_hash):
         return lib
     for _ in range(2):

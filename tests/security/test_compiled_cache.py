@@ -225,11 +225,13 @@ def test_a_read_only_cache_falls_back(tmp_path):
     assert "not usable" in err and Path(out["lib"]).parent != ro
 
 
-def test_a_cache_other_users_can_write_is_not_used(fresh):
-    fresh.mkdir()
+def test_a_cache_other_users_can_write_is_neither_read_nor_written(fresh, built):
+    import shutil
+    shutil.copytree(built[0], fresh)                 # valid entries, but anyone could have put them there
+    before = sorted(p.name for p in fresh.rglob("*"))
     fresh.chmod(0o777)
     cm = compiled_methods.compiled_model(assemble(model("A")))
-    assert cm.path.parent != fresh and not list(fresh.iterdir())
+    assert cm.path.parent != fresh and sorted(p.name for p in fresh.rglob("*")) == before
 
 
 def test_a_full_cache_falls_back_to_a_private_one(fresh, monkeypatch, capsys):
