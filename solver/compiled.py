@@ -15,10 +15,14 @@ All ctypes signatures are declared once, in ``_SIGNATURES``.
 from __future__ import annotations
 
 import ctypes
+import math
 import os
+import threading
 from pathlib import Path
 
 import numpy as np
+
+from .base import check_output_size, resolve_budgets
 
 __all__ = [
     "BuildError",
@@ -58,6 +62,8 @@ STATUS_NAMES = {
     5: "singular",
     6: "bad_arguments",
     7: "zeno",
+    8: "interrupted",
+    9: "stiff",
 }
 
 
@@ -87,7 +93,7 @@ class _GrOptions(ctypes.Structure):
     _fields_ = [
         ("method", ctypes.c_int), ("rtol", ctypes.c_double), ("atol", _DP),
         ("atol_scale", ctypes.c_double), ("h0", ctypes.c_double), ("hmax", ctypes.c_double),
-        ("max_steps", ctypes.c_long), ("max_wall", ctypes.c_double),
+        ("max_steps", ctypes.c_long), ("max_wall", ctypes.c_double), ("cancel", _IP),
     ]
 
 
@@ -97,7 +103,7 @@ class _GrStats(ctypes.Structure):
         ("n_jac", ctypes.c_long), ("n_lu", ctypes.c_long), ("events", ctypes.c_long),
         ("mode_switches", ctypes.c_long), ("wall", ctypes.c_double), ("status", ctypes.c_int),
         ("t_fail", ctypes.c_double), ("worst_state", ctypes.c_int),
-        ("message", ctypes.c_char * 256),
+        ("message", ctypes.c_char * 256), ("t_stiff", ctypes.c_double), ("worst_output", ctypes.c_int),
     ]
 
 
@@ -154,6 +160,48 @@ def _method_code(method: str) -> int:
         return METHODS[method]
     except KeyError:
         raise ValueError(f"unknown compiled method {method!r}; choose one of {sorted(METHODS)}") from None
+
+
+_C_LONG_MAX = 2 ** (8 * ctypes.sizeof(ctypes.c_long) - 1) - 1
+
+
+def _c_budgets(max_steps, max_wall, span: float, n_samples: int) -> tuple[int, float]:
+    """resolve_budgets() in gr_options terms: 0 there means no budget."""
+    steps, wall = resolve_budgets(max_steps, max_wall, span if math.isfinite(span) else 0.0, n_samples)
+    return (0 if steps > _C_LONG_MAX else int(steps)), (0.0 if wall == math.inf else wall)
+
+
+def _interruptible(call, cancel: ctypes.c_int) -> tuple[object, bool]:
+    """(call(), interrupted): run the C call so that Ctrl-C stops it.
+
+    ctypes releases the GIL, so in the main thread the call runs in a worker thread while the main
+    thread waits in short waits, where KeyboardInterrupt arrives: ``cancel`` (the c_int that
+    gr_options.cancel points at) is set, the C loop stops before its next step attempt, and once
+    the call has returned the caller re-raises.  Elsewhere (no KeyboardInterrupt there) the call runs directly."""
+    if threading.current_thread() is not threading.main_thread():
+        return call(), False
+    box: dict = {}
+    done = threading.Event()   # not Thread.is_alive(): an interrupted join() can leave it wrong (3.11)
+
+    def work():
+        try:
+            box["rc"] = call()
+        except BaseException as e:   # re-raised in the caller's thread
+            box["exc"] = e
+        finally:
+            done.set()
+
+    threading.Thread(target=work, name="gearrattle-c-call", daemon=True).start()
+    interrupted = False
+    while not done.is_set():
+        try:
+            done.wait(0.25)
+        except KeyboardInterrupt:    # later Ctrl-Cs only wait for the stop (buffers in use)
+            cancel.value = 1
+            interrupted = True
+    if "exc" in box:
+        raise box["exc"]
+    return box["rc"], interrupted
 
 
 # ---------------------------------------------------------------------------------------------
@@ -261,18 +309,25 @@ class CompiledModel:
         return bool(ret), xa, (ma if self.nm > 0 else np.zeros(0, dtype=np.intc))
 
     # ---- options ---------------------------------------------------------------------------------
-    def _options(self, method, rtol, atol, atol_scale, h0, hmax, max_steps, max_wall):
+    def _options(self, method, rtol, atol, atol_scale, h0, hmax, max_steps, max_wall, cancel):
+        """gr_options; max_steps/max_wall in C terms (0: none), see _c_budgets."""
         code = _method_code(method)
         atol_arr = None
         if atol is not None:
             atol_arr = np.ascontiguousarray(np.broadcast_to(np.asarray(atol, dtype=float), (self.nx,)))
-            if not np.all(atol_arr > 0):
-                raise ValueError("atol must be positive")
-        if not rtol > 0:
-            raise ValueError("rtol must be positive")
+            if not np.all((atol_arr > 0) & np.isfinite(atol_arr)):
+                raise ValueError("atol must be positive and finite")
+        for name, v, low in (("rtol", rtol, 0.0), ("atol_scale", atol_scale, 0.0)):
+            if not (math.isfinite(v) and v > low):
+                raise ValueError(f"{name} = {v!r}: must be positive and finite")
+        for name, v in (("h0", h0), ("hmax", hmax), ("max_wall", max_wall)):
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} = {v!r}: must be finite and >= 0 (0: automatic / none)")
+        if not 0 <= max_steps <= _C_LONG_MAX:
+            raise ValueError(f"max_steps = {max_steps!r}: must be >= 0 (0: none)")
         opt = _GrOptions(code, float(rtol), _dptr(atol_arr), float(atol_scale), float(h0),
-                         float(hmax), int(max_steps), float(max_wall))
-        return opt, atol_arr   # keep atol_arr alive while opt is used
+                         float(hmax), int(max_steps), float(max_wall), ctypes.pointer(cancel))
+        return opt, (atol_arr, cancel)   # keep both alive while opt is used
 
     # ---- batch solve ---------------------------------------------------------------------------
     def solve(self, t0, x0, p, t_out, *, method: str = "dopri5", rtol: float = 1e-6, atol=None,
@@ -285,36 +340,50 @@ class CompiledModel:
         fields, ``status_name``, ``method``, ``rows``) and ``events`` (a dict ``t, index,
         direction, x, count`` of the first ``max_events`` event records).  A solver failure does
         not raise: the rows before it are returned and ``stats['status']`` says why.
+
+        Budgets as in :func:`gearrattle.solver.solve`: max_steps/max_wall 0 or None mean the
+        default for the span t_out[-1] - t0 (:func:`~gearrattle.solver.base.default_budgets`),
+        ``math.inf`` means none.  The outputs and the event log must fit in MAX_OUTPUT_BYTES
+        (ValueError before anything is allocated).  Ctrl-C stops the C loop within one step and
+        raises KeyboardInterrupt whose ``partial`` attribute is this dict for the rows so far.
         """
         t_out = np.ascontiguousarray(np.asarray(t_out, dtype=float).reshape(-1))
         n = t_out.size
+        if isinstance(max_events, bool) or not isinstance(max_events, (int, np.integer)) or max_events < 0:
+            raise ValueError(f"max_events = {max_events!r}: must be an integer >= 0")
+        cap = int(max_events)
+        check_output_size("CompiledModel.solve: t_out", n, 2 * self.nx + self.ny + self.nm,
+                          "pass fewer output times")
+        check_output_size("CompiledModel.solve: max_events", cap, self.nx + 1, "log fewer events")
         xa = self._vec(x0, self.nx, "x0")
         pa = self._vec(p, self.np, "p")
         ua = self._u(u)
         ma = None
         if mode0 is not None:
             ma = self._mode(t0, xa, pa, ua, mode0)
-        opt, _keep = self._options(method, rtol, atol, atol_scale, h0, hmax, max_steps, max_wall)
+        span = float(t_out[-1] - t0) if n else 0.0
+        steps, wall = _c_budgets(max_steps, max_wall, span, n)
+        cancel = ctypes.c_int(0)
+        opt, _keep = self._options(method, rtol, atol, atol_scale, h0, hmax, steps, wall, cancel)
         x_out = np.zeros((n, self.nx))
         y_out = np.zeros((n, self.ny))
         dx_out = np.zeros((n, self.nx))
         mode_out = np.zeros((n, self.nm), dtype=np.intc)
-        cap = int(max_events)
         ev_t = np.zeros(max(cap, 1))
         ev_i = np.zeros(max(cap, 1), dtype=np.intc)
         ev_d = np.zeros(max(cap, 1), dtype=np.intc)
         ev_x = np.zeros((max(cap, 1), self.nx))
         ev_n = ctypes.c_long(0)
         st = _GrStats()
-        rows = self._lib.gr_solve_ev(
-            self._mptr, float(t0), _dptr(xa), _dptr(pa), _dptr(ua), _iptr(ma), _dptr(t_out), n,
-            ctypes.byref(opt), _dptr(x_out), _dptr(y_out) if self.ny else None, _dptr(dx_out),
-            _iptr(mode_out) if self.nm else None, ctypes.byref(st),
-            _dptr(ev_t), _iptr(ev_i), _iptr(ev_d), _dptr(ev_x), cap, ctypes.byref(ev_n))
+        args = (self._mptr, float(t0), _dptr(xa), _dptr(pa), _dptr(ua), _iptr(ma), _dptr(t_out), n,
+                ctypes.byref(opt), _dptr(x_out), _dptr(y_out) if self.ny else None, _dptr(dx_out),
+                _iptr(mode_out) if self.nm else None, ctypes.byref(st),
+                _dptr(ev_t), _iptr(ev_i), _iptr(ev_d), _dptr(ev_x), cap, ctypes.byref(ev_n))
+        rows, interrupted = _interruptible(lambda: self._lib.gr_solve_ev(*args), cancel)
         stats = _stats_dict(st, method)
         stats["rows"] = rows
         k = min(ev_n.value, cap)
-        return {
+        out = {
             "t": t_out[:rows].copy(),
             "x": x_out[:rows],
             "y": y_out[:rows],
@@ -324,6 +393,11 @@ class CompiledModel:
             "events": {"t": ev_t[:k].copy(), "index": ev_i[:k].copy(), "direction": ev_d[:k].copy(),
                        "x": ev_x[:k].copy(), "count": ev_n.value},
         }
+        if interrupted:
+            exc = KeyboardInterrupt(f"solve interrupted at t = {stats['t_fail']:.9g} s ({rows} rows kept)")
+            exc.partial = out
+            raise exc
+        return out
 
     def integrator(self, *, method: str = "dopri5", rtol: float = 1e-6, atol=None,
                    atol_scale: float = 1.0, h0: float = 0, hmax: float = 0, max_steps: int = 0,
@@ -334,7 +408,13 @@ class CompiledModel:
 
 
 class CompiledIntegrator:
-    """Stateful integrator (gr_integrator_*): keeps the method's state between advance() calls."""
+    """Stateful integrator (gr_integrator_*): keeps the method's state between advance() calls.
+
+    Budgets (max_steps attempts, max_wall seconds) apply to each advance() call; 0 means none:
+    the caller bounds the co-simulation (e.g. the FMU's max_steps_per_do_step).  advance() runs in
+    the calling thread -- a worker thread per call (as in CompiledModel.solve) would cost ~0.2 ms,
+    more than a typical communication step -- so Ctrl-C is honoured between calls; another thread
+    can stop a long call with :meth:`stop` (status 8, "interrupted")."""
 
     def __init__(self, model: CompiledModel, *, method: str = "dopri5", rtol: float = 1e-6,
                  atol=None, atol_scale: float = 1.0, h0: float = 0, hmax: float = 0,
@@ -342,7 +422,9 @@ class CompiledIntegrator:
         self.model = model
         self.method = method
         self._lib = model._lib
-        opt, _keep = model._options(method, rtol, atol, atol_scale, h0, hmax, max_steps, max_wall)
+        self._cancel = ctypes.c_int(0)   # gr_integrator keeps the pointer: lives as long as self
+        opt, _keep = model._options(method, rtol, atol, atol_scale, h0, hmax, max_steps, max_wall,
+                                    self._cancel)
         self._h = self._lib.gr_integrator_new(model._mptr, ctypes.byref(opt))
         if not self._h:
             raise ValueError("gr_integrator_new failed (invalid model or options)")
@@ -382,7 +464,12 @@ class CompiledIntegrator:
         return {"t": t[:k].copy(), "index": i[:k].copy(), "direction": d[:k].copy(),
                 "x": x[:k].copy(), "count": n}
 
+    def stop(self) -> None:
+        """Make the running (or next) advance() return status 8 ("interrupted"); reset() clears it."""
+        self._cancel.value = 1
+
     def reset(self, t, x, p, u=None, mode=None) -> int:
+        self._cancel.value = 0
         m = self.model
         xa = m._vec(x, m.nx, "x")
         pa = m._vec(p, m.np, "p")

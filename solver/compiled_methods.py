@@ -46,12 +46,13 @@ class _CompiledMethod(Method):
     def run(self, system, t_out, x0, p, u, *, rtol, atol, max_steps, max_wall):
         cm = compiled_model(system)
         out = cm.solve(t_out[0], x0, p, t_out, method=self.code, rtol=rtol, atol=np.asarray(atol, dtype=float),
-                       u=u if system.nu else None, max_steps=int(max_steps), max_wall=float(max_wall))
+                       u=u if system.nu else None, max_steps=max_steps, max_wall=max_wall)
         st = out["stats"]
         stats = {k: st[k] for k in ("steps", "rejected", "n_rhs", "n_jac", "n_lu", "events", "mode_switches", "wall")
                  if k in st}
         return RawSolution(out["t"], out["x"], out["y"], out["mode"], stats, int(st["status"]),
-                           st.get("message", ""), float(st.get("t_fail", np.nan)), int(st.get("worst_state", -1)))
+                           st.get("message", ""), float(st.get("t_fail", np.nan)), int(st.get("worst_state", -1)),
+                           int(st.get("worst_output", -1)))
 
 
 @register

@@ -16,6 +16,14 @@ from scipy import integrate, optimize
 from .base import Method, RawSolution, register
 
 
+class _NonFiniteOutput(Exception):
+    """An output sample is not finite: the run fails there (status 2), no NaN row is kept."""
+
+    def __init__(self, index: int, t: float):
+        super().__init__(index, t)
+        self.index, self.t = index, t
+
+
 class _ScipyMethod(Method):
     scipy_name = ""
 
@@ -43,12 +51,16 @@ class _ScipyMethod(Method):
             X[k] = xx
             Y[k] = system.outputs_at(tt, xx, p, u, mode)
             M[k] = mode
+            bad = np.flatnonzero(~np.isfinite(Y[k]))
+            if bad.size:
+                raise _NonFiniteOutput(int(bad[0]), float(tt))
             k += 1
 
         t_end = float(t_out[-1])
-        while k < n_out and t_out[k] <= t + 1e-15:
-            sample(t_out[k], x)
+        worst_output = -1
         try:
+            while k < n_out and t_out[k] <= t + 1e-15:
+                sample(t_out[k], x)
             while k < n_out:
                 solver = cls(f, t, x, t_end, **kwargs)
                 g_prev = system.events_at(t, x, p, u, mode)
@@ -111,11 +123,13 @@ class _ScipyMethod(Method):
                 stats["n_lu"] += getattr(solver, "nlu", 0)
                 if status or solver.status == "finished":
                     break
+        except _NonFiniteOutput as e:
+            status, msg, t_fail, worst_output = 2, f"non-finite output {e.index}", e.t, e.index
         except (OverflowError, ZeroDivisionError, ValueError) as e:   # math range/domain in the Python path
             status, msg, t_fail = 2, f"non-finite values ({e})", t
             worst = int(np.argmax(np.abs(x)))
         stats["wall"] = time.perf_counter() - wall0
-        return RawSolution(t_out[:k], X[:k], Y[:k], M[:k], stats, status, msg, t_fail, worst)
+        return RawSolution(t_out[:k], X[:k], Y[:k], M[:k], stats, status, msg, t_fail, worst, worst_output)
 
 
 for _name in ("Radau", "BDF", "LSODA", "RK45", "DOP853"):

@@ -306,6 +306,7 @@ static int ensure_integrator(fmu_instance *in)
     in->opt.hmax = 0.0;
     in->opt.max_steps = FMU_MAX_STEPS;
     in->opt.max_wall = 0.0;
+    in->opt.cancel = NULL;          /* no asynchronous stop inside an FMU */
     in->it = gr_integrator_new(&GR_MODEL, &in->opt);
     if (!in->it) return 0;
     in->it_tol = tol;

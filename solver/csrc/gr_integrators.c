@@ -33,11 +33,21 @@
  * every call of model->rhs (initial step, df/dt, finite-difference Jacobian, dx at outputs);
  * events = located event instants (the event log has one record per indicator that changed sign
  * there); mode_switches = update_modes() calls that returned nonzero.  max_steps bounds the step
- * attempts (accepted + rejected) of one API call; max_wall is checked every 1024 attempts.  The
- * stateful integrator's counters and wall time accumulate from reset(); status, t_fail,
- * worst_state and message describe the last call.  worst_state is the state whose derivative went
- * non-finite first (GR_ERR_NONFINITE), else the state with the largest scaled error in the last
- * attempted step.
+ * attempts (accepted + rejected) of one API call; max_wall is checked every 1024 attempts and
+ * *cancel (if given) before every attempt (GR_ERR_INTERRUPTED).  The stateful integrator's counters,
+ * wall time and t_stiff accumulate from reset(); status, t_fail, worst_state, worst_output and
+ * message describe the last call.  worst_state is the state whose derivative went non-finite first
+ * (GR_ERR_NONFINITE), else the state with the largest scaled error in the last attempted step.
+ * gr_solve also fails (GR_ERR_NONFINITE, worst_output) at a non-finite output: no row has NaN.
+ *
+ * Stiffness (DOPRI5).  Hairer's test of dopri5.f runs after every 1000th accepted step and after
+ * every accepted step while it is counting: h*|lambda| ~ h*|k7 - k6| / |x_new - y_stage6|; 15
+ * estimates above 3.25 without 6 below in between mean the step is held by stability, not
+ * accuracy (stats->t_stiff records where).  The test only observes; while stiff, a call with a
+ * step budget stops with GR_ERR_STIFF once the remaining attempts times the larger of the current
+ * step and the mean step of the call cannot reach the end of the call (the last t_out, or
+ * advance()'s target) -- a run that would end in GR_ERR_MAX_STEPS anyway, stopped early with the
+ * reason.  The step sequence never changes.
  *
  * Inputs.  gr_solve holds u constant (NULL: zeros).  advance(t, p, u0, du) uses
  * u(t) = u0 + du*(t - t_start); u0 == NULL continues from the current value, du == NULL means
@@ -63,6 +73,10 @@
 #define GR_ZENO_MAX 100
 #define GR_ROOT_MAXIT 200
 #define GR_SING_MAX 5
+#define GR_NSTIFF 1000          /* dopri5.f NSTIFF: accepted steps between stiffness tests */
+#define GR_STIFF_HLAMB 3.25     /* dopri5.f: h*|lambda| beyond which a step counts as stiff */
+#define GR_STIFF_N 15           /* stiff estimates in a row that make the problem stiff */
+#define GR_NONSTIFF_N 6         /* non-stiff estimates that clear the count */
 
 /* ------------------------------------------------------------------------------------------ */
 /* Dormand-Prince 5(4) coefficients (dopri5.f)                                                 */
@@ -125,6 +139,7 @@ struct gr_integrator {
     int method;
     double rtol, h0, hmax, max_wall;
     long max_steps;
+    const volatile int *cancel;   /* NULL: never cancelled */
     double *atol;                 /* [nx] */
     /* current point */
     int ready;                    /* reset() succeeded */
@@ -164,6 +179,10 @@ struct gr_integrator {
     /* budget of the current API call */
     long attempts;
     double wall_t0;
+    double t_begin, t_final;      /* span of the current call (stiffness budget projection) */
+    /* DOPRI5 stiffness test (dopri5.f IASTI/NONSTI/HLAMB) */
+    int iasti, nonsti;
+    double hlamb;
     gr_stats st;
     /* optional event log */
     double *ev_t, *ev_x;
@@ -803,6 +822,43 @@ static int ensure_f0(gr_integrator *it)
     return GR_OK;
 }
 
+/* Hairer's stiffness test on the DOPRI5 step of size h just accepted (before finish_step, which
+ * may recompute the step): k[5] = f(tn, y_stage6), k[6] = f(tn, xn), ytmp = y_stage6.  Observes
+ * only; while stiff it stops the call when the step budget cannot reach t_final at this step. */
+static int dp5_stiffness(gr_integrator *it, double h)
+{
+    const int n = it->nx;
+    const double *k6 = it->k[5], *k7 = it->k[6], *xn = it->xn, *ysti = it->ytmp;
+    double stnum = 0.0, stden = 0.0;
+    int i;
+    if (it->st.steps % GR_NSTIFF != 0 && it->iasti == 0) return GR_OK;
+    for (i = 0; i < n; i++) {
+        const double a = k7[i] - k6[i], b = xn[i] - ysti[i];
+        stnum += a * a;
+        stden += b * b;
+    }
+    if (stden > 0.0) it->hlamb = h * sqrt(stnum / stden);
+    if (!(it->hlamb > GR_STIFF_HLAMB)) {
+        if (++it->nonsti >= GR_NONSTIFF_N) it->iasti = 0;
+        return GR_OK;
+    }
+    it->nonsti = 0;
+    if (++it->iasti < GR_STIFF_N) return GR_OK;
+    if (it->st.t_stiff != it->st.t_stiff) it->st.t_stiff = it->t;
+    if (it->max_steps > 0) {
+        /* the more optimistic of the current step and the mean step of this call: a stiff phase
+         * that passes (a clutch sticking for a while) must not stop a run that would finish */
+        const double havg = (it->t - it->t_begin) / (double)it->attempts;
+        const double hh = it->h > havg ? it->h : havg;
+        const double left = (double)(it->max_steps - it->attempts);
+        if (it->t_final - it->t > left * hh)
+            return fail(it, GR_ERR_STIFF, it->worst,
+                        "stiff: DOPRI5 is held at h=%g by stability and the step budget cannot reach "
+                        "the end (t=%.17g)", it->h);
+    }
+    return GR_OK;
+}
+
 /* ------------------------------------------------------------------------------------------ */
 /* Integrate exactly to tend (events inside handled).                                           */
 /* ------------------------------------------------------------------------------------------ */
@@ -812,6 +868,9 @@ static int run_to(gr_integrator *it, double tend)
     while (it->t < tend) {
         double h, hs, tn, err, hnew;
         int clamped = 0, rc;
+        if (it->cancel && *it->cancel)
+            return fail(it, GR_ERR_INTERRUPTED, it->worst, "interrupted after %.0f step attempts at t=%.17g",
+                        (double)it->attempts);
         if (it->max_steps > 0 && it->attempts >= it->max_steps)
             return fail(it, GR_ERR_MAX_STEPS, it->worst, "step budget of %.0f steps exhausted at t=%.17g",
                         (double)it->max_steps);
@@ -892,6 +951,10 @@ static int run_to(gr_integrator *it, double tend)
             it->last_rejected = 0;
             it->h = hnew;
             it->st.steps++;
+            if (!rodas) {
+                rc = dp5_stiffness(it, hs);
+                if (rc) return rc;
+            }
             rc = finish_step(it, tn);
             if (rc) return rc;
         } else {
@@ -936,6 +999,7 @@ gr_integrator *gr_integrator_new(const gr_model *m, const gr_options *opt)
     it->hmax = opt ? opt->hmax : 0.0;
     it->max_steps = opt ? opt->max_steps : 0;
     it->max_wall = opt ? opt->max_wall : 0.0;
+    it->cancel = opt ? opt->cancel : NULL;
 
     it->atol = (double *)xcalloc((size_t)nx, sizeof(double), &bad);
     it->x = (double *)xcalloc((size_t)nx, sizeof(double), &bad);
@@ -1019,6 +1083,8 @@ static void stats_clear(gr_stats *st)
     st->status = GR_OK;
     st->worst_state = -1;
     st->t_fail = 0.0;
+    st->t_stiff = NAN;
+    st->worst_output = -1;
     snprintf(st->message, sizeof st->message, "ok");
 }
 
@@ -1058,6 +1124,9 @@ int gr_integrator_reset(gr_integrator *it, double t, const double *x, const doub
     it->t_last_ev = -INFINITY;
     it->zeno_n = 0;
     it->worst = -1;
+    it->iasti = 0;
+    it->nonsti = 0;
+    it->hlamb = 0.0;
     restart(it);
     it->ready = 1;
     return GR_OK;
@@ -1066,9 +1135,11 @@ int gr_integrator_reset(gr_integrator *it, double t, const double *x, const doub
 static void call_begin(gr_integrator *it)
 {
     it->attempts = 0;
+    it->t_begin = it->t;
     it->wall_t0 = now_seconds();
     it->st.status = GR_OK;
     it->st.worst_state = -1;
+    it->st.worst_output = -1;
     it->st.t_fail = 0.0;
     snprintf(it->st.message, sizeof it->st.message, "ok");
 }
@@ -1116,6 +1187,7 @@ int gr_integrator_advance(gr_integrator *it, double t_target, const double *p, c
         /* no new inputs: keep the current ramp going */
     }
     if (changed) restart(it);
+    it->t_final = t_target;
     rc = run_to(it, t_target);
     call_end(it);
     return rc;
@@ -1161,6 +1233,7 @@ int gr_solve_ev(const gr_model *m, double t0, const double *x0, const double *p,
     rc = gr_integrator_reset(it, t0, x0, p, u, mode0);
     if (rc == GR_OK) {
         call_begin(it);
+        it->t_final = n_out > 0 ? t_out[n_out - 1] : t0;
         for (k = 0; k < n_out; k++) {
             rc = run_to(it, t_out[k]);
             if (rc) break;
@@ -1168,8 +1241,17 @@ int gr_solve_ev(const gr_model *m, double t0, const double *x0, const double *p,
             if (rc) break;
             if (x_out) memcpy(x_out + (size_t)k * (size_t)it->nx, it->x, sizeof(double) * (size_t)it->nx);
             if (dx_out) memcpy(dx_out + (size_t)k * (size_t)it->nx, it->f0, sizeof(double) * (size_t)it->nx);
-            if (y_out && it->ny > 0 && m->outputs)
-                m->outputs(it->t, it->x, it->p, u_at(it, it->t), it->mode, y_out + (size_t)k * (size_t)it->ny);
+            if (y_out && it->ny > 0 && m->outputs) {
+                double *yk = y_out + (size_t)k * (size_t)it->ny;
+                int i;
+                m->outputs(it->t, it->x, it->p, u_at(it, it->t), it->mode, yk);
+                i = first_nonfinite(yk, it->ny);
+                if (i >= 0) {
+                    it->st.worst_output = i;
+                    rc = fail(it, GR_ERR_NONFINITE, -1, "non-finite output %.0f at t=%.17g", (double)i);
+                    break;
+                }
+            }
             if (mode_out && it->nm > 0)
                 memcpy(mode_out + (size_t)k * (size_t)it->nm, it->mode, sizeof(int) * (size_t)it->nm);
             rows++;

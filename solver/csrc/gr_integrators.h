@@ -15,7 +15,9 @@ enum {                       /* return / status codes */
     GR_ERR_WALL_TIME = 4,
     GR_ERR_SINGULAR = 5,     /* singular iteration matrix (RODAS4) */
     GR_ERR_ARGS = 6,         /* bad arguments (t_out not increasing, NULL, ...) */
-    GR_ERR_ZENO = 7          /* too many events without progress in time */
+    GR_ERR_ZENO = 7,         /* too many events without progress in time */
+    GR_ERR_INTERRUPTED = 8,  /* *opt->cancel became nonzero (e.g. Ctrl-C in the caller) */
+    GR_ERR_STIFF = 9         /* DOPRI5: stiff, and the step budget cannot reach the end at this h */
 };
 
 typedef struct gr_options {
@@ -27,6 +29,8 @@ typedef struct gr_options {
     double hmax;             /* largest step (0 -> unlimited) */
     long max_steps;          /* step budget for one call (0 -> unlimited) */
     double max_wall;         /* wall-time budget in seconds for one call (0 -> unlimited) */
+    const volatile int *cancel; /* polled before every step attempt; nonzero stops the call with
+                                 * GR_ERR_INTERRUPTED (NULL -> never).  Another thread may set it. */
 } gr_options;
 
 typedef struct gr_stats {
@@ -36,6 +40,8 @@ typedef struct gr_stats {
     double t_fail;           /* time reached when status != GR_OK */
     int worst_state;         /* index of the state with the largest scaled error / non-finite value, -1 if none */
     char message[256];
+    double t_stiff;          /* DOPRI5: where the stiffness test first fired (NaN if never) */
+    int worst_output;        /* gr_solve: index of the first non-finite output, -1 if none */
 } gr_stats;
 
 /* Integrate from t0 and write the state, outputs, state derivatives and modes at every t_out[k]
