@@ -388,6 +388,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     rhs = [final(e) for e in dpos + dvel]
     outputs += _boundary_outputs(bodies, torque, usyms, t, xs, rhs, final)
     names = ([f"{n}.{a}" for n, a, *_ in states] + [f"{n}.{b}" for n, _, b, *_ in states])
+    roles = [(n, a) for n, a, *_ in states] + [(n, b) for n, _, b, *_ in states]   # (body or element, kind)
     numeric = {sym: c.values[k] for c in comps.values() for k, sym in psyms[c.name].items()
                if isinstance(sym, sp.Symbol)}
     start_exprs = [sp.sympify(s[3]) for s in states]          # depend on parameters (e.g. the backlash)
@@ -401,6 +402,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
             xs.append(sp.Symbol(nm, real=True))
             rhs.append(final(e))
             names.append(nm)
+            roles.append(("", "quadrature"))
             starts.append(0.0)
             atols.append(1e-9)
             units.append("J")
@@ -416,7 +418,8 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
                          symbols=[s.name for s in [t, *xs, *p_syms, *usyms.values(), *modes]])
     return System(
         structure_key=structure_key(model, energy),
-        name=model.name, t=t, n_dof=len(pos), states=xs, state_names=names, state_units=units, x0=starts, atol=atols,
+        name=model.name, t=t, n_dof=len(pos), state_roles=roles, states=xs, state_names=names, state_units=units,
+        x0=starts, atol=atols,
         start_exprs=start_exprs,
         params=params, param_symbols=p_syms,
         inputs=inputs, input_symbols=[usyms[n] for n, _, _ in inputs],

@@ -42,13 +42,17 @@ STICK_SPEED = 1e-9
 
 
 class System:
-    def __init__(self, *, structure_key=None, start_exprs=None, name, t, n_dof, states, state_names, state_units, x0, atol,
-                 params, param_symbols, inputs, input_symbols, rhs, outputs, events, frictions, balance, info):
+    def __init__(self, *, structure_key=None, start_exprs=None, name, t, n_dof, state_roles=None, states, state_names,
+                 state_units, x0, atol, params, param_symbols, inputs, input_symbols, rhs, outputs, events, frictions,
+                 balance, info):
         self.name = name
         self.structure_key = structure_key
         self.n_dof = int(n_dof)              # x = [n_dof positions, n_dof velocities, quadratures]
         if not 0 <= 2 * self.n_dof <= len(states):
             raise ValueError(f"{name}: n_dof = {n_dof} does not fit {len(states)} states")
+        #: per state (owner, kind): owner the root body or compliant element, kind one of "dphi",
+        #: "dw" (root angle/speed), "phi_rel", "w_rel" (across an element), "quadrature" (owner "")
+        self.state_roles = list(state_roles or [])
         self.t = t
         self.x_symbols = list(states)
         self.state_names = list(state_names)

@@ -244,6 +244,8 @@ def test_with_the_reservation_bypassed_a_clutch_named_energy_keeps_the_structure
     monkeypatch.setattr(base, "RESERVED_NAMES", frozenset())
     s = clutch_pair("energy", energy)
     assert s.n_dof == ref.n_dof == 2 and s.nx == ref.nx
+    assert [k for _, k in s.state_roles] == [k for _, k in ref.state_roles]
+    assert [k for _, k in s.state_roles].count("quadrature") == (2 if energy else 0)
     assert "#define GR_NDOF 2" in s.c_source
 
 
