@@ -171,6 +171,10 @@ def _c_budgets(max_steps, max_wall, span: float, n_samples: int) -> tuple[int, f
     return (0 if steps > _C_LONG_MAX else int(steps)), (0.0 if wall == math.inf else wall)
 
 
+#: name of the worker thread that runs a C solve (see _interruptible)
+C_CALL_THREAD = "gearrattle-c-call"
+
+
 def _interruptible(call, cancel: ctypes.c_int) -> tuple[object, bool]:
     """(call(), interrupted): run the C call so that Ctrl-C stops it.
 
@@ -191,7 +195,7 @@ def _interruptible(call, cancel: ctypes.c_int) -> tuple[object, bool]:
         finally:
             done.set()
 
-    threading.Thread(target=work, name="gearrattle-c-call", daemon=True).start()
+    threading.Thread(target=work, name=C_CALL_THREAD, daemon=True).start()
     interrupted = False
     while not done.is_set():
         try:
