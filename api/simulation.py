@@ -96,9 +96,9 @@ class Simulation:
         return starts
 
     def relative_angle_states(self) -> list[int]:
-        """State indices of the relative angles: one per tree edge the assembler chose
-        (``info["tree_edges"]``), never guessed from the spelling of state names."""
-        return [self.system.index("state", f"{e}.phi_rel") for e in self.system.info["tree_edges"]]
+        """State indices of the relative angles, as the assembler declared them
+        (``System.state_roles``), never guessed from the spelling of state names."""
+        return [i for i, (_, kind) in enumerate(self.system.state_roles) if kind == "phi_rel"]
 
     def ensemble(self, n: int = 8, *, perturbation: float = 1e-9, seed: int = 0, t_end=None, **kwargs):
         """G.I. mean and standard error over n runs whose starts differ by ~perturbation (SPEC, Numerics)."""

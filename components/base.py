@@ -17,6 +17,8 @@ from typing import Any, ClassVar
 
 import sympy as sp
 
+from .files import shown
+
 
 class ParameterError(ValueError):
     """An unphysical or malformed component parameter (the message names component and parameter)."""
@@ -75,27 +77,27 @@ class ParamSpec:
     def check(self, comp: str, name: str, value):
         if self.choices is not None:
             if value not in self.choices:
-                raise ParameterError(f"{comp}.{name} = {value!r}: must be {self.range_text()}")
+                raise ParameterError(f"{comp}.{name} = {shown(value)}: must be {self.range_text()}")
             return value
         if self.kind is int:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or float(value) != int(value):
-                raise ParameterError(f"{comp}.{name} = {value!r}: must be an integer")
+                raise ParameterError(f"{comp}.{name} = {shown(value)}: must be an integer")
             value = int(value)
         elif self.kind is list:
             if not isinstance(value, (list, tuple)) or not all(
                     isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value):
-                raise ParameterError(f"{comp}.{name} = {value!r}: must be a list of finite numbers")
+                raise ParameterError(f"{comp}.{name} = {shown(value)}: must be a list of finite numbers")
             return [float(v) for v in value]
         else:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ParameterError(f"{comp}.{name} = {value!r}: must be a number [{self.unit}]")
+                raise ParameterError(f"{comp}.{name} = {shown(value)}: must be a number [{self.unit}]")
             value = float(value)
         if not math.isfinite(value):
-            raise ParameterError(f"{comp}.{name} = {value!r}: must be finite")
+            raise ParameterError(f"{comp}.{name} = {shown(value)}: must be finite")
         bad = ((self.lo is not None and (value < self.lo or (self.lo_open and value == self.lo)))
                or (self.hi is not None and (value > self.hi or (self.hi_open and value == self.hi))))
         if bad:
-            raise ParameterError(f"{comp}.{name} = {value!r} {self.unit}: out of range, allowed {self.range_text()}")
+            raise ParameterError(f"{comp}.{name} = {shown(value)} {self.unit}: out of range, allowed {self.range_text()}")
         return value
 
 

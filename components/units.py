@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 import re
 
+from .files import shown
+
 # dimension vector: (kg, m, s); rad is dimensionless (but "deg" scales by pi/180)
 _BASE = {
     "1": (1.0, (0, 0, 0)),
@@ -39,7 +41,7 @@ def _parse(unit: str):
     while pos < len(u):
         m = _TOKEN.match(u, pos)
         if not m:
-            raise UnitError(f"cannot read unit {unit!r} at {u[pos:]!r}")
+            raise UnitError(f"cannot read unit {shown(unit)} at {shown(u[pos:])}")
         tokens.append(m.group(1))
         pos = m.end()
 
@@ -56,18 +58,18 @@ def _parse(unit: str):
 
     def term(i):
         if i >= len(tokens):
-            raise UnitError(f"unit {unit!r} ends unexpectedly")
+            raise UnitError(f"unit {shown(unit)} ends unexpectedly")
         t = tokens[i]
         if t == "(":
             f, d, i = expr(i + 1)
             if i >= len(tokens) or tokens[i] != ")":
-                raise UnitError(f"unbalanced parenthesis in unit {unit!r}")
+                raise UnitError(f"unbalanced parenthesis in unit {shown(unit)}")
             i += 1
         elif t in _BASE:
             f, d = _BASE[t]
             i += 1
         else:
-            raise UnitError(f"unknown unit {t!r} in {unit!r} (known: {', '.join(sorted(_BASE))})")
+            raise UnitError(f"unknown unit {shown(t)} in {shown(unit)} (known: {', '.join(sorted(_BASE))})")
         if i < len(tokens) and (tokens[i].startswith("^") or tokens[i].startswith("**")):
             n = int(tokens[i].lstrip("*^"))
             f, d = f ** n, tuple(a * n for a in d)
@@ -76,7 +78,7 @@ def _parse(unit: str):
 
     f, d, i = expr(0)
     if i != len(tokens):
-        raise UnitError(f"cannot read unit {unit!r}")
+        raise UnitError(f"cannot read unit {shown(unit)}")
     return f, d
 
 
@@ -89,5 +91,5 @@ def to_si(value: float, unit: str, si_unit: str) -> float:
     f, d = _parse(unit)
     fs, ds = _parse(si_unit)
     if d != ds:
-        raise UnitError(f"unit {unit!r} is not compatible with {si_unit!r}")
+        raise UnitError(f"unit {shown(unit)} is not compatible with {shown(si_unit)}")
     return float(value) * f / fs

@@ -199,6 +199,17 @@ def test_error_messages_do_not_echo_file_contents(tmp_path):
     assert "\x1b" not in msg and "S" * 50 not in msg and len(msg.splitlines()) == 1
     assert shown(secret) in msg
     assert len(shown(list(range(10**6)))) <= 40 and shown("a\nb") == "'a\\nb'"
+    # values quoted by the component and unit checks are bounded too, and keep the reason
+    head = '[model]\nname = "m"\n[components.fly]\ntype = "Inertia"\n'
+    for body, reason in ((f'J = {json.dumps("1 " + "kg" * 5000)}\n', "unit"),
+                         ('J = 0.1\n[components.src]\ntype = "HarmonicTorque"\nw_c = 1.0\n'
+                          f'orders = {json.dumps(list(range(1, 5000)) + ["x"])}\namplitudes = [1.0]\n',
+                          "list of finite numbers")):
+        p.write_text(head + body)
+        with pytest.raises(ModelFileError) as err:
+            load_model(p)
+        msg = str(err.value)
+        assert len(msg) < 300 and reason in msg, msg
 
 
 # --------------------------------------------------------------------------- model names and paths
