@@ -1,18 +1,23 @@
 """Executors for the sweep runner: one small interface over a local process pool and Dask.
 
-The sweep runner (:mod:`gearrattle.study.sweep`) only needs four things from an
-executor: ``submit`` a call, iterate futures ``as_completed``, turn a finished
-future into its ``outcome`` (or a :class:`WorkerLost` when the worker process
-died), and ``recover`` after a crash.  Two implementations are provided:
+The sweep runner (:mod:`gearrattle.study.sweep`) only needs five things from an
+executor: ``submit`` a call, iterate futures ``as_completed`` (with a timeout),
+turn a finished future into its ``outcome`` (or a :class:`WorkerLost` when the
+worker process died), ``recover`` after a crash, and ``stop`` the workers of
+cases past their timeout.  Two implementations are provided:
 
 * :class:`LocalProcessExecutor` -- a :class:`concurrent.futures.ProcessPoolExecutor`
   with ``max_tasks_per_child=1``: every case runs in a fresh worker process
   (forkserver start method where available, else spawn), SIGINT is ignored in
   the workers (the parent handles Ctrl-C) and each worker exits as soon as the
   sweep process is gone (even after SIGKILL), so a killed sweep leaves no
-  orphans computing results nobody will record.
+  orphans computing results nobody will record.  ``stop`` terminates every
+  worker (SIGTERM, then SIGKILL after 5 s) and starts a new pool: there is no
+  telling which process runs which task.  The interpreters that bootstrap the
+  workers start with ``PYTHONSAFEPATH=1`` (no working directory on sys.path).
 * :class:`DaskExecutor` -- a :class:`distributed.Client` connected to a
-  scheduler address, an existing client, or a private ``LocalCluster``.
+  scheduler address, an existing client, or a private ``LocalCluster``;
+  ``stop`` cancels the tasks and restarts the workers running them.
 
 Nothing here knows about cases, SQLite or physics.
 """
