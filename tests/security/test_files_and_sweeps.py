@@ -128,6 +128,8 @@ def test_a_fifo_as_pressure_csv_is_refused(launcher, tmp_path):
     os.mkfifo(tmp_path / "trace.csv")
     model = write(tmp_path / "engine.toml", ENGINE_MODEL)
     assert_one_line_error(cli(launcher, "info", model, timeout=60), "trace.csv", "FIFO", "engine")
+    s = write(tmp_path / "s.toml", 'model = "engine.toml"\n[grid]\nx = [1]\n')
+    assert_one_line_error(cli(launcher, "sweep", s, timeout=60), "trace.csv", "FIFO", "pressure_csv")
 
 
 def test_a_pressure_csv_larger_than_the_limit_is_refused(tmp_path, monkeypatch):
