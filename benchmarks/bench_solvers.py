@@ -99,7 +99,9 @@ def _short(sim, p, x0, method, horizon, max_wall, formulation, fs=1e4):
     from gearrattle.solver import SolveError, solve
     t_out = T_DEV + np.arange(int(round(horizon * fs)) + 1) / fs
     try:
-        res = _timed(solve, sim.system, t_out=t_out, p=p, x0=x0, method=method, max_wall=max_wall)
+        # only the wall budget: no step budget, so no early stiffness stop (the point is the timing)
+        res = _timed(solve, sim.system, t_out=t_out, p=p, x0=x0, method=method, max_wall=max_wall,
+                     max_steps=math.inf)
         note = f"{horizon * 1e3:g} ms from t={T_DEV} s, x{T_SIM / horizon:g}" + (f", {fs:g} Hz samples" if fs != 1e4 else "")
     except SolveError as e:
         res = e.result
@@ -145,7 +147,7 @@ def bench_cases(cases, args, log):
         else:
             try:
                 r = _timed(solve, sm.system, T_SIM, p=psm, x0=_x0(sm, psm), method="dopri5",
-                           max_wall=args.paper_budget)
+                           max_wall=args.paper_budget, max_steps=math.inf)
                 rows.append({"case": tag, **_row(label, r, formulation="smooth")})
             except SolveError as e:
                 part = e.result
