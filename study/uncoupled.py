@@ -370,12 +370,14 @@ def compare(model="paper_idle", *, preset: str | None = None, parameters: dict |
             t_end: float | None = None, transient: float | None = None, wheels: str = "reflected",
             meshes=None, n_harmonics: int = 40,
             amplitude_cut: float = 1e-3, contact_damping: float | None = None, method: str = "auto",
-            rtol: float = 1e-6, progress: bool = True) -> UncoupledComparison:
+            rtol: float = 1e-6, perturbation: float = 1e-9, seed: int = 0,
+            progress: bool = True) -> UncoupledComparison:
     """Coupled vs uncoupled G.I. of every analysed mesh of ``model`` (file, shipped name or Model).
 
     ``preset``/``parameters`` apply to the coupled model and, by name, to the loaded path and the
     pair models. The coupled ensemble and each pair's ensemble use ``n`` starts that differ by
-    1e-9 rad in the mesh angles; the loaded path has no backlash and is solved once.
+    ``perturbation`` rad in the mesh angles (``Simulation.perturbed_starts(n, perturbation, seed)``);
+    the loaded path has no backlash and is solved once.
     ``contact_damping`` [N*s/m] gives every analysed mesh (coupled and uncoupled alike) a contact
     damping that never pulls; None keeps the model's meshes as they are. The G.I. window is
     [transient, t_end] (default: the model's experiment).
@@ -422,7 +424,7 @@ def compare(model="paper_idle", *, preset: str | None = None, parameters: dict |
 
     results = {"coupled": [], "loaded": None, "pairs": {}}
     c_gi, c_ar, c_ref, c_wfl = {m: [] for m in names}, {m: [] for m in names}, [], {m: [] for m in names}
-    for x0 in coupled_sim.perturbed_starts(n):
+    for x0 in coupled_sim.perturbed_starts(n, perturbation, seed):
         res = coupled_sim.solve(t_end, x0=x0, method=method, rtol=rtol)
         win = res.window(transient)
         c_ref.append(rms(res[f"{reference}.a"][win]))
@@ -457,7 +459,7 @@ def compare(model="paper_idle", *, preset: str | None = None, parameters: dict |
             ov[f"{m}.phase"] -= offset
         sim = Simulation(pm.model, parameters=ov)
         gis, ars, runs = [], [], []
-        for x0 in sim.perturbed_starts(n):
+        for x0 in sim.perturbed_starts(n, perturbation, seed):
             r = solve(sim.system, t_end, p=sim.p, x0=x0, method=method, rtol=rtol, sample_rate=fs)
             w = r.window(transient)
             if len(r.t[w]) != len(a_ref_loaded):

@@ -28,6 +28,8 @@ from gearrattle.assembly.model_file import load_model
 from gearrattle.components import GearMesh, IdealGear, PrescribedSpeed
 from gearrattle.simulation import find_model_file
 
+import chaos_stats  # tests/: seeds, perturbations and statistics for chaotic runs
+
 MODELS = ["single_pair", "dual_mass_flywheel", "three_pairs", "loaded_in_gear"]
 
 
@@ -117,9 +119,10 @@ def test_single_pair_rattle_threshold_is_the_drag_limit():
     T_crit = model["drag"].values["T_0"] * dw / _threshold(model, model["drag"].values["T_0"])
     for factor, rattles in ((1.3, False), (0.6, True)):
         p = sim.system.parameter_vector({"drag.T_0": factor * T_crit})
-        res = gearrattle.solve(sim.system, 1.0, p=p)
+        res = gearrattle.solve(sim.system, 1.0, p=p, x0=chaos_stats.start(sim, p))
         w = res.window(0.3)
         st = _flank_impacts(res, model["mesh"], 0.3)
+        chaos_stats.record(f"T_0 x{factor}: max s / b", res["mesh.s"][w].max() / b, 1.0 if rattles else -0.9)
         if rattles:
             assert st.coast.count > 0 and res["mesh.s"][w].max() >= b
         else:
@@ -130,13 +133,17 @@ def test_single_pair_impacts_increase_with_the_fluctuation():
     rates, powers = [], []
     for dw in (2.0, 5.0, 12.0):
         model = _single_pair(dw)
-        res = Simulation(model).solve(1.2)
+        sim = Simulation(model)
+        res = sim.solve(1.2, x0=chaos_stats.start(sim))
         mesh = model["mesh"]
         m_eq = model["wheel"].values["J"] / mesh.values["r_S"] ** 2      # the pinion is driven: wheel alone
         w = res.window(0.4)
         st = impacts(res["mesh.s"][w], res["mesh.s_dot"][w], mesh.values["b"], fs=1e4, m_eq=m_eq)
         rates.append(st.coast.rate)
         powers.append(st.rattle_power)
+    for k in (1, 2):
+        chaos_stats.record(f"impact rate ratio {k}/{k - 1}", rates[k] / rates[k - 1], 1.0)
+        chaos_stats.record(f"rattle power ratio {k}/{k - 1}", powers[k] / powers[k - 1], 1.0)
     assert rates[0] > 0
     assert rates[0] < rates[1] < rates[2]
     assert powers[0] < powers[1] < powers[2]
@@ -189,11 +196,14 @@ def test_uncoupled_versus_coupled_on_the_paper_model():
     """The loaded path (clutch hysteresis H_1 = 0.2, H_2 = 1 N m: a periodic, period-doubled steady
     state) drives each pair as a 1-DOF system; the prescribed pinion motion reproduces the loaded
     path's pinion speed to the accuracy of the order fit; with contact damping in both models the
-    uncoupled G.I. is the larger one (a kinematic pinion cannot recoil from an impact)."""
+    uncoupled G.I. is the larger one (a kinematic pinion cannot recoil from an impact): Welch t > 3
+    with 8 + 8 runs (+35 %, observed t = 7-13 over 4 seeds; P(t < 3) < 1e-5, noncentral t).  With
+    4 + 4 runs (t = 5-8 on 3-6 degrees of freedom) it failed by chance in ~1 run of 100-500."""
     from gearrattle.study.uncoupled import compare
-    n = 4
+    n = 8
     cmp = compare("paper_idle", parameters={"clutch.H_1": 0.2, "clutch.H_2": 1.0}, n=n, meshes=["mesh1"],
-                  contact_damping=1300.0, n_harmonics=20, t_end=2.0, transient=1.0, progress=False)
+                  contact_damping=1300.0, n_harmonics=20, t_end=2.0, transient=1.0, progress=False,
+                  seed=chaos_stats.seed(), perturbation=chaos_stats.PERTURBATION)
     fit = cmp.fits["mesh1"]
     assert fit.period_multiple == 2                         # the loaded path's response is period-doubled
     assert fit.relative_residual < 0.1
@@ -202,6 +212,8 @@ def test_uncoupled_versus_coupled_on_the_paper_model():
     for stats in (cmp.coupled["mesh1"], cmp.uncoupled["mesh1"]):
         assert stats.n == n and math.isfinite(stats.mean) and stats.sem > 0
     c, u = cmp.coupled["mesh1"], cmp.uncoupled["mesh1"]
+    chaos_stats.record("uncoupled - coupled G.I. / se", (u.mean - c.mean) / math.hypot(u.sem, c.sem), 3.0,
+                       coupled=c.mean, uncoupled=u.mean, se=math.hypot(u.sem, c.sem))
     assert u.mean - c.mean > 3 * math.hypot(u.sem, c.sem)
     assert "mesh1" in cmp.table()
 
@@ -216,17 +228,21 @@ def test_dual_mass_flywheel_isolates_and_lowers_the_gear_index():
     assert f_dmf < f_firing / math.sqrt(2)                    # above sqrt(2) f_n a spring isolates
     n = 4
     dmf_sim, base_sim = Simulation("dual_mass_flywheel"), Simulation("paper_idle")
-    dmf, dmf_runs = dmf_sim.ensemble(n)
-    base, base_runs = base_sim.ensemble(n)
+    dmf, dmf_runs = dmf_sim.ensemble(n, seed=chaos_stats.seed(), perturbation=chaos_stats.PERTURBATION)
+    base, base_runs = base_sim.ensemble(n, seed=chaos_stats.seed(), perturbation=chaos_stats.PERTURBATION)
     for mesh in ("mesh1", "mesh2"):
         d, b = dmf[mesh], base[mesh]
+        chaos_stats.record(f"{mesh}: (base - dmf G.I.) / (sem_b + sem_d)", (b.mean - d.mean) / (b.sem + d.sem), 3.0,
+                           dmf=d.mean, base=b.mean, sem_dmf=d.sem, sem_base=b.sem)
         assert d.mean + 3 * d.sem < b.mean - 3 * b.sem, (mesh, d, b)
         # also in absolute terms (the G.I. references differ: primary mass vs the single flywheel)
         a_d = np.mean([rms(r[f"{mesh}.a_rel"][r.window()]) for r in dmf_runs])
         a_b = np.mean([rms(r[f"{mesh}.a_rel"][r.window()]) for r in base_runs])
+        chaos_stats.record(f"{mesh}: rms a_rel dmf / base", a_d / a_b, 1.0)
         assert a_d < a_b
     r = dmf_runs[0]
     w = r.window()
+    chaos_stats.record("secondary / primary speed std", np.std(r["secondary.w"][w]) / np.std(r["primary.w"][w]), 0.5)
     assert np.std(r["secondary.w"][w]) < 0.5 * np.std(r["primary.w"][w])
 
 
@@ -234,10 +250,11 @@ def test_dual_mass_flywheel_isolates_and_lowers_the_gear_index():
 def test_three_pairs_all_rattle_on_both_flanks():
     sim = Simulation("three_pairs")
     assert sim.system.info["analysis"]["meshes"] == ["mesh1", "mesh2", "mesh3"]
-    res = sim.solve(2.0)
+    res = sim.solve(2.0, x0=chaos_stats.start(sim))
     gi = res.gear_indices(start=1.0)
     for mesh in ("mesh1", "mesh2", "mesh3"):
         st = _flank_impacts(res, sim.model[mesh], 1.0)
+        chaos_stats.record(f"{mesh}: fewer of drive/coast impacts in 1 s", min(st.drive.count, st.coast.count), 0)
         assert st.drive.count > 0 and st.coast.count > 0, mesh
         assert math.isfinite(gi[mesh]) and gi[mesh] > 0
     # the third wheel idles at the pinion speed times its ratio (on average, within the backlash)
@@ -250,15 +267,17 @@ def test_three_pairs_all_rattle_on_both_flanks():
 # --- loaded in gear ------------------------------------------------------------------------------
 def test_loaded_pair_stays_on_its_drive_flanks_while_the_idle_pairs_rattle():
     sim = Simulation("loaded_in_gear")
-    res = sim.solve()                      # 3 s: the driveline take-up transient dies out in the first 2 s
+    res = sim.solve(x0=chaos_stats.start(sim))   # 3 s: the driveline take-up transient dies out in the first 2 s
     w = res.window()
     mesh2 = sim.model["mesh2"]
     s2 = res["mesh2.s"][w]
     assert np.all(s2 <= -mesh2.values["b"])                           # never leaves the drive flanks
     assert np.all(res["mesh2.F"][w] > 0)
     assert _flank_impacts(res, mesh2).count == 0
+    chaos_stats.record("loaded pair: max s / b", np.max(s2) / mesh2.values["b"], -1.0)
     for mesh in ("mesh1", "mesh3"):
         st = _flank_impacts(res, sim.model[mesh])
+        chaos_stats.record(f"{mesh}: fewer of drive/coast impacts in 1 s", min(st.drive.count, st.coast.count), 0)
         assert st.drive.count > 0 and st.coast.count > 0, mesh
     # the clutch transmits the drive torque in its second stage
     assert np.all(res["clutch.stage"][w] == 2)
@@ -266,8 +285,10 @@ def test_loaded_pair_stays_on_its_drive_flanks_while_the_idle_pairs_rattle():
     assert np.all(res["wheel1.w"] - res["output.w"] < 0)
     assert np.all(res["wheel3.w"] - res["output.w"] > 0)
     # the mean torque balances the road load: the engine holds 750 rev/min
+    chaos_stats.record("mean flywheel speed / 750 rev/min - 1", np.mean(res["flywheel.w"][w]) / (750 * math.pi / 30) - 1, 2e-3)
     assert np.mean(res["flywheel.w"][w]) == pytest.approx(750 * math.pi / 30, rel=2e-3)
     # the drive torque through the loaded pair is the road load over the final drive
     ratio = sim.model["final_drive"].values["ratio"]
     T_sec = np.mean(res["mesh2.F"][w]) * mesh2.values["r_S"]
+    chaos_stats.record("T_sec / (T_road / ratio) - 1", T_sec / (sim.model["road"].values["T_0"] / ratio) - 1, 0.02)
     assert T_sec == pytest.approx(sim.model["road"].values["T_0"] / ratio, rel=0.02)

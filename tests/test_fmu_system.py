@@ -6,9 +6,9 @@ script, ``python test_fmu_system.py <worker> <json args>`` -- so a crash in an F
 pytest down.  The references are the in-process compiled solvers on the same model.
 
 The motion is chaotic (SPEC, Numerics): trajectories are compared over 10 ms only, gear indices
-as ensemble statistics.  "Within 2 standard errors" compares two ensemble means with the combined
-standard error sqrt(se_a^2 + se_b^2) (each FMU ensemble: 8 runs from starts perturbed by 1e-9
-rad; the in-process reference: 24 runs, another seed).  The default set runs one representative
+as ensemble statistics: two ensemble means agree when their difference is within 2 % plus a
+Welch-t bound sized for P(chance failure) < 1e-3 per test (each FMU ensemble: 8 runs from starts
+perturbed by 1e-9 rad; the in-process reference: 24 runs, another seed; tests/chaos_stats.py).  The default set runs one representative
 statistical case per FMU path (starved, H = 0, 3 s, window [2, 3] s): CS in fmpy, and the two-FMU co-simulation at the
 issue's 1e-4 s communication step; benchmarks/bench_fmu.py runs the full set (ME too, full
 lubrication, hysteresis, the step convergence table).
@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+import chaos_stats  # tests/ (also when this file runs as a worker script): seeds and statistics
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -79,8 +81,9 @@ def _w_build(out_dir):
     paths, cut, sim = export_cut_fmus(MODEL, out, cut="clutch")
     (out / "pairing.json").write_text(json.dumps(cut.pairing_dicts()))
     # FMU-side ensembles: other seeds than the in-process one, and without the unperturbed member 0
-    starts_mono = [list(map(float, x)) for x in sim.perturbed_starts(N_ENS + 1, seed=1)[1:]]
-    starts_cut = [cut.start_values(x) for x in sim.perturbed_starts(N_ENS + 1, seed=2)[1:]]
+    pert = chaos_stats.PERTURBATION
+    starts_mono = [list(map(float, x)) for x in sim.perturbed_starts(N_ENS + 1, pert, chaos_stats.seed(1))[1:]]
+    starts_cut = [cut.start_values(x) for x in sim.perturbed_starts(N_ENS + 1, pert, chaos_stats.seed(2))[1:]]
     assert gearrattle
     return {"engine": str(paths["engine"]), "gearbox": str(paths["gearbox"]),
             "pairing": cut.pairing_dicts(), "starts_mono": starts_mono, "starts_cut": starts_cut,
@@ -238,24 +241,25 @@ def statistics(built, sim):
     co = _start_worker("cosim", engine=built["engine"], gearbox=built["gearbox"], pairing=built["pairing"],
                        starts=built["starts_cut"], t_end=COSIM_T, step=COSIM_STEP, window=list(COSIM_WINDOW))
     # the in-process reference: 3 x N_ENS runs (cheap), so that its own sampling error is small
-    runs = [sim.solve(3.0, x0=x0) for x0 in sim.perturbed_starts(3 * N_ENS, seed=0)]
+    runs = [sim.solve(3.0, x0=x0)
+            for x0 in sim.perturbed_starts(3 * N_ENS, chaos_stats.PERTURBATION, chaos_stats.seed(0))]
     mono = {"late": [r.gear_indices() for r in runs],
             "cosim": [r.gear_indices(start=COSIM_WINDOW[0], stop=COSIM_WINDOW[1]) for r in runs]}
     return {"mono": mono, "cs": _finish_worker(cs, 600), "cosim": [o["gi"] for o in _finish_worker(co, 900)]}
 
 
-def _mean_sem(vals):
-    v = np.asarray(vals, dtype=float)
-    return float(v.mean()), float(v.std(ddof=1) / math.sqrt(len(v)))
-
-
 def _assert_same_mean(a, b, what):
+    """The G.I. means agree to 2 % up to their sampling error: the test fails when |difference| - 2 %
+    exceeds the Welch-t bound of P = 1e-3 / 4 (two meshes, both tails; 8 vs 24 runs: df ~12 for equal
+    spreads, bound ~4.7 s.e.), so by chance less than once in 1e3 runs.  (The former |difference| <= 2 s.e.
+    failed by chance in ~1 run of 8.)"""
+    bad = []
     for m in ("mesh1", "mesh2"):
-        ma, sa = _mean_sem([g[m] for g in a])
-        mb, sb = _mean_sem([g[m] for g in b])
-        se = math.hypot(sa, sb)
-        assert abs(ma - mb) <= 2 * se, (f"{what} {m}: G.I. {ma:.3f} ± {sa:.3f} vs in-process {mb:.3f} ± {sb:.3f} "
-                                        f"({(ma - mb) / se:+.2f} combined s.e.)")
+        stat, bound, text = chaos_stats.agreement([g[m] for g in a], [g[m] for g in b], p_fail=1e-3, comparisons=2)
+        chaos_stats.record(f"{what} {m}: (|d| - 2 %) / se", stat, bound)
+        if stat > bound:
+            bad.append(f"{m}: {text}")
+    assert not bad, f"{what} vs in-process: " + "; ".join(bad)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -467,9 +471,11 @@ def test_me_and_cs_trajectories_match_in_process_over_10ms(built, sim):
         assert np.allclose(r["t"], ref.t, rtol=0, atol=1e-12)
         for o in outputs:
             err = np.max(np.abs(np.asarray(r[o]) - ref[o])) / np.max(np.abs(ref[o]))
+            chaos_stats.record(f"{kind} {o}: deviation over 10 ms", err, 1e-5)
             assert err < 1e-5, f"{kind} {o}: relative deviation {err:.2e} over {T_SHORT} s"
     # the comparison can fail: the model's default tolerance does not reach 1e-5 on mesh s here
     err_loose = np.max(np.abs(loose["mesh1.s"] - ref["mesh1.s"])) / np.max(np.abs(ref["mesh1.s"]))
+    chaos_stats.record("default tolerance: mesh1.s deviation over 10 ms", err_loose, 1e-5)
     assert err_loose > 1e-5
 
 
@@ -494,6 +500,7 @@ def test_cosim_converges_to_the_monolithic_trajectory(built, sim):
         a = np.asarray(data["gearbox.pinion1.w"])
         errs[label, h] = float(np.max(np.abs(a - ref["pinion1.w"])) / np.max(np.abs(ref["pinion1.w"])))
     ratio = errs["pc", 1e-4] / errs["pc", 2.5e-5]
+    chaos_stats.record("error ratio 1e-4 / 2.5e-5 (pc)", ratio, 8, upper=32, errs={f"{k} {h:g}": v for (k, h), v in errs.items()})
     assert 8 < ratio < 32, (errs, ratio)                   # 4x smaller step: 16x smaller error
     assert errs["pc", 1e-4] < 1e-5 and errs["ramp", 1e-4] < 1e-5, errs
     assert errs["ramp", 2.5e-5] < errs["ramp", 1e-4] / 2, errs
@@ -516,6 +523,7 @@ def test_refinement_at_clutch_stage_changes(built, sim):
     err = [float(np.max(np.abs(np.asarray(o["gearbox.pinion1.w"]) - ref["pinion1.w"])) / np.max(np.abs(ref["pinion1.w"])))
            for o in out]
     assert [o["refined_steps"] >= 2 for o in out] == [False, True, False, True]
+    chaos_stats.record("refined / unrefined error (explicit, 2 passes)", max(err[1] / err[0], err[3] / err[2]), 0.5)
     assert err[1] < err[0] / 2 and err[3] < err[2] / 2, err
 
 
@@ -535,12 +543,16 @@ def test_linearized_interface_stabilizes_the_explicit_coupling(built, sim):
     kw = dict(engine=built["engine"], gearbox=built["gearbox"], t_end=0.6, step=1e-4, window=[0.1, 0.6], iterations=0)
     jobs = {"lin": _start_worker("cosim", pairing=[c.to_dict() for c in pairing], starts=starts, **kw),
             "plain": _start_worker("cosim", pairing=[c.to_dict() for c in plain], starts=starts_plain, **kw)}
-    mono = [sim.solve(0.6, x0=x).gear_indices(start=0.1, stop=0.6) for x in sim.perturbed_starts(6, seed=9)]
+    mono = [sim.solve(0.6, x0=x).gear_indices(start=0.1, stop=0.6)
+            for x in sim.perturbed_starts(6, chaos_stats.PERTURBATION, chaos_stats.seed(9))]
     gi = {k: [o["gi"] for o in _finish_worker(j, 300)] for k, j in jobs.items()}
     for m in ("mesh1", "mesh2"):
         ref = np.mean([g[m] for g in mono])
         lin = np.mean([g[m] for g in gi["lin"]])
         pl = np.mean([g[m] for g in gi["plain"]])
+        chaos_stats.record(f"{m}: plain / monolithic G.I.", pl / ref, 1.35)
+        chaos_stats.record(f"{m}: |lin - mono| / |plain - mono|", abs(lin - ref) / abs(pl - ref), 0.5,
+                           lin=[g[m] for g in gi["lin"]], plain=[g[m] for g in gi["plain"]], mono=[g[m] for g in mono])
         assert pl > 1.35 * ref, (m, pl, ref)
         assert abs(lin - ref) < 0.5 * abs(pl - ref), (m, lin, pl, ref)
 

@@ -11,6 +11,8 @@ from gearrattle.analysis.rattle import impacts
 from gearrattle.solver.compiled import CompilerNotFoundError, find_compiler
 from gearrattle.solver.parallel import CaseError, ensemble_gi, expand_ensemble, run_cases
 
+import chaos_stats  # tests/: seeds, perturbations and statistics for chaotic runs
+
 try:
     find_compiler()
     HAVE_CC = True
@@ -22,7 +24,8 @@ BASE = {"model": "paper_idle", "preset": "full", "t_end": 0.2}
 
 
 def test_results_come_back_in_order_with_ids_and_per_case_errors():
-    cases = [{**BASE, "parameters": {"clutch.H_2": h}, "id": ("h2", h)} for h in (0.0, 1.0, 10.0)]
+    cases = [{**BASE, **chaos_stats.case_start(), "parameters": {"clutch.H_2": h}, "id": ("h2", h)}
+             for h in (0.0, 1.0, 10.0)]
     cases.insert(1, {**BASE, "parameters": {"clutch.H_9": 1.0}, "id": "bad"})
     cases.append({**BASE, "max_steps": 500, "id": "budget"})
     rows = run_cases(cases, workers=2, progress=False, chunksize=1)
@@ -35,6 +38,7 @@ def test_results_come_back_in_order_with_ids_and_per_case_errors():
     assert 0 < rows[4]["t_reached"] < 0.2 and rows[4]["stats"]["steps"] > 0
     # more hysteresis, more sticking (SPEC: locked ~all the time at H_2 = 10)
     sf = [r["stick_fraction"] for r in good]
+    chaos_stats.record("stick fractions at H_2 = 0, 1, 10", sf[2], 0.5, all=sf)
     assert sf[0] <= sf[1] <= sf[2] and sf[2] > 0.5
 
 

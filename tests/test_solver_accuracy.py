@@ -1,41 +1,43 @@
-"""Accuracy of the solvers on the paper model, proven as statistics (SPEC, Numerics; issue 3).
+"""Accuracy of the solvers on the paper model, proven as statistics (SPEC, Numerics; issues 3, 11).
 
 The motion is chaotic: correct solvers agree to ~1e-6 over ~15 ms and then drift apart, and the
-G.I. of one 1 s window spreads by 2-8 % over runs whose start differs by 1e-9 rad.  So:
+G.I. of one 1 s window spreads by 1-3 % (H_2 = 10) to ~10 % (H = 0) over runs whose start differs
+by 1e-9 rad.  Bitwise reproducibility holds per machine only: another libm or CPU gives other
+samples (and another trajectory to the short-horizon window).  So every statistical assertion
+here is sized to fail by chance less than once in 1e3 runs on any machine (each test says how),
+and tests/chaos_stats.py reruns them with other seeds and perturbation sizes:
 
 * long-run accuracy is checked on ensemble means: N = 8 members (1e-9 rad start perturbations,
   members 0..7 of ``Simulation.perturbed_starts``; they decorrelate within ~50 ms), each with a
   0.5 s transient and a 1 s G.I. window (8 s of motion per ensemble).  Two ensembles agree when
-  their means differ by at most 2 combined standard errors ``2*sqrt(sem_a**2 + sem_b**2)`` or by
-  at most 2 % of the mean (the issue's "2 % on long windows"); with 36 such comparisons a few
-  misses are chance, so the family test allows 6 (P ~ 1 %) and each single comparison must be
-  within 4 SE or 2 % (see the tests).  With the clutch locked (H_2 = 10)
-  the spread of a 1 s G.I. is only ~1 % and what remains is the solver's own bias, so there the
-  members run 3 s windows (24 s of motion per ensemble) and the 2 % criterion is the one that
-  matters: the smoothed law under RODAS4 moves by 1-2 % between rtol 1e-6 and 1e-7 (3-4 SE; 2.1 %
-  on 1 s windows, 1.0 % on 3 s windows), the stick/slip law by < 0.5 %;
+  their means differ by at most 2 % of the mean (the issue's "2 % on long windows") up to their
+  sampling error: a Welch-t bound of P = 1e-3 per test.  With the clutch locked (H_2 = 10) the
+  spread is small and what remains is the solver's own bias, so there the members run 3 s
+  windows (24 s of motion per ensemble) and the 2 % is what matters: the smoothed law under
+  RODAS4 moves by 1-2 % between rtol 1e-6 and 1e-7, the stick/slip law by < 0.5 %.  The issue's
+  "2 SE or 2 %" is counted over all 36 comparisons (a few misses are chance);
 * trajectories are compared only over short horizons (5 ms), against a reference at rtol 1e-12,
   atol_scale 1e-6;
 * stick phases, the compiled-vs-Python right-hand side, budgets, reproducibility and the
   no-compiler fallback are checked directly.
 
-Cost: ~130 runs of 1.5 s and ~60 of 3.5 s, ~2 min on 2 quiet cores (the ensembles run on 2 workers through
+Cost: ~130 runs of 1.5 s and ~60 of 3.5 s, ~2.5 min on 2 quiet cores (the ensembles run on 2 workers through
 ``gearrattle.solver.parallel``); several times that on a loaded machine.
 """
 from __future__ import annotations
 
-import math
 import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 import gearrattle
+from gearrattle.analysis.rattle import ensemble_stats
 from gearrattle.solver import SolveError, solve
 from gearrattle.solver.compiled import CompilerNotFoundError, find_compiler
 from gearrattle.solver.parallel import ensemble_gi_many, run_cases
+
+import chaos_stats  # tests/: seeds, perturbations and statistics for chaotic runs
 
 try:
     find_compiler()
@@ -47,6 +49,7 @@ pytestmark = pytest.mark.skipif(not HAVE_CC, reason="the compiled solver needs a
 MODEL = "paper_idle"
 H_CASES = [(0.0, 0.0), (0.2, 1.0), (0.2, 10.0)]
 LUBS = ("starved", "full")
+MESHES = ("mesh1", "mesh2")
 FORMULATIONS = {"stickslip": "dopri5", "smooth": "rodas4"}     # each with the method that is right for it
 N, TRANSIENT, T_END = 8, 0.5, 1.5
 T_END_LOCKED = 3.5      # H_2 >= 5: clutch locked, G.I. spread ~1 %: the 2 % long-window criterion governs
@@ -82,21 +85,24 @@ def _spec(lub, h, formulation, scale):
 
 @pytest.fixture(scope="module")
 def ensembles():
-    """{(lub, H, formulation, tol_scale): {mesh: EnsembleStats}} for every combination, one pool."""
+    """{(lub, H, formulation, tol_scale): {mesh: G.I. of the N members}} for every combination, one pool."""
     keys = [(lub, h, f, s) for lub in LUBS for h in H_CASES for f in FORMULATIONS for s in (1.0, TIGHT)]
-    stats = ensemble_gi_many([_spec(*k) for k in keys], n=N, workers=2, progress=False)
-    return dict(zip(keys, stats))
+    _, members = ensemble_gi_many([_spec(*k) for k in keys], n=N, workers=2, progress=False,
+                                  seed=chaos_stats.seed(), perturbation=chaos_stats.PERTURBATION,
+                                  return_results=True)
+    return {k: {m: np.array([r["gi"][m] for r in rows]) for m in MESHES} for k, rows in zip(keys, members)}
 
 
 def _z(a, b):
-    """(difference in combined standard errors, relative difference) of two EnsembleStats."""
-    diff = a.mean - b.mean
-    return diff / math.hypot(a.sem, b.sem), abs(diff) / (0.5 * (a.mean + b.mean))
+    """(difference in combined standard errors, relative difference) of two samples."""
+    d, se, _ = chaos_stats.welch(a, b)
+    return d / se, abs(d) / (0.5 * (np.mean(a) + np.mean(b)))
 
 
 def _txt(a, b):
     z, rel = _z(a, b)
-    return f"{a.mean:.4f}+-{a.sem:.4f} vs {b.mean:.4f}+-{b.sem:.4f}: {z:+.2f} SE, {100 * rel:.1f} %"
+    sa, sb = ensemble_stats(a), ensemble_stats(b)
+    return f"{sa.mean:.4f}+-{sa.sem:.4f} vs {sb.mean:.4f}+-{sb.sem:.4f}: {z:+.2f} SE, {100 * rel:.1f} %"
 
 
 #: every comparison the issue asks for: (what, ensemble key a, ensemble key b)
@@ -105,19 +111,23 @@ COMPARISONS = (
      for lub in LUBS for h in H_CASES]
     + [(f"{lub} H={h} {f}: rtol {RTOL:g} vs {RTOL * TIGHT:g}", (lub, h, f, 1.0), (lub, h, f, TIGHT))
        for lub in LUBS for h in H_CASES for f in FORMULATIONS])
-MAX_MISSES = 6      # of 36: P(>= 7 misses of a 2-SE criterion by chance) ~ 1 % (t tails, n = 8)
+MAX_MISSES = 10     # of 36: P(more by chance) < 1e-3, see the test
 
 
 def _check_hard(ensembles, ka, kb, what):
-    """No comparison may be off by more than 4 combined SE *and* 2 %: that is not chance
-    (P(|t_14| > 4) ~ 1e-3 per comparison)."""
+    """Two ensembles of one case must agree to 2 % of the mean, up to their sampling error: a test
+    fails when |difference| - 2 % exceeds the Student-t bound of P = 1e-3 / 4 (two meshes, both
+    tails; Welch degrees of freedom, 7..14 for 8 + 8 runs: bound ~4.6-6.1 s.e.), so by chance less
+    than once in 1e3 runs for any true difference within 2 % (the solvers' own bias is up to ~1.5 %,
+    see the module docstring)."""
     bad = []
-    for mesh in ("mesh1", "mesh2"):
-        sa, sb = ensembles[ka][mesh], ensembles[kb][mesh]
-        assert sa.n == sb.n == N
-        z, rel = _z(sa, sb)
-        if abs(z) > 4 and rel > 0.02:
-            bad.append(f"{mesh}: {_txt(sa, sb)}")
+    for mesh in MESHES:
+        a, b = ensembles[ka][mesh], ensembles[kb][mesh]
+        assert a.size == b.size == N
+        stat, bound, text = chaos_stats.agreement(a, b, p_fail=1e-3, comparisons=len(MESHES))
+        chaos_stats.record(f"{what} {mesh}: (|d| - 2 %) / se", stat, bound)
+        if stat > bound:
+            bad.append(f"{mesh}: {text}")
     assert not bad, f"{what}: " + "; ".join(bad)
 
 
@@ -138,36 +148,66 @@ def test_each_formulation_agrees_with_itself_at_10x_tighter_tolerance(ensembles,
 
 def test_ensembles_agree_within_2_standard_errors_or_2_percent(ensembles):
     """The issue's criterion, |difference| <= 2 combined SE or <= 2 %, over all 36 comparisons
-    (6 cases x 2 meshes x {formulations, stick/slip tolerance, smooth tolerance}).  Each comparison
-    misses a 2-SE band by chance with probability ~6.5 % (Student t, 8 + 8 runs), so 36 of them
-    all inside is not to be expected even for perfect solvers; a systematic error shifts many of
-    them at once.  Allowed: at most 6 misses (chance of 7 or more ~1 %).  Observed: 0."""
+    (6 cases x 2 meshes x {formulations, stick/slip tolerance, smooth tolerance}).  A single
+    comparison misses it by chance with probability ~5-9 % (Welch t, 8 + 8 runs; more where a
+    solver's bias of 1-1.5 % meets a small spread), so 36 of them all inside is not to be expected
+    even for good solvers; a systematic error shifts many of them at once.
+    Allowed: at most 10 misses.  The chance of more, by Monte Carlo (normal draws, 8 + 8 runs,
+    the 36 comparisons with their shared ensembles): 5e-6 for unbiased solvers, 4e-4 with the
+    ensemble means pooled over 5 seeds (36 runs each) taken as the true ones (which overstates the
+    biases: those means still scatter by ~2.5 % at H = 0).  Observed: 0-5 misses per seed.  A 5 % bias of every
+    tighter-tolerance ensemble gives ~12 misses (caught in 3 runs of 4; at H_2 = 10 the single
+    comparisons above see it too)."""
     rows, misses = [], 0
     for what, ka, kb in COMPARISONS:
-        for mesh in ("mesh1", "mesh2"):
+        for mesh in MESHES:
             z, rel = _z(ensembles[ka][mesh], ensembles[kb][mesh])
             miss = abs(z) > 2 and rel > 0.02
             misses += miss
             rows.append(f"{'MISS ' if miss else '     '}{what} {mesh}: {_txt(ensembles[ka][mesh], ensembles[kb][mesh])}")
     assert len(rows) == 36
+    chaos_stats.record("misses of 2 SE and 2 % (of 36)", misses, MAX_MISSES)
     assert misses <= MAX_MISSES, f"{misses} of 36 comparisons outside 2 SE and 2 %:\n" + "\n".join(rows)
+
+
+def _pooled(ensembles, lub, h, mesh):
+    """The G.I. of one case over all four of its ensembles (both formulations, both tolerances:
+    4 x N runs; they agree to ~2 %, far less than the differences asserted below)."""
+    return np.concatenate([ensembles[(lub, h, f, s)][mesh] for f in FORMULATIONS for s in (1.0, TIGHT)])
+
+
+#: one-sided Welch t a physical difference must exceed (P(t_30 > 4) ~ 2e-4 if there were none)
+T_EFFECT = 4.0
 
 
 def test_the_ensembles_resolve_the_physics(ensembles):
     """The statistics can tell cases apart: hysteresis lowers the rattle (Fig. 6), a locked clutch
-    (H_2 = 10) far more, and full lubrication rattles less than starved -- each by many SE."""
-    def gi(lub, h, mesh):
-        return ensembles[(lub, h, "stickslip", 1.0)][mesh]
+    (H_2 = 10) far more, and full lubrication rattles less than starved -- each a Welch t > 4 on
+    the pooled ensembles of the cases (4 x 8 runs each).
+    Pooling the four ensembles of a case (they agree to ~2 %, see above) quadruples the runs: on
+    one ensemble pair (8 + 8 runs) starved vs full at H = 0 is only t ~ 5 (differences of 20-25 %
+    against a 10 % spread of single windows), which failed a bound of 4 by chance in ~1 run of 3.
+    Observed over 4 seeds, pooled: t = 9.4-12.8 for starved vs full at H = 0, 16-85 for the rest;
+    with the non-centrality estimated from the pooled runs, P(t < 4) < 1e-7 for each of the 12
+    comparisons (noncentral t, df 31-59)."""
+    def check(what, a, b):
+        d, se, df = chaos_stats.welch(a, b)
+        chaos_stats.record(what, d / se, T_EFFECT, df=df)
+        assert d / se > T_EFFECT, f"{what}: {np.mean(a):.3f} vs {np.mean(b):.3f}, t = {d / se:.2f} (df {df:.0f})"
     for lub in LUBS:
-        for mesh in ("mesh1", "mesh2"):
-            g0, g1, g10 = (gi(lub, h, mesh) for h in H_CASES)
-            assert g0.mean - g1.mean > 4 * math.hypot(g0.sem, g1.sem)
-            assert g1.mean - g10.mean > 4 * math.hypot(g1.sem, g10.sem)
-            assert 0.01 < g0.std / g0.mean < 0.25           # SPEC: a single 1 s window spreads by 2-8 %
+        for mesh in MESHES:
+            g0, g1, g10 = (_pooled(ensembles, lub, h, mesh) for h in H_CASES)
+            check(f"{lub} {mesh}: H={H_CASES[0]} above H={H_CASES[1]}", g0, g1)
+            check(f"{lub} {mesh}: H={H_CASES[1]} above H={H_CASES[2]}", g1, g10)
+            # a single 1 s window spreads by ~10 % at H = 0 (6-14 % in 8 runs, 9-11 % pooled; the
+            # sample std is chi_7: P(outside 1-25 %) < 1e-5 per check)
+            one = ensemble_stats(ensembles[(lub, H_CASES[0], "stickslip", 1.0)][mesh])
+            chaos_stats.record(f"{lub} {mesh}: cv of a 1 s window", one.std / one.mean, 0.25)
+            assert 0.01 < one.std / one.mean < 0.25, one
     for h in H_CASES[:2]:
-        for mesh in ("mesh1", "mesh2"):
-            s, f = gi("starved", h, mesh), gi("full", h, mesh)
-            assert s.mean - f.mean > 4 * math.hypot(s.sem, f.sem)
+        for mesh in MESHES:
+            check(f"H={h} {mesh}: starved above full", _pooled(ensembles, "starved", h, mesh),
+                  _pooled(ensembles, "full", h, mesh))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -183,20 +223,36 @@ SHORT_METHODS = {
 ACC = ("mesh1.a_rel", "mesh2.a_rel", "flywheel.a")
 
 
+def _eventful_window(sim, form, run):
+    """Index of the first sample after the transient that starts an eventful window: half a horizon
+    before a zero of the clutch slip speed (a stick/slip switch, or the smooth law's passage through
+    zero) and with >= 4 changes of flank contact in the two meshes' 10 kHz samples (each change is
+    at least one event).  The trajectory to 0.5 s differs from machine to machine (chaos): the
+    first zero of the slip speed alone gave windows with 2 events."""
+    half = int(round(HORIZON / 2 * 1e4))
+    w = run["clutch.w_rel"]
+    contact = [np.abs(run[f"{m}.s"]) > sim.p[sim.system.index("param", f"{m}.b")] for m in MESHES]
+    zeros = np.nonzero((run.t >= TRANSIENT) & (np.sign(w) != np.sign(np.roll(w, 1))))[0]
+    for k in zeros[zeros + half < len(run.t)] - half:
+        seg = slice(k, k + 2 * half + 1)
+        changes = sum(np.count_nonzero(np.diff(c[seg])) for c in contact)
+        stick_and_slip = form == "smooth" or (np.any(run.mode[seg, 0] == 0) and np.any(run.mode[seg, 0] != 0))
+        if changes >= 4 and stick_and_slip:
+            return int(k)
+    raise AssertionError(f"{form}: no eventful {HORIZON} s window in [{TRANSIENT}, {run.t[-1]}] s")
+
+
 @pytest.fixture(scope="module")
 def short_reference(sims):
-    """Per formulation: start state (t = 0.5 s of a run, in developed rattle), sample instants and
-    the reference by DOPRI5 at rtol 1e-12, atol_scale 1e-6, cross-checked by RODAS4 at rtol 1e-12,
-    atol_scale 1e-4 (at atol_scale 1e-6 RODAS4 stops with a step-size underflow here)."""
+    """Per formulation: start state (t ~ 0.5 s of a run, in developed rattle, see _eventful_window),
+    sample instants and the reference by DOPRI5 at rtol 1e-12, atol_scale 1e-6, cross-checked by
+    RODAS4 at rtol 1e-12, atol_scale 1e-4 (at atol_scale 1e-6 RODAS4 stops with a step-size
+    underflow in some windows)."""
     out = {}
     for form, method in FORMULATIONS.items():
         sim = sims(form)
-        # start half a horizon before the first zero of the clutch slip speed after the transient, so
-        # that the window holds a stick/slip switch (or the smooth law's passage through zero)
-        run = sim.solve(TRANSIENT + 0.1, method=method)
-        w = run["clutch.w_rel"]
-        after = np.nonzero((run.t >= TRANSIENT) & (np.sign(w) != np.sign(np.roll(w, 1))))[0]
-        k = int(after[0]) - int(round(HORIZON / 2 * 1e4)) if len(after) else len(run.t) - 1
+        run = sim.solve(TRANSIENT + 0.3, method=method, x0=chaos_stats.start(sim))
+        k = _eventful_window(sim, form, run)
         x0, t0 = run.x[k].copy(), run.t[k]
         t_out = t0 + np.arange(101) * (HORIZON / 100)
         ref = solve(sim.system, t_out=t_out, p=sim.p, x0=x0, method="dopri5", rtol=1e-12, atol_scale=1e-6)
@@ -212,11 +268,25 @@ def _errors(res, ref):
     return ex, ea
 
 
+#: how far the reference and its cross-check may differ: (states / range, accelerations / peak).
+#: What they should differ by: the check (RODAS4) holds each step's local error to
+#: tau = atol_scale * atol + rtol * |x|, ~1.3e-9 of the smallest state range (shaft.phi_rel,
+#: shaft.w_rel); over its N ~ 3e3-1e4 steps that adds up to ~sqrt(N) tau ~ 1.4e-7 (at most
+#: N tau ~ 1e-5), and the reference (DOPRI5, 100x tighter atol) is 50-100x closer (DOPRI5 at rtol
+#: 1e-13 agrees with it to 2e-9).  Observed in 13 windows: 3e-10 - 1.3e-8, and 1.34e-7 (states) /
+#: 9.5e-8 (accelerations) in the one window that two machines (glibc 2.36) pick by default.  The
+#: bounds are 15x / 200x that and 5x below the floors (1e-5, 1e-4) of the convergence test below,
+#: so that the reference's own error moves no asserted error there by more than 20 %.
+REFERENCE_AGREEMENT = (2e-6, 2e-5)
+
+
 @pytest.mark.parametrize("form", list(FORMULATIONS))
 def test_short_horizon_reference_is_consistent_and_eventful(short_reference, form):
     sim, x0, t_out, ref, check = short_reference[form]
     ex, ea = _errors(check, ref)
-    assert ex < 1e-7 and ea < 1e-6, (ex, ea)          # two methods at 1e-12 agree
+    chaos_stats.record(f"{form}: reference vs check, states", ex, REFERENCE_AGREEMENT[0])
+    chaos_stats.record(f"{form}: reference vs check, accelerations", ea, REFERENCE_AGREEMENT[1])
+    assert ex < REFERENCE_AGREEMENT[0] and ea < REFERENCE_AGREEMENT[1], (ex, ea)   # two methods at 1e-12 agree
     assert ref.stats["events"] >= 3                    # contacts (and clutch switches) inside
     w = ref["clutch.w_rel"]
     if form == "smooth":
@@ -238,6 +308,10 @@ def test_short_horizon_trajectories_converge_to_the_reference(short_reference, f
         assert np.array_equal(res.t, t_out)
         errs[rtol] = _errors(res, ref)
     (ex6, ea6), (ex8, ea8) = errs[1e-6], errs[1e-8]
+    for what, value, bound in (("states at 1e-8", ex8, 1e-4), ("accelerations at 1e-8", ea8, 1e-2),
+                               ("states 1e-8 vs 1e-6/3", ex8, max(ex6 / 3, 1e-5)),
+                               ("accelerations 1e-8 vs 1e-6/3", ea8, max(ea6 / 3, 1e-4))):
+        chaos_stats.record(f"{form} {method}: {what}", value, bound)
     assert ex8 < 1e-4 and ea8 < 1e-2, errs
     # errors shrink with the tolerance, unless rtol 1e-6 is already at the 1e-5 / 1e-4 floor
     assert ex8 < max(ex6 / 3, 1e-5) and ea8 < max(ea6 / 3, 1e-4), errs
@@ -250,15 +324,20 @@ def test_short_horizon_trajectories_converge_to_the_reference(short_reference, f
 def test_stickslip_clutch_stuck_phases_are_exact(sims, lub):
     """H_2 = 10: the clutch is stuck most of the time; while stuck its relative speed and
     acceleration are exactly 0 and |F| <= H/2 of the current stage; while slipping |F| = H/2 and
-    friction dissipates (F * w_rel >= 0)."""
+    friction dissipates (F * w_rel >= 0).  Observed over 4 starts per lubrication (chaotic 1 s
+    runs): stuck fraction 0.987-0.992 (bound 0.9), peak stuck torque 0.98-1.0 of the limit (bound
+    0.1), 272-486 mode switches (bound 10): no chance failure to speak of."""
     sim = sims("stickslip", lub, (0.2, 10.0))
-    res = sim.solve(1.0)
+    res = sim.solve(1.0, x0=chaos_stats.start(sim))
     w = res.window(TRANSIENT)
     mode = res.mode[w, 0]
     v, a, F = res["clutch.w_rel"][w], res["clutch.a_rel"][w], res["clutch.friction_torque"][w]
     stage = res["clutch.stage"][w]
     limit = np.where(stage == 1, 0.2 / 2, 10.0 / 2)
     stuck = mode == 0
+    chaos_stats.record(f"{lub}: stuck fraction", stuck.mean(), 0.9)
+    chaos_stats.record(f"{lub}: max stuck |F| / limit", np.max(np.abs(F[stuck])) / limit.max(), 0.1)
+    chaos_stats.record(f"{lub}: mode switches", res.stats["mode_switches"], 10)
     assert stuck.mean() > 0.9
     assert np.all(v[stuck] == 0.0) and np.all(a[stuck] == 0.0)
     assert np.all(np.abs(F[stuck]) <= limit[stuck] * (1 + 1e-12))
@@ -274,25 +353,39 @@ def test_stickslip_clutch_stuck_phases_are_exact(sims, lub):
 def test_smooth_law_stuck_phase_acceleration_is_small_with_rodas4(sims, lub):
     """The smoothed law's stick phases (H_2 = 10, |slip speed| < 1e-3 rad/s) solved by RODAS4: a
     stick, not a chatter -- the typical stuck-phase clutch relative acceleration is ~0 (median
-    < 1 rad/s^2) and its rms is far below the slipping phases' and below SPEC's chatter symptom.
-    At the default tolerance rare spikes (the solution briefly leaves the creep manifold: atol on
-    the slip speed = 1/sigma) give an rms of a few hundred to ~1.4e3 rad/s^2 (DOPRI5 on the same
-    law: ~1e5, see the benchmark); 10x tighter brings it to tens (observed 7-22)."""
+    < 1 rad/s^2) and its rms is far below the slipping phases' (a chatter: ~1e5 rad/s^2, DOPRI5 on
+    the same law, see the benchmark).  Rare spikes (the solution briefly leaves the creep manifold:
+    atol on the slip speed = 1/sigma) are numerical: at 10x tighter tolerance the 99th percentile
+    of the stuck-phase |acceleration| is a few rad/s^2 and below the default tolerance's.
+
+    Over 16 starts per lubrication (1e-9 rad apart; these are chaotic 1 s runs) observed: stuck
+    fraction 0.985-0.992, median 4e-4 rad/s^2, rms / slipping rms 2.5e-5 - 5.3e-3, 99th
+    percentile 0.45-5.2 rad/s^2 at 10x tighter tolerance and 0.03-0.15 of the default's.  The
+    rms itself is set by the largest spike or two and is no statistic to bound: its ratio between
+    the tolerances spread over 0.01-1.1 (> 1/3 in 4 of 32 starts).  Failure probabilities, from a
+    log-normal fit of each quantity and a t_15 predictive bound: < 1e-4 for p99 (tight) <
+    p99 (default), < 1e-5 for every other assertion; < 2e-4 for the test."""
     sim = sims("smooth", lub, (0.2, 10.0))
-    rms = {}
+    p99 = {}
+    x0 = chaos_stats.start(sim)
     for scale in (1.0, TIGHT):
-        res = sim.solve(1.0, method="rodas4", rtol=RTOL * scale, atol_scale=scale)
+        res = sim.solve(1.0, method="rodas4", rtol=RTOL * scale, atol_scale=scale, x0=x0)
         w = res.window(TRANSIENT)
         v, a = res["clutch.w_rel"][w], res["clutch.a_rel"][w]
         stuck = np.abs(v) < 1e-3
+        rms = float(np.sqrt(np.mean(a[stuck] ** 2)))
+        slipping = float(np.sqrt(np.mean(a[np.abs(v) > 1e-2] ** 2)))   # ~4e4 rad/s^2
+        p99[scale] = float(np.percentile(np.abs(a[stuck]), 99))
+        chaos_stats.record(f"{lub} tol x{scale:g}: stuck fraction", stuck.mean(), 0.9)
+        chaos_stats.record(f"{lub} tol x{scale:g}: median stuck |a|", np.median(np.abs(a[stuck])), 1.0)
+        chaos_stats.record(f"{lub} tol x{scale:g}: stuck rms / slipping rms", rms / slipping, 0.1)
         assert stuck.mean() > 0.9                                  # locked like the stick/slip law
         assert np.median(np.abs(a[stuck])) < 1.0
-        rms[scale] = float(np.sqrt(np.mean(a[stuck] ** 2)))
-        slipping = float(np.sqrt(np.mean(a[np.abs(v) > 1e-2] ** 2)))   # ~4e4 rad/s^2
-        assert rms[scale] < 0.1 * slipping, (rms, slipping)
-    assert rms[1.0] < 5000.0, rms
-    assert rms[TIGHT] < 100.0, rms
-    assert rms[TIGHT] < rms[1.0] / 3, rms
+        assert rms < 0.1 * slipping, (rms, slipping)
+    chaos_stats.record(f"{lub}: stuck p99 |a| at tol x0.1", p99[TIGHT], 20.0)
+    chaos_stats.record(f"{lub}: stuck p99 |a| x0.1 / x1", p99[TIGHT] / p99[1.0], 1.0)
+    assert p99[TIGHT] < 20.0, p99
+    assert p99[TIGHT] < p99[1.0], p99
 
 
 # ---------------------------------------------------------------------------------------------

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+import chaos_stats  # tests/: margin records for chaotic runs
+
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 BLOCK = re.compile(r"(?:<!--\s*file:\s*(?P<file>\S+)\s*-->\s*\n)?```(?P<lang>\w+)[^\n]*\n(?P<code>.*?)```", re.S)
 
@@ -60,6 +62,7 @@ def test_tutorial_code_runs(tmp_path, monkeypatch):
     assert ns["sim_file"].system.param_names == ns["sim"].system.param_names
     # section 7: the new component with c_q = 0 is BearingDrag; its churning term raises the threshold
     diff = float(re.search(r"largest difference of the wheel speed \[rad/s\]: (\S+)", printed).group(1))
+    chaos_stats.record("c_q = 0 vs BearingDrag: wheel speed difference over 20 ms", diff, 1e-6)
     assert diff < 1e-6
     churn = re.findall(r"c_q = (\S+): reaches the coast flank: (True|False)", printed)
     assert [(float(c) > 0, r) for c, r in churn] == [(False, "True"), (True, "False")]
