@@ -266,7 +266,7 @@ class System:
         """C source for solver/csrc/gr_model.h; cached on disk by structure key (sympy codegen
         takes seconds, a sweep case should not pay it) as csrc/<key>.c with a record of its size
         and sha256 beside it: a damaged or foreign entry is regenerated."""
-        from ..solver.build import read_verified, store_verified, writable_cache_dir
+        from .cache import read_verified, store_verified, writable_cache_dir
         from .codegen import generate_c
         key = self.structure_key
         if not key:
@@ -295,7 +295,7 @@ class System:
         """Drop the C source (in memory and in the cache): the next use regenerates it."""
         self.__dict__.pop("c_source", None)
         if self.structure_key:
-            from ..solver.build import discard, writable_cache_dir
+            from .cache import discard, writable_cache_dir
             discard(writable_cache_dir() / self._c_cache_name)
 
     @cached_property

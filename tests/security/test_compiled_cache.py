@@ -26,6 +26,7 @@ from gearrattle.components import Inertia, Spring, SpringDamper
 from gearrattle.solver import build, compiled_methods, default_method, solve
 from gearrattle.solver.build import BuildError, CompilerNotFoundError, build_library, read_verified
 from gearrattle.solver.compiled import CompiledModel
+from gearrattle.system import cache as cache_store
 
 try:
     build.find_compiler()
@@ -73,9 +74,9 @@ def fresh(tmp_path, monkeypatch):
     """A private cache and a process state as if nothing had been built or noted yet."""
     cache = tmp_path / "cache"
     monkeypatch.setenv("GEARRATTLE_CACHE", str(cache))
-    monkeypatch.setattr(build, "_FALLBACK", {})
-    monkeypatch.setattr(build, "_CHECKED", set())
-    monkeypatch.setattr(build, "_NOTED", set())
+    monkeypatch.setattr(cache_store, "_FALLBACK", {})
+    monkeypatch.setattr(cache_store, "_CHECKED", set())
+    monkeypatch.setattr(cache_store, "_NOTED", set())
     monkeypatch.setattr(compiled_methods, "_LOADED", {})
     build._probe.cache_clear()
     yield cache
