@@ -20,6 +20,8 @@ from typing import NamedTuple
 import numpy as np
 from scipy import signal as _signal
 
+from ..solver.solution import _as_1d, gear_index, rms  # noqa: F401  (the G.I. metric, re-exported)
+
 __all__ = [
     "rms",
     "gear_index",
@@ -33,38 +35,6 @@ __all__ = [
     "plot_psd",
     "plot_impact_histogram",
 ]
-
-
-def _as_1d(x, name: str) -> np.ndarray:
-    a = np.asarray(x, dtype=float)
-    if a.ndim != 1 or a.size == 0:
-        raise ValueError(f"{name} must be a non-empty 1-D array, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} contains non-finite values")
-    return a
-
-
-def rms(x) -> float:
-    """Root mean square sqrt(mean(x^2)), the mean included (not subtracted)."""
-    a = _as_1d(x, "x")
-    return float(np.sqrt(np.mean(a * a)))
-
-
-def gear_index(rel_acc, flywheel_acc) -> float:
-    """Gear index G.I. = rms(d2/dt2 Delta theta) / rms(d2/dt2 theta_f) of the seed paper.
-
-    Both rms values include the mean (plain sqrt(mean(x^2)), nothing removed); over a long
-    steady window the mean accelerations are ~0 anyway.  The two histories should be sampled at
-    the same instants (the paper: 10 kHz over 1 s after the transient), in rad/s^2.
-    """
-    ra = _as_1d(rel_acc, "rel_acc")
-    fa = _as_1d(flywheel_acc, "flywheel_acc")
-    if ra.shape != fa.shape:
-        raise ValueError(f"rel_acc and flywheel_acc differ in length ({ra.size} vs {fa.size})")
-    den = rms(fa)
-    if den == 0.0:
-        raise ValueError("flywheel_acc is identically zero; the gear index is undefined")
-    return rms(ra) / den
 
 
 def psd(x, fs: float, *, nperseg: int | None = None, window: str = "hann",

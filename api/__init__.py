@@ -1,7 +1,7 @@
 """gearrattle: automotive driveline torsional dynamics and gear rattle.
 
-Pipeline (one sub-package per stage): components -> assembly -> system -> solver -> analysis /
-study -> fmu_export.  The common case in one object: :class:`Simulation`.
+Layers (lowest first; imports only go down, docs/architecture.md): components, system, assembly,
+solver, results, analysis, runs, study and fmu_export, api.  The common case in one object: :class:`Simulation`.
 
 Names are imported lazily, so ``import gearrattle`` (and every sweep worker) stays cheap until
 sympy or scipy is actually needed.
@@ -14,7 +14,7 @@ _NAMES = {
     "Model": "gearrattle.assembly", "ModelError": "gearrattle.assembly", "assemble": "gearrattle.assembly",
     "ModelFileError": "gearrattle.assembly.model_file", "load_model": "gearrattle.assembly.model_file",
     "ParameterError": "gearrattle.components.base", "Simulation": "gearrattle.simulation",
-    "Result": "gearrattle.solver", "SolveError": "gearrattle.solver", "solve": "gearrattle.solver",
+    "Result": "gearrattle.results", "SolveError": "gearrattle.solver", "solve": "gearrattle.solver",
 }
 __all__ = sorted(_NAMES)
 

@@ -116,21 +116,91 @@ def run_command(prog: str, func, *args) -> int:
         return rc
 
 
-def _parse_set(items):
-    """--set component.parameter=value (SI) items -> {name: value}; one-line ValueError otherwise."""
+def _parse_set(items) -> dict[str, tuple[float, str | None]]:
+    """--set component.parameter=VALUE [UNIT] items -> {name: (number, unit or None)}; a bare number
+    is SI.  One-line ValueError otherwise."""
     out = {}
     for it in items or []:
         key, sep, val = it.partition("=")
         if not sep or not key.strip():
-            raise ValueError(f"--set {it!r}: write component.parameter=value (SI)")
+            raise ValueError(f"--set {it!r}: write component.parameter=value [unit], e.g. clutch.H_1=0.2 N*m")
+        number, _, unit = val.strip().partition(" ")
         try:
-            v = float(val)
+            v = float(number)
         except ValueError:
-            raise ValueError(f"--set {it!r}: value {val!r} is not a number") from None
+            raise ValueError(f"--set {it!r}: value {val!r} is not a number (with an optional unit)") from None
         if not math.isfinite(v):
             raise ValueError(f"--set {it!r}: value must be finite")
-        out[key.strip()] = v
+        out[key.strip()] = (v, unit.strip() or None)
     return out
+
+
+def _parameter_spec(model, key: str):
+    """(SI unit, structural, component type) of the parameter ``key`` of ``model``, None if unknown."""
+    if key == "w0":
+        return "rad/s", False, "the model"
+    cname, _, par = key.partition(".")
+    comp = model.components.get(cname)
+    spec = comp.PARAMS.get(par) if comp is not None else None
+    return None if spec is None else (spec.unit, spec.structural, type(comp).__name__)
+
+
+def _override_error(model, key: str) -> ValueError:
+    """Why ``key`` cannot be set at run time, and where to change it instead."""
+    cname, _, par = key.partition(".")
+    comp = model.components.get(cname)
+    if comp is None:
+        return ValueError(f"--set {key}: {model.name} has no component {cname!r} "
+                          f"(components: {', '.join(model.components)})")
+    kind, table = type(comp).__name__, f"the [components.{cname}] table of {model.source or model.name}"
+    runtime = [n for n, sp in comp.PARAMS.items() if not sp.structural]
+    if par not in comp.PARAMS:
+        return ValueError(f"--set {key}: {kind} has no parameter {par!r} (runtime: {', '.join(runtime) or 'none'}); "
+                          f"a model-file key such as a from = \"gear_data\" key is changed in {table}")
+    option = " (or use --formulation)" if par == "formulation" else ""
+    return ValueError(f"--set {key}: {par} is a structural parameter of {kind} (it shapes the equations, fixed "
+                      f"at assembly; --set changes runtime parameters only): change {par} in {table}{option}")
+
+
+def _si_overrides(model, raw: dict) -> dict[str, float]:
+    """--set values in SI: a unit is converted to the parameter's own unit (one line if its
+    dimension differs); an unknown or structural parameter is refused with where to change it."""
+    from .components.units import UnitError, to_si
+    out = {}
+    for key, (v, unit) in raw.items():
+        spec = _parameter_spec(model, key)
+        if spec is None or spec[1]:
+            raise _override_error(model, key)
+        if unit is not None:
+            try:
+                v = to_si(v, unit, spec[0] if spec[0] not in ("", "-") else "1")
+            except UnitError as e:
+                raise ValueError(f"--set {key}: {e} (the unit of {key})") from None
+        out[key] = v
+    return out
+
+
+def _configured_simulation(args, **kwargs):
+    """The Simulation of args.model with --preset, --set and --formulation.  --set values without a
+    unit go straight to Simulation (no extra work); the model file is read for the parameters'
+    units only when a unit is given, and for the structural check only when Simulation refused."""
+    from .simulation import Simulation
+    raw = _parse_set(getattr(args, "set", None))
+    si = {k: v for k, (v, _) in raw.items()}
+    if any(unit for _, unit in raw.values()):
+        si = _si_overrides(_load_model(args.model), raw)
+    try:
+        return Simulation(args.model, preset=args.preset, parameters=si, formulation=args.formulation, **kwargs)
+    except (ValueError, KeyError):
+        if raw:
+            _si_overrides(_load_model(args.model), raw)      # raises the structural message if that is why
+        raise
+
+
+def _load_model(ref):
+    from .assembly.model_file import load_model
+    from .simulation import find_model_file
+    return load_model(find_model_file(ref))[0]
 
 
 def check_output(path, option: str) -> None:
@@ -147,52 +217,108 @@ def check_output(path, option: str) -> None:
         raise ValueError(f"{option} {path}: not writable")
 
 
+def _check_transient(transient, t_end, system) -> None:
+    """--transient must leave a window before the end of the run (one line, before the solve)."""
+    if transient is None:
+        return
+    t_end = system.info.get("experiment", {}).get("t_end", 1.0) if t_end is None else t_end
+    if not 0 <= transient < t_end:
+        raise ValueError(f"--transient {transient:g}: must be >= 0 and below the simulated time ({t_end:g} s)")
+
+
+def _ensemble_gi(results, start):
+    """{mesh: EnsembleStats} of the G.I. over ensemble members, window from ``start``."""
+    from .analysis.rattle import ensemble_stats
+    per_run = [r.gear_indices(start=start) for r in results]
+    return {m: ensemble_stats([g[m] for g in per_run]) for m in per_run[0]}
+
+
+def _solve(sim, args, opts):
+    """One run, or an ensemble (every member under the same budgets): (first result, all results)."""
+    if args.ensemble > 1:
+        _, results = sim.ensemble(args.ensemble, t_end=args.t_end, **opts)
+        return results[0], results
+    return sim.solve(args.t_end, **opts), None
+
+
+def _simulate_json(res, results, transient) -> str:
+    st = res.stats
+    out = {"gear_index": res.gear_indices(start=transient),
+           "stats": {k: v for k, v in st.items() if isinstance(v, (int, float, str))}}
+    if results is not None:
+        ens = _ensemble_gi(results, transient)
+        out["gear_index"] = {m: s.mean for m, s in ens.items()}
+        out["ensemble"] = {m: {"mean": s.mean, "sem": s.sem, "std": s.std, "n": s.n} for m, s in ens.items()}
+    if transient is not None:
+        out["transient"] = transient
+    return json.dumps(out)
+
+
 def cmd_simulate(args):
-    from .simulation import Simulation
+    from .results import Result
     from .solver import SolveError
     check_output(args.out, "--out")
-    sim = Simulation(args.model, preset=args.preset, parameters=_parse_set(args.set), formulation=args.formulation)
+    sim = _configured_simulation(args)
+    _check_transient(args.transient, args.t_end, sim.system)
     t0 = time.perf_counter()
     try:
         opts = dict(method=args.method, rtol=args.rtol, max_wall=args.max_wall, max_steps=args.max_steps)
-        if args.ensemble > 1:
-            stats, results = sim.ensemble(args.ensemble, t_end=args.t_end, **opts)
-            res = results[0]
-        else:
-            res = sim.solve(args.t_end, **opts)
-            stats = None
+        res, results = _solve(sim, args, opts)
     except SolveError as e:
         if args.out and e.result is not None:
-            e.result.to_npz(args.out)
+            Result.of(e.result).to_npz(args.out)
             print(f"partial result ({len(e.result.t)} samples) written to {args.out}", file=sys.stderr)
         raise
     wall = time.perf_counter() - t0
     st = res.stats
     print(f"{sim.system.name}: {res.t[-1]:g} s simulated by {res.method} in {wall:.2f} s "
           f"({st.get('steps', 0)} steps, {st.get('events', 0)} events)")
-    if stats:
-        for m, s in stats.items():
+    if results is not None:
+        for m, s in _ensemble_gi(results, args.transient).items():
             print(f"  G.I. {m}: {s.mean:.3f} ± {s.sem:.3f} (mean ± s.e., n = {s.n})")
     else:
-        for m, g in res.gear_indices().items():
+        for m, g in res.gear_indices(start=args.transient).items():
             print(f"  G.I. {m}: {g:.3f}")
     if args.out:
-        res.to_npz(args.out)
+        Result.of(res).to_npz(args.out)
         print(f"  time histories written to {args.out}")
     if args.json:
-        print(json.dumps({"gear_index": res.gear_indices(), "stats": {k: v for k, v in st.items()
-                                                                     if isinstance(v, (int, float, str))}}))
+        print(_simulate_json(res, results, args.transient))
     return 0
+
+
+def _preset_lines(sim, name) -> list[str]:
+    """The values of preset ``name`` (checked by Simulation) with the parameters' units."""
+    units = dict(zip(sim.system.param_names, sim.system.param_units))
+    return [f"preset {name}:"] + [f"  {k} = {v:g} {units.get(k, '')}".rstrip()
+                                  for k, v in sim.presets[name].items()]
 
 
 def cmd_info(args):
     from .simulation import Simulation
-    sim = Simulation(args.model, formulation=args.formulation)
-    print(sim.system.describe())
-    if sim.presets:
-        print("presets: " + ", ".join(sim.presets))
+    sim = Simulation(args.model, preset=args.preset, formulation=args.formulation)
+    s = sim.system
+    if args.outputs:
+        print("\n".join(f"{n} [{u or '1'}]" for n, u in zip(s.output_names, s.output_units)))
+    if args.preset is not None:
+        print("\n".join(_preset_lines(sim, args.preset)))
+    if not (args.outputs or args.preset is not None):
+        print(s.describe())
+        if sim.presets:
+            print("presets: " + ", ".join(sim.presets))
     if args.c:
-        print(sim.system.c_source)
+        print(s.c_source)
+    return 0
+
+
+def cmd_uncoupled(args):
+    from .study.uncoupled import compare
+    raw = _parse_set(args.set)
+    si = _si_overrides(_load_model(args.model), raw) if raw else {}
+    cmp = compare(args.model, preset=args.preset, parameters=si, n=args.n, wheels=args.wheels,
+                  t_end=args.t_end, transient=args.transient, contact_damping=args.contact_damping,
+                  method=args.method, rtol=args.rtol)
+    print(cmp.table())
     return 0
 
 
@@ -215,35 +341,55 @@ def _dispatch(module, func):
     return lambda args: run(args.rest)
 
 
+def _add_case_options(p, t_end_help="simulated time [s] (default: the model's)") -> None:
+    """The options that say which case runs: preset, overrides, friction law, time, window, solver."""
+    p.add_argument("model", help="model file (TOML), or the name of a shipped model, e.g. paper_idle")
+    p.add_argument("--t-end", type=float, default=None, help=t_end_help)
+    p.add_argument("--transient", type=float, default=None, metavar="SECONDS",
+                   help="start of the G.I. window [s] (default: the model's experiment.transient)")
+    p.add_argument("--preset", default=None, help="parameter preset of the model file (e.g. starved, full)")
+    p.add_argument("--set", action="append", metavar="COMP.PARAM=VALUE",
+                   help='override a runtime parameter: SI, or with a unit, e.g. --set "clutch.H_1=0.2 N*m"')
+    p.add_argument("--method", default="auto", help="solver method (default: auto = fastest right one)")
+    p.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance (default 1e-6)")
+
+
 def build_parser():
     ap = ArgumentParser(prog="gearrattle", description="Driveline torsional dynamics and gear rattle.")
     sub = ap.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("simulate", help="simulate a model file and print the gear index of each mesh")
-    s.add_argument("model", help="model file (TOML), or the name of a shipped model, e.g. paper_idle")
-    s.add_argument("--t-end", type=float, default=None, help="simulated time [s] (default: the model's)")
-    s.add_argument("--preset", default=None, help="parameter preset of the model file (e.g. starved, full)")
-    s.add_argument("--set", action="append", metavar="COMP.PARAM=VALUE", help="override a parameter (SI)")
-    s.add_argument("--method", default="auto", help="solver method (default: auto = fastest right one)")
+    _add_case_options(s)
     s.add_argument("--formulation", choices=("smooth", "stickslip"), default=None, help="clutch friction law")
-    s.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance (default 1e-6)")
     s.add_argument("--ensemble", type=positive_int, default=1, help="runs with 1e-9 rad start perturbations (G.I. mean ± s.e.)")
     s.add_argument("--max-wall", type=float, default=0.0,
-                   help="wall-time budget [s] (default 0: the solver's default, derived from the simulated time; inf: none)")
+                   help="wall-time budget [s] of each run (default 0: the solver's default, derived from the simulated time; inf: none)")
     s.add_argument("--max-steps", type=step_budget, default=0,
-                   help="step budget (default 0: the solver's default, derived from the simulated time; inf: none)")
+                   help="step budget of each run (default 0: the solver's default, derived from the simulated time; inf: none)")
     s.add_argument("--out", default=None, help="write the time histories to this .npz file")
-    s.add_argument("--json", action="store_true", help="also print a JSON line")
+    s.add_argument("--json", action="store_true",
+                   help="also print a JSON line (with --ensemble: mean and standard error per mesh)")
     s.set_defaults(func=cmd_simulate)
 
     i = sub.add_parser("info", help="show the assembled system: states, parameters, bodies")
     i.add_argument("model")
     i.add_argument("--formulation", choices=("smooth", "stickslip"), default=None)
+    i.add_argument("--outputs", action="store_true", help="list the output names with their units")
+    i.add_argument("--preset", metavar="NAME", default=None, help="show the parameter values of a preset")
     i.add_argument("--c", action="store_true", help="print the generated C source")
     i.set_defaults(func=cmd_info)
 
     c = sub.add_parser("components", help="list the components with their parameters, units and laws")
     c.set_defaults(func=cmd_components)
+
+    u = sub.add_parser("uncoupled", help="the uncoupled approach (loaded path, then each pair alone) vs the coupled model")
+    _add_case_options(u)
+    u.add_argument("--n", type=positive_int, default=8, help="ensemble size (default 8)")
+    u.add_argument("--wheels", choices=("reflected", "none"), default="reflected",
+                   help="wheels on the loaded path: rigidly reflected (default) or left out")
+    u.add_argument("--contact-damping", type=float, default=None, metavar="N*s/m",
+                   help="give every analysed mesh a contact damping that never pulls [N*s/m]")
+    u.set_defaults(func=cmd_uncoupled)
 
     for name, (module, func, helptext) in PASSTHROUGH.items():
         p = sub.add_parser(name, help=helptext, add_help=False)

@@ -16,6 +16,7 @@ from .analysis.rattle import ensemble_stats
 from .assembly import Model, assemble
 from .assembly.model_file import ModelFileError, load_model
 from .components.base import ParameterError
+from .results import Result
 from .solver import solve
 
 _MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
@@ -78,9 +79,9 @@ class Simulation:
         self.overrides = overrides
         self.p = self.system.parameter_vector(overrides)
 
-    def solve(self, t_end=None, *, x0=None, **kwargs):
-        return solve(self.system, t_end, p=self.p, x0=self.system.start_state(self.p) if x0 is None else x0,
-                     **kwargs)
+    def solve(self, t_end=None, *, x0=None, **kwargs) -> Result:
+        return Result.of(solve(self.system, t_end, p=self.p,
+                               x0=self.system.start_state(self.p) if x0 is None else x0, **kwargs))
 
     def perturbed_starts(self, n: int, perturbation: float = 1e-9, seed: int = 0, p=None) -> list[np.ndarray]:
         """n start states differing by ~perturbation rad in the relative angles (member 0 unperturbed),

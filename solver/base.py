@@ -7,7 +7,8 @@ A method is a subclass of :class:`Method` that implements :meth:`Method.run`::
 integrating ``system`` from ``t_out[0]`` and returning the states, outputs and modes *at every
 t_out* (the model's own outputs at those states), plus statistics. It does not raise on a solver
 failure: it returns the rows it has and sets ``status``/``message``; :func:`solve` turns that into
-a :class:`SolveError` that keeps the partial :class:`Result`.  Register a new method with
+a :class:`SolveError` that keeps the partial :class:`~gearrattle.solver.solution.Solution`
+(wrapped by :class:`gearrattle.results.Result` for saving and loading).  Register a new method with
 ``@register``; nothing else needs to change.  ``max_steps``/``max_wall`` arrive resolved
 (:func:`resolve_budgets`): positive numbers, ``math.inf`` for "no budget".  Status codes are those
 of ``csrc/gr_integrators.h`` (0 ok, 1 step underflow, 2 non-finite, 3 step budget, 4 wall budget,
@@ -22,6 +23,8 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from .solution import Solution
 
 
 @dataclass
@@ -106,7 +109,7 @@ def check_output_size(what: str, n_rows: float, values_per_row: int, fix: str) -
 
 
 class SolveError(RuntimeError):
-    """A failed solve; ``.result`` holds every sample computed before the failure."""
+    """A failed solve; ``.result`` holds every sample computed before the failure (a Solution)."""
 
     def __init__(self, message, result=None):
         super().__init__(message)
@@ -149,66 +152,6 @@ def default_method(system) -> str:
     return "scipy-Radau" if smooth else "scipy-DOP853"
 
 
-class Result:
-    """Sampled states and outputs of one run, addressable by name."""
-
-    def __init__(self, system, raw: RawSolution, method: str, p: np.ndarray):
-        self.system = system
-        self.t, self.x, self.y, self.mode = raw.t, raw.x, raw.y, raw.mode
-        self.stats = dict(raw.stats)
-        self.method = method
-        self.p = p
-        self.status, self.message = raw.status, raw.message
-
-    @property
-    def ok(self) -> bool:
-        return self.status == 0
-
-    @property
-    def names(self) -> list[str]:
-        return list(self.system.state_names) + list(self.system.output_names)
-
-    def __getitem__(self, name) -> np.ndarray:
-        s = self.system
-        if name in s.output_names:
-            return self.y[:, s.output_names.index(name)]
-        if name in s.state_names:
-            return self.x[:, s.state_names.index(name)]
-        raise KeyError(f"no signal {name!r}; see Result.names")
-
-    def window(self, start=None, stop=None) -> np.ndarray:
-        """Boolean mask of samples in [start, stop] (default: after the experiment's transient)."""
-        if start is None:             # the model's transient, or the second half of a shorter run
-            start = self.system.info.get("experiment", {}).get("transient", np.inf)
-            if start >= self.t[-1]:
-                start = self.t[0] + (self.t[-1] - self.t[0]) / 2
-        stop = self.t[-1] if stop is None else stop
-        return (self.t >= start - 1e-12) & (self.t <= stop + 1e-12)
-
-    def gear_index(self, mesh: str, reference: str | None = None, start=None, stop=None) -> float:
-        """G.I. = rms(relative acceleration of the mesh) / rms(acceleration of the reference inertia)."""
-        from ..analysis.rattle import gear_index
-        reference = reference or self.system.info.get("analysis", {}).get("reference")
-        if reference is None:
-            raise KeyError("gear_index needs the reference inertia (model analysis.reference)")
-        w = self.window(start, stop)
-        return float(gear_index(self[f"{mesh}.a_rel"][w], self[f"{reference}.a"][w]))
-
-    def gear_indices(self, start=None, stop=None) -> dict[str, float]:
-        meshes = self.system.info.get("analysis", {}).get("meshes", [])
-        return {m: self.gear_index(m, start=start, stop=stop) for m in meshes}
-
-    def to_npz(self, path):
-        np.savez_compressed(path, t=self.t, x=self.x, y=self.y, mode=self.mode,
-                            state_names=np.array(self.system.state_names),
-                            output_names=np.array(self.system.output_names), p=self.p,
-                            param_names=np.array(self.system.param_names))
-
-    def __repr__(self):
-        return (f"<Result {self.system.name} by {self.method}: {len(self.t)} samples to t={self.t[-1] if len(self.t) else 0:g} s, "
-                f"{'ok' if self.ok else 'FAILED: ' + self.message}>")
-
-
 def _sample_times(system, t_end, sample_rate, t0) -> np.ndarray:
     """The output instants t0, t0 + 1/fs, ... up to t_end, size-checked before they are made."""
     exp = system.info.get("experiment", {})
@@ -245,17 +188,17 @@ def _note(message: str) -> None:
     print(f"gearrattle: note: {message}", file=sys.stderr)
 
 
-def _run(system, method, t_out, x0, p, u, rtol, atol, budgets) -> tuple[Result, RawSolution]:
+def _run(system, method, t_out, x0, p, u, rtol, atol, budgets) -> tuple[Solution, RawSolution]:
     wall = time.perf_counter()
     raw = METHODS[method].run(system, t_out, x0, p, u, rtol=rtol, atol=atol,
                               max_steps=budgets[0], max_wall=budgets[1])
     raw.stats.setdefault("wall", time.perf_counter() - wall)
     raw.stats["method"] = method
-    return Result(system, raw, method, p), raw
+    return Solution.from_raw(system, raw, method, p), raw
 
 
 def solve(system, t_end=None, *, sample_rate=None, t_out=None, method="auto", x0=None, p=None, u=None,
-          rtol=1e-6, atol_scale=1.0, max_steps=0, max_wall=0.0, t0=0.0) -> Result:
+          rtol=1e-6, atol_scale=1.0, max_steps=0, max_wall=0.0, t0=0.0) -> Solution:
     """Integrate ``system`` and sample states and outputs at ``sample_rate`` (default: the model's).
 
     Every run ends by itself.  Budgets: ``max_steps`` (step attempts) and ``max_wall`` (seconds);
