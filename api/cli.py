@@ -241,6 +241,12 @@ def _solve(sim, args, opts):
     return sim.solve(args.t_end, **opts), None
 
 
+def _stats_json(s) -> dict:
+    """EnsembleStats as JSON fields (NaN, for n = 1, as null)."""
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in (("mean", s.mean), ("sem", s.sem), ("std", s.std), ("n", s.n))}
+
+
 def _simulate_json(res, results, transient) -> str:
     st = res.stats
     out = {"gear_index": res.gear_indices(start=transient),
@@ -248,7 +254,7 @@ def _simulate_json(res, results, transient) -> str:
     if results is not None:
         ens = _ensemble_gi(results, transient)
         out["gear_index"] = {m: s.mean for m, s in ens.items()}
-        out["ensemble"] = {m: {"mean": s.mean, "sem": s.sem, "std": s.std, "n": s.n} for m, s in ens.items()}
+        out["ensemble"] = {m: _stats_json(s) for m, s in ens.items()}
     if transient is not None:
         out["transient"] = transient
     return json.dumps(out)
@@ -319,12 +325,16 @@ def cmd_uncoupled(args):
                   t_end=args.t_end, transient=args.transient, contact_damping=args.contact_damping,
                   method=args.method, rtol=args.rtol)
     print(cmp.table())
+    if args.json:
+        print(json.dumps({"gear_index": {m: {"coupled": _stats_json(cmp.coupled[m]),
+                                             "uncoupled": _stats_json(cmp.uncoupled[m])}
+                                         for m in cmp.coupled}, "window": list(cmp.window)}))
     return 0
 
 
 def cmd_components(args):
-    from .docs import component_reference
-    print(component_reference())
+    from .docs import components_document
+    sys.stdout.write(components_document())
     return 0
 
 
@@ -389,6 +399,7 @@ def build_parser():
                    help="wheels on the loaded path: rigidly reflected (default) or left out")
     u.add_argument("--contact-damping", type=float, default=None, metavar="N*s/m",
                    help="give every analysed mesh a contact damping that never pulls [N*s/m]")
+    u.add_argument("--json", action="store_true", help="also print a JSON line (mean and standard error per mesh)")
     u.set_defaults(func=cmd_uncoupled)
 
     for name, (module, func, helptext) in PASSTHROUGH.items():

@@ -1,4 +1,4 @@
-"""Two-stage hysteretic clutch damper (Kim & Singh, the paper's Eq. 4 as intended; SPEC.md).
+"""Two-stage hysteretic clutch damper (Kim & Singh, the paper's Eq. 4 as intended; docs/model_notes.md).
 
 With theta = phi_a - phi_b (flywheel minus first pinion, the paper's theta_c) the transmitted
 torque is T_c = T_el(theta) + (H/2) sgn(theta'), where
@@ -43,7 +43,7 @@ class Clutch(PartialCompliant):
 
     def state_atol(self):
         # the smoothed friction switches within 1/sigma of zero slip speed: the error control must
-        # resolve the slip speed well below that, or stick phases are left at random (SPEC, Numerics)
+        # resolve the slip speed well below that, or stick phases are left at random (docs/model_notes.md, Numerics)
         if self.values["formulation"] == "smooth":
             return 1e-9, 0.1 / self.values["sigma"]
         return 1e-9, 1e-6

@@ -3,7 +3,7 @@
 flange_a is the pinion (P), flange_b the wheel (S). Relative coordinate (paper Eq. 2):
     dtheta = phi_S - phi_P * r_P / r_S,   s = r_S * dtheta  (line of action, m).
 s = -b is contact on the drive flanks, s = +b on the coast flanks (b = half the backlash).
-Force on the wheel along s (SPEC.md, the intended Eq. 5):
+Force on the wheel along s (docs/model_notes.md, the intended Eq. 5):
     contact |s| >= b:  F = -K(phi_P) * (s - b sgn s)     [optional damping that never pulls]
     gap     |s| <  b:  F = -S(max(x, h_min)) * s'        x = b - s if s' > 0 else b + s
 The wheel gets +F r_S and the pinion -F r_P.

@@ -33,7 +33,7 @@ Co-Simulation integrator (``cs_method``): the same choice as the in-process ``me
 (solver/base.py ``default_method``): ``rodas4`` when the system contains the smooth clutch law
 (``system.info["smooth_friction"]``: during stick phases xi(theta') with sigma = 1e6 acts as a
 ~1e5 N*m*s damper on a 1e-5 kg*m^2 pinion, which explicit methods can only follow with steps of
-~1e-10 s and with friction chatter -- SPEC, Numerics), else ``dopri5``: the stiffest remaining
+~1e-10 s and with friction chatter -- docs/model_notes.md, Numerics), else ``dopri5``: the stiffest remaining
 element is the tooth contact, whose impacts must be resolved anyway, and explicit DOPRI5 with
 event location is the fastest accurate method there (about 3x faster than RODAS4 on this model).
 """

@@ -742,7 +742,7 @@ def open_parameters(study: Study) -> list[tuple[str, str, str]]:
     drags = [n for n, c in comps.items() if c.get("type") == "BearingDrag"]
     for i, d in enumerate(drags, 1):
         rows.append((f"T_b{i} (bearing drag, {d})", "SKF formulas, values not printed",
-                     f"{pv(f'{d}.T_0'):g} N·m constant, sign of the wheel speed (SPEC: 0.005–0.1 N·m)"))
+                     f"{pv(f'{d}.T_0'):g} N·m constant, sign of the wheel speed (unloaded needle bearings: 0.005–0.1 N·m, docs/model_notes.md)"))
     eng = comps.get("engine", {})
     ename, cycle = engine_cycle_of(sim)
     if eng:
@@ -782,7 +782,7 @@ def open_parameters(study: Study) -> list[tuple[str, str, str]]:
     form = study.options.get("formulation") or clutch.get("formulation", "—")
     rows.append(("clutch friction law", "Eq. 4 damaged; sgn smoothed by ξ = (2/π)atan(σx), σ = 1e6",
                  f"'{form}'" + (" (event-located stick/slip modes, agrees with the smoothed law's statistics "
-                                "and is 5–100× faster; SPEC, Numerics)" if form == "stickslip" else "")))
+                                "and is 5–100× faster; docs/model_notes.md, Numerics)" if form == "stickslip" else "")))
     rows.append(("solver", "Matlab Dormand–Prince 4(5), tolerances not given",
                  f"method {study.options.get('method', 'auto')} (compiled DOPRI5 with event location for "
                  f"stick/slip), rtol = {study.options.get('rtol', 1e-6):g}"))
@@ -1117,8 +1117,8 @@ def write_markdown(study: Study, checks: Sequence[TrendCheck], figures: Mapping[
 
     # --- 7. parameters --------------------------------------------------------------------------------------
     L += ["", "## 7. What the paper leaves open, and the values used", ""]
-    L.append(f"Read from `{study.model_path}` and the assembled system (SPEC.md, \"What else the paper leaves "
-             f"open\").")
+    L.append(f"Read from `{study.model_path}` and the assembled system (docs/model_notes.md, \"What the paper "
+             f"leaves open, and what we chose\").")
     L.append("")
     L.append(_table(["quantity", "the paper", "used here"], open_parameters(study)))
 
