@@ -411,10 +411,10 @@ def build_parser():
 
 #: subcommands with their own argument parsers (they receive everything after their name)
 PASSTHROUGH = {
-    "reproduce": ("study.reproduce", "reproduce_main", "reproduce the paper's study (figures + report)"),
-    "sweep": ("study.sweep", "sweep_main", "run a parameter sweep file (local pool or Dask)"),
-    "export-fmu": ("fmu_export.export", "export_main", "export a model or subsystem as an FMI 2.0 FMU"),
-    "cosim": ("fmu_export.cosim", "cosim_main", "co-simulate FMUs in fmpy"),
+    "reproduce": ("cli_reproduce", "reproduce_main", "reproduce the paper's study (figures + report)"),
+    "sweep": ("cli_sweep", "sweep_main", "run a parameter sweep file (local pool or Dask)"),
+    "export-fmu": ("cli_fmu", "export_main", "export a model or subsystem as an FMI 2.0 FMU"),
+    "cosim": ("cli_fmu", "cosim_main", "co-simulate FMUs in fmpy"),
 }
 
 

@@ -74,11 +74,12 @@ def main(argv=None) -> int:
     from gearrattle.analysis.rattle import ensemble_stats
     from gearrattle.fmu_export.cosim import cosim, cosim_info
     from gearrattle.fmu_export.cut import plain_pairing
-    from gearrattle.fmu_export.export import _parse_set, export_cut_fmus
+    from gearrattle.cli_fmu import set_values
+    from gearrattle.fmu_export.export import export_cut_fmus
     from gearrattle.fmu_export.ssp import write_ssp
 
     out = Path(args.out_dir)
-    params = _parse_set(args.set)
+    params = set_values(args.model, args.set)
 
     # 1. the two FMUs and the pairing table
     fmus, cut, sim = export_cut_fmus(args.model, out, cut="clutch", keep=args.keep, preset=args.preset,

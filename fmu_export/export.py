@@ -39,10 +39,8 @@ event location is the fastest accurate method there (about 3x faster than RODAS4
 """
 from __future__ import annotations
 
-import argparse
 import copy
 import hashlib
-import json
 import re
 import sys
 from pathlib import Path
@@ -51,7 +49,7 @@ import numpy as np
 
 from .fmu import MAX_IDENTIFIER, FmuMetadata, InputVar, ModeVar, OutputVar, ParameterVar, StateVar, build_fmu
 
-__all__ = ["export_fmu", "export_cut_fmus", "export_main", "system_metadata", "fmi_unit", "fmu_output_name", "choose_cs_method", "load_for_export"]
+__all__ = ["export_fmu", "export_cut_fmus", "system_metadata", "fmi_unit", "fmu_output_name", "choose_cs_method", "load_for_export"]
 
 #: parameter-name suffixes exported as fixed (see the module docstring)
 FIXED_SUFFIXES = ("J", "r_P", "r_S", "b", "phase", "w_c")
@@ -190,19 +188,20 @@ def _identifier(name: str) -> str:
 # loading
 
 def load_for_export(source, *, preset=None, parameters=None, formulation=None):
-    """(Simulation-like: model, system, p, presets) for a model file/name or a Model (not modified)."""
-    from ..simulation import Simulation
+    """The AssembledModel (model, symbolic system, p, presets) of a model file/name or a Model (not
+    modified)."""
     from ..assembly import Model
+    from ..study.assembled import AssembledModel
     if isinstance(source, Model):
-        source = copy.deepcopy(source)        # Simulation(formulation=...) changes the model it is given
-    return Simulation(source, preset=preset, parameters=parameters, formulation=formulation)
+        source = copy.deepcopy(source)        # formulation=... changes the model it is given
+    return AssembledModel(source, preset=preset, parameters=parameters, formulation=formulation)
 
 
 def _precheck(source, cut, keep, side=None) -> None:
     """Cheap checks of a cut request before anything is assembled (one-line errors)."""
     from ..assembly import Model
     from ..assembly.model_file import load_model
-    from ..simulation import find_model_file
+    from ..study.assembled import find_model_file
     from .cut import resolve_cut
     if side is not None and side not in ("engine", "gearbox"):
         raise ExportError(f"side {side!r}: must be engine or gearbox")
@@ -279,7 +278,8 @@ def export_cut_fmus(source, out_dir, *, cut="clutch", preset=None, parameters=No
 
     The FMUs are ``<prefix>_<part>.fmu`` (prefix default: the model name); ``cut.pairing`` says
     which output feeds which input, ``cut.start_values(x0)`` maps a monolithic start to the parts,
-    ``simulation`` is the monolithic :class:`~gearrattle.Simulation` (for comparisons).
+    ``simulation`` is the monolithic :class:`~gearrattle.study.assembled.AssembledModel` (its
+    perturbed starts, for comparisons).
     """
     from .cut import cut_model
     _precheck(source, cut, keep)
@@ -296,79 +296,3 @@ def export_cut_fmus(source, out_dir, *, cut="clutch", preset=None, parameters=No
                                 cs_method=choose_cs_method(system), extra_cflags=["-ffp-contract=off"],
                                 build_dir=None if build_dir is None else Path(build_dir) / part)
     return paths, cut_obj, sim
-
-
-# ----------------------------------------------------------------------------------------------
-# command line
-
-def _parse_set(items):
-    """The CLI's --set parser, with its errors as ExportError."""
-    from ..cli import _parse_set as parse
-    try:
-        return parse(items)
-    except ValueError as e:
-        raise ExportError(str(e)) from None
-
-
-def build_parser() -> argparse.ArgumentParser:
-    from ..cli import ArgumentParser
-    ap = ArgumentParser(
-        prog="gearrattle export-fmu",
-        description="Export a model (or one part of it, cut at a compliant component) as a standalone "
-                    "FMI 2.0 FMU (Model Exchange + Co-Simulation, linux64 binary + sources).",
-        epilog="example: gearrattle export-fmu models/paper_idle.toml --out Gearbox.fmu --cut clutch "
-               "--side gearbox --preset full")
-    ap.add_argument("model", help="model file (TOML) or the name of a shipped model, e.g. paper_idle")
-    ap.add_argument("--out", required=True, help="the .fmu file to write")
-    ap.add_argument("--cut", default=None, help="cut at this compliant component (e.g. clutch) or connection "
-                                                "'comp.port--comp.port'")
-    ap.add_argument("--side", default="gearbox", help="with --cut: the part to export, gearbox or engine "
-                                                      "(default gearbox)")
-    ap.add_argument("--keep", default="a", choices=("a", "b"),
-                    help="with --cut at a component: keep it with the side of its flange_a (default) or flange_b")
-    ap.add_argument("--preset", default=None, help="parameter preset of the model file (e.g. starved, full)")
-    ap.add_argument("--set", action="append", metavar="COMP.PARAM=VALUE", help="override a parameter (SI)")
-    ap.add_argument("--formulation", choices=("smooth", "stickslip"), default=None, help="clutch friction law")
-    ap.add_argument("--model-identifier", default=None, help="C identifier of the FMU (default: the model name)")
-    ap.add_argument("--cs-method", choices=("dopri5", "rodas4"), default=None,
-                    help="Co-Simulation integrator (default: rodas4 for the smooth clutch law, else dopri5)")
-    ap.add_argument("--pairing", default=None, metavar="FILE.json",
-                    help="with --cut: write the pairing table (which output feeds which input) as JSON")
-    return ap
-
-
-def export_main(argv=None) -> int:
-    """`gearrattle export-fmu ...`; exit 0 ok, 2 user error or compiler problem (one line)."""
-    from ..cli import run_command
-    argv = list(sys.argv[1:] if argv is None else argv)
-    try:
-        args = build_parser().parse_args(argv)
-    except SystemExit as e:
-        return int(e.code or 0)
-    return run_command("gearrattle export-fmu", _export_command, args)
-
-
-def _export_command(args) -> int:
-    from ..cli import check_output
-    if args.cut is None and args.side != "gearbox":
-        raise ExportError("--side needs --cut")
-    if args.pairing and args.cut is None:
-        raise ExportError("--pairing needs --cut")
-    if not args.out.endswith(".fmu"):
-        raise ExportError(f"--out {args.out!r}: the file name must end in .fmu")
-    check_output(args.pairing, "--pairing")
-    path, cut = export_fmu(args.model, args.out, preset=args.preset, parameters=_parse_set(args.set),
-                           cut=args.cut, side=args.side, keep=args.keep,
-                           model_identifier=args.model_identifier, cs_method=args.cs_method,
-                           formulation=args.formulation, return_cut=True)
-    print(f"wrote {path}")
-    if cut is not None:
-        print(cut.describe())
-        if args.pairing:
-            Path(args.pairing).write_text(json.dumps(cut.pairing_dicts(), indent=2) + "\n")
-            print(f"pairing table written to {args.pairing}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(export_main())

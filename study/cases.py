@@ -134,17 +134,17 @@ _MAX_CACHED = 4
 # Simulation cache and parameters
 # ---------------------------------------------------------------------------------------------
 def simulation_for(spec, formulation: str | None = None):
-    """The cached Simulation of the sweep's model (no preset, no overrides) and the seconds spent
+    """The cached AssembledModel of the sweep's model (no preset, no overrides) and the seconds spent
     assembling it now (0 on a cache hit); the model is read by :func:`verified_model`."""
     key = (spec.model_sha256, tuple(getattr(spec, "inputs", ())), formulation)
     sim = _SIMS.get(key)
     if sim is not None:
         return sim, 0.0
-    from ..simulation import Simulation
+    from .assembled import AssembledModel
 
     t0 = time.perf_counter()
     model, presets = verified_model(spec)
-    sim = Simulation(model, presets=presets, formulation=formulation)
+    sim = AssembledModel(model, presets=presets, formulation=formulation)
     while len(_SIMS) >= _MAX_CACHED:
         _SIMS.pop(next(iter(_SIMS)))
     _SIMS[key] = sim

@@ -41,7 +41,7 @@ Only ``"model"`` is required; every other key has the default shown.  Unknown ke
 Full time histories are *not* returned unless asked (``"outputs"``): a 3 s case at 10 kHz with all
 outputs is ~20 MB, the summary a few hundred bytes.
 
-Each worker process keeps the assembled :class:`~gearrattle.Simulation` of every distinct
+Each worker process keeps the :class:`~gearrattle.study.assembled.AssembledModel` of every distinct
 ``(model, formulation)`` it has seen in the module-level dict :data:`_SIMS` (assembly costs ~1 s of
 sympy; the compiled C is cached on disk anyway), so a worker reuses it for all later cases; the
 preset and parameters are applied per case as a parameter vector (no re-assembly).  With the
@@ -55,7 +55,7 @@ mean, std and standard error per mesh (:func:`gearrattle.analysis.rattle.ensembl
 
 Example (the Fig. 6 grid on 2 cores)::
 
-    from gearrattle.solver.parallel import run_cases
+    from gearrattle.study.parallel import run_cases
     cases = [{"model": "paper_idle", "preset": lub, "parameters": {"clutch.H_1": h1, "clutch.H_2": h2}}
              for lub in ("starved", "full") for h1 in (0, .05, .1, .15, .2) for h2 in (0, .1, 1, 5, 10)]
     rows = run_cases(cases, workers=2)
@@ -134,7 +134,7 @@ def normalise_case(case: dict) -> dict:
 
 
 def _sim_key(c: dict) -> tuple:
-    from ..simulation import find_model_file
+    from .assembled import find_model_file
     try:
         path = str(find_model_file(c["model"]).resolve())
     except Exception:               # reported per case by the worker
@@ -145,50 +145,25 @@ def _sim_key(c: dict) -> tuple:
 # ---------------------------------------------------------------------------------------------
 # Worker side
 # ---------------------------------------------------------------------------------------------
-#: (resolved model path, formulation) -> Simulation; per process, filled on first use.
+#: (resolved model path, formulation) -> AssembledModel; per process, filled on first use.
 _SIMS: dict[tuple, Any] = {}
 
 
 def _simulation(key: tuple):
-    """The cached Simulation of (model, formulation) and the seconds spent building it now."""
+    """The cached AssembledModel of (model, formulation) and the seconds spent building it now."""
     sim = _SIMS.get(key)
     if sim is not None:
         return sim, 0.0
-    from ..simulation import Simulation
+    from .assembled import AssembledModel
     t = time.perf_counter()
-    sim = Simulation(key[0], formulation=key[1])
+    sim = AssembledModel(key[0], formulation=key[1])
     try:                        # load the compiled library now (a forked worker inherits it)
-        from .compiled_methods import compiled_model
+        from ..solver.compiled_methods import compiled_model
         compiled_model(sim.system)
     except Exception:           # no compiler: the scipy methods still work; solve() says why not
         pass
     _SIMS[key] = sim
     return sim, time.perf_counter() - t
-
-
-def _parameter_vector(sim, preset, parameters) -> np.ndarray:
-    """What ``Simulation(model, preset=..., parameters=...)`` would compute, on a cached sim."""
-    from ..assembly.model_file import ModelFileError
-    from ..components.base import ParameterError
-    overrides = {}
-    if preset is not None:
-        if preset not in sim.presets:
-            raise ModelFileError(f"{sim.model.source or sim.model.name}: no preset {preset!r} "
-                                 f"(available: {', '.join(sim.presets) or 'none'})")
-        overrides.update(sim.presets[preset])
-    for k, v in parameters.items():
-        cname, _, par = k.partition(".")
-        comp = sim.model.components.get(cname)
-        if k != "w0" and (comp is None or par not in comp.PARAMS):
-            raise ParameterError(f"{sim.model.name}: no parameter {k!r}")
-        if comp is not None:
-            spec = comp.PARAMS[par]
-            if getattr(spec, "structural", False):
-                raise ParameterError(f"{sim.model.name}: {k} is structural (it changes the equations); "
-                                     f"use the case key 'formulation' or a model file, not 'parameters'")
-            spec.check(cname, par, v)
-        overrides[k] = v
-    return sim.system.parameter_vector(overrides)
 
 
 def _start_state(sim, c: dict, p) -> np.ndarray:
@@ -230,7 +205,8 @@ def _summary(sim, res, p, c: dict) -> dict:
 def run_case(case: dict) -> dict:
     """Run one case in this process (cached Simulation) and return its result dict (never raises
     for a problem of the case itself: ``ok``/``status``/``error`` say what went wrong)."""
-    from .base import SolveError
+    from ..solver.base import SolveError, solve
+    from .cases import configure
     c = normalise_case(case)
     out: dict[str, Any] = {"index": None, "id": c["id"], "case": c, "ok": False, "status": "error",
                            "error": "", "gi": {}, "impacts": {}, "stick_fraction": math.nan, "stats": {},
@@ -238,9 +214,8 @@ def run_case(case: dict) -> dict:
     res = None
     try:
         sim, out["build_wall"] = _simulation(_sim_key(c))
-        p = _parameter_vector(sim, c["preset"], c["parameters"])
+        p, _ = configure(sim, c["preset"], c["parameters"])
         x0 = _start_state(sim, c, p)
-        from .base import solve
         cpu0 = time.process_time()
         try:
             res = solve(sim.system, c["t_end"], sample_rate=c["sample_rate"], method=c["method"], x0=x0, p=p,

@@ -27,7 +27,6 @@ there is and names them), 130 interrupted (rerun to resume).
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -38,7 +37,7 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-__all__ = ["reproduce_main", "build_parser", "plan", "FULL", "QUICK", "run_study"]
+__all__ = ["plan", "FULL", "QUICK", "run_study"]
 
 CASE_FN = "gearrattle.study.cases:run_case"
 
@@ -78,52 +77,6 @@ QUICK = {
 H1, H2 = "clutch.H_1", "clutch.H_2"
 #: impact detection at sample_rate x this (10 kHz x 10 = 100 kHz)
 IMPACT_OVERSAMPLE = 10
-
-
-# the sweep CLI's one-line argument errors and checks, shared
-from .sweep import _ArgumentParser, _positive_int, _UsageError  # noqa: E402
-
-
-def _positive_float(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(x) and x > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return x
-
-
-def build_parser() -> argparse.ArgumentParser:
-    p = _ArgumentParser(
-        prog="gearrattle reproduce",
-        description="Reproduce the seed paper's numerical study (Figs. 6-12, with ensembles and error bars): "
-        "figures, report.md and results.csv in --out. Reruns with the same settings resume.",
-        epilog="exit status: 0 ok, 2 usage or input error, 3 some cases failed, 130 interrupted",
-    )
-    p.add_argument("--out", "-o", default="results", metavar="DIR", help="output directory (default: results)")
-    p.add_argument("--ensemble", type=_positive_int, default=None, metavar="N",
-                   help="runs per case with 1e-9 rad start perturbations (default 8; 4 with --quick)")
-    p.add_argument("--workers", "-j", type=_positive_int, default=None, metavar="N",
-                   help="worker processes (default: the CPUs this process may use)")
-    p.add_argument("--quick", action="store_true",
-                   help="reduced grid (H_1 in {0, 0.2}, H_2 in {0, 1, 10}), 4 runs of 1 s: for tests")
-    p.add_argument("--t-end", type=_positive_float, default=None, metavar="S",
-                   help="simulated time per run [s] (default: the model's, 3 s)")
-    p.add_argument("--transient", type=float, default=None, metavar="S",
-                   help="start of the analysis window [s] (default: the model's, 2 s)")
-    p.add_argument("--model", default="paper_idle",
-                   help="model file with presets starved, full, full_cold (default: the shipped paper_idle)")
-    p.add_argument("--formulation", choices=("stickslip", "smooth"), default=None,
-                   help="clutch friction law (default: the model file's, stickslip)")
-    p.add_argument("--method", default="auto", help="solver method (default: auto)")
-    p.add_argument("--rtol", type=_positive_float, default=1e-6, help="relative tolerance (default 1e-6)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the start perturbations (default 0)")
-    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                   help="run the cases on this Dask scheduler, e.g. tcp://host:8786")
-    p.add_argument("--fresh", action="store_true", help="discard the results of an earlier run in --out")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    return p
 
 
 # ---------------------------------------------------------------------------------------------
@@ -233,7 +186,7 @@ def _write_csv(path: Path, study) -> Path:
 
 def run_study(args, argv_text: str) -> int:
     from ..assembly.model_file import ModelFileError
-    from ..simulation import Simulation, find_model_file
+    from .assembled import AssembledModel, find_model_file
     from .cases import equivalent_mass
     from .report import CaseData, Study, make_figures, run_checks, write_markdown
     from .sweep import SweepError, load_sweep, run_sweep
@@ -242,7 +195,7 @@ def run_study(args, argv_text: str) -> int:
     cfg = dict(QUICK if args.quick else FULL)
     ensemble = args.ensemble or cfg["ensemble"]
     model_path = find_model_file(args.model).resolve()
-    sim = Simulation(model_path, formulation=args.formulation)
+    sim = AssembledModel(model_path, formulation=args.formulation)
     missing = [p for p in ("starved", "full", "full_cold") if p not in sim.presets]
     if missing:
         raise ModelFileError(f"{model_path}: no preset {missing[0]!r}: the study needs presets starved, full and "
@@ -367,38 +320,3 @@ def run_study(args, argv_text: str) -> int:
             print(f"  failed: {c.lub}, H_1 = {c.h1:g}, H_2 = {c.h2:g}: {c.error or c.status}", file=sys.stderr)
         return 3
     return 0
-
-
-def reproduce_main(argv: Sequence[str] | None = None) -> int:
-    """``gearrattle reproduce`` (``argv``: the arguments after ``reproduce``); returns the exit status."""
-    from ..assembly.model import ModelError
-    from ..assembly.model_file import ModelFileError
-    from ..components.base import ParameterError
-    from ..components.units import UnitError
-    from .sweep import SweepError
-
-    parser = build_parser()
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["--"]:  # `gearrattle reproduce -- --out ...` (the top-level CLI passes the "--" on)
-        argv = argv[1:]
-    try:
-        args = parser.parse_args(argv)
-    except _UsageError as exc:
-        print(f"{parser.prog}: error: {exc} (see --help)", file=sys.stderr)
-        return 2
-    except SystemExit as exc:  # --help
-        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
-    try:
-        return run_study(args, " ".join(argv))
-    except (SweepError, ModelFileError, ModelError, ParameterError, UnitError, ValueError, FileNotFoundError) as exc:
-        msg = " ".join(str(exc).split()).strip("'\"")
-        print(f"{parser.prog}: error: {msg}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{parser.prog}: interrupted; finished cases are kept in {args.out}/reproduce.sqlite, "
-              f"rerun to resume", file=sys.stderr)
-        return 130
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(reproduce_main())

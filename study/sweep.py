@@ -40,7 +40,7 @@ and records each result as it arrives -- in one SQLite transaction, written by
 the parent process only -- in the ``cases`` table of the results file.  Failed
 cases (an exception in the case function, a worker that died twice) are
 recorded with a one-line error and retried on the next run; finished ones are
-skipped.  :func:`sweep_main` is the ``gearrattle sweep`` command line.
+skipped.  ``gearrattle sweep`` is its command line (gearrattle.cli_sweep).
 
 Results file schema (``SCHEMA_VERSION`` 1)::
 
@@ -66,7 +66,6 @@ Results file schema (``SCHEMA_VERSION`` 1)::
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import csv
 import dataclasses
@@ -100,13 +99,11 @@ __all__ = [
     "SweepResult",
     "SweepSpec",
     "SweepSpecError",
-    "build_parser",
     "case_id",
     "default_case_timeout",
     "load_sweep",
     "resolve_case_fn",
     "run_sweep",
-    "sweep_main",
 ]
 
 log = logging.getLogger(__name__)
@@ -418,10 +415,15 @@ def _model_inputs(model: Path, model_text: str, fail) -> tuple:
 
 def _code_version() -> str:
     """gearrattle's version and the hash of the code that turns a model into equations."""
-    from .. import __version__
-    from ..assembly.assembler import _code_version as assembler_code_version
+    from importlib.metadata import PackageNotFoundError, version   # not gearrattle.__version__: the api is above
 
-    return f"{__version__}+{assembler_code_version()[:16]}"
+    from ..assembly.assembler import _code_version as equations_code_version
+
+    try:
+        release = version("gearrattle")
+    except PackageNotFoundError:        # run from a source tree that is not installed
+        release = "uninstalled"
+    return f"{release}+{equations_code_version()[:16]}"
 
 
 def _is_positive_seconds(v: Any) -> bool:
@@ -1290,117 +1292,3 @@ def _drive(ex, store, spec, fn_ref, todo, hist_dir, keep_histories, run_id, resu
             broken = expire() or broken
         if broken:
             ex.recover()
-
-
-# --------------------------------------------------------------------------- command line
-
-
-class _UsageError(Exception):
-    pass
-
-
-class _ArgumentParser(argparse.ArgumentParser):
-    def error(self, message):  # one line, no usage dump, no sys.exit
-        raise _UsageError(message)
-
-
-def _positive_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return n
-
-
-def _positive_seconds(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
-    if not _is_positive_seconds(v):
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
-    return v
-
-
-def build_parser(prog: str = "gearrattle sweep") -> argparse.ArgumentParser:
-    p = _ArgumentParser(
-        prog=prog,
-        description="Run a parameter sweep: every case of the sweep file through the case function, "
-        "each in its own worker process, results into a SQLite file. Rerunning resumes: finished "
-        "cases are skipped, failed ones retried.",
-        epilog="exit status: 0 all cases ok, 1 some cases failed, 2 usage or input error, 130 interrupted",
-    )
-    p.add_argument("sweep_file", help="sweep TOML file (model, preset, outputs, [options], [grid], [[cases]])")
-    p.add_argument("-o", "--out", metavar="RESULTS.sqlite",
-                   help="results file (default: results/<sweep file stem>.sqlite in the current directory)")
-    p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="run on the Dask cluster of this scheduler, e.g. tcp://host:8786 (default: local processes)")
-    p.add_argument("--executor", choices=("local", "dask"),
-                   help="'dask' without --scheduler starts a private local Dask cluster")
-    p.add_argument("-j", "--workers", type=_positive_int, metavar="N",
-                   help="worker processes (default: number of CPUs)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--reuse-workers", action="store_true",
-                   help="local executor: keep worker processes for many cases instead of a fresh process "
-                   "per case (faster when the case function caches the model; less isolation)")
-    p.add_argument("--histories", action="store_true",
-                   help="also store each case's time histories as <results stem>.histories/<case id>.npz")
-    p.add_argument("--csv", metavar="FILE", help="also export the results of this sweep to a CSV file")
-    p.add_argument("--case-fn", default=DEFAULT_CASE_FN, metavar="MODULE:FUNCTION",
-                   help=f"case function: an importable module (the current directory is not searched) "
-                   f"or path/to/file.py:function (default: {DEFAULT_CASE_FN})")
-    p.add_argument("--case-timeout", type=_positive_seconds, metavar="SECONDS",
-                   help="stop a case still running after this long and record it as failed (default: "
-                   "[options] case_timeout of the sweep file, else 600 s + 60 s x t_end x ensemble)")
-    return p
-
-
-def sweep_main(argv: Sequence[str] | None = None) -> int:
-    """``gearrattle sweep`` (``argv`` are the arguments after ``sweep``); returns the exit status."""
-    parser = build_parser()
-    try:
-        args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
-    except _UsageError as exc:
-        print(f"{parser.prog}: error: {exc} (see --help)", file=sys.stderr)
-        return 2
-    except SystemExit as exc:  # --help
-        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
-
-    try:
-        spec = load_sweep(args.sweep_file)
-        out = Path(args.out) if args.out else Path("results") / f"{spec.name}.sqlite"
-        resolve_case_fn(args.case_fn)
-        result = run_sweep(
-            spec,
-            args.case_fn,
-            out,
-            executor=args.executor,
-            scheduler=args.scheduler,
-            workers=args.workers,
-            progress=not args.no_progress,
-            store_histories=args.histories,
-            reuse_workers=args.reuse_workers,
-            case_timeout=args.case_timeout,
-        )
-        if args.csv:
-            result.to_csv(args.csv)
-    except SweepError as exc:
-        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{parser.prog}: interrupted; finished cases are kept, rerun to resume", file=sys.stderr)
-        return 130
-
-    print(
-        f"{spec.path.name}: {result.n_total} cases: {result.n_ok} ok, {result.n_failed} failed"
-        f" ({result.n_skipped} already done, {result.n_run} run) in {result.wall_time:.1f} s -> {out}",
-        file=sys.stderr,
-    )
-    failed = result.failed() if result.n_failed else []
-    for r in failed[:5]:
-        print(f"  failed {r['case_id'][:12]} {json.dumps(r['params'])}: {r['error']}", file=sys.stderr)
-    if len(failed) > 5:
-        print(f"  ... and {len(failed) - 5} more (see the 'cases' table)", file=sys.stderr)
-    return 0 if result.ok else 1

@@ -383,7 +383,7 @@ def compare(model="paper_idle", *, preset: str | None = None, parameters: dict |
     [transient, t_end] (default: the model's experiment).
     """
     from ..assembly.model_file import ModelFileError, load_model
-    from ..simulation import Simulation, find_model_file
+    from .assembled import AssembledModel, find_model_file
     from ..solver import solve
 
     if isinstance(model, Model):
@@ -401,7 +401,7 @@ def compare(model="paper_idle", *, preset: str | None = None, parameters: dict |
     if contact_damping is not None:
         base = with_contact_damping(base, contact_damping,
                                     meshes=[m for m in base.components if m in set(names) | set(unloaded_meshes(base))])
-    coupled_sim = Simulation(base, parameters=overrides)
+    coupled_sim = AssembledModel(base, parameters=overrides)
     exp = coupled_sim.system.info["experiment"]
     t_end = float(exp.get("t_end", 3.0) if t_end is None else t_end)
     fs = float(exp.get("sample_rate", 1e4))
@@ -437,7 +437,7 @@ def compare(model="paper_idle", *, preset: str | None = None, parameters: dict |
         tick()
 
     lp_model = loaded_path(base, wheels=wheels)
-    lp_sys = Simulation(lp_model, parameters=_overrides_for(lp_model, overrides))
+    lp_sys = AssembledModel(lp_model, parameters=_overrides_for(lp_model, overrides))
     lp = lp_sys.solve(t_end, method=method, rtol=rtol)
     results["loaded"] = lp
     tick()
@@ -457,7 +457,7 @@ def compare(model="paper_idle", *, preset: str | None = None, parameters: dict |
         ov = _overrides_for(pm.model, overrides)
         if f"{m}.phase" in ov:                  # keep the pair in step with the loaded path
             ov[f"{m}.phase"] -= offset
-        sim = Simulation(pm.model, parameters=ov)
+        sim = AssembledModel(pm.model, parameters=ov)
         gis, ars, runs = [], [], []
         for x0 in sim.perturbed_starts(n, perturbation, seed):
             r = solve(sim.system, t_end, p=sim.p, x0=x0, method=method, rtol=rtol, sample_rate=fs)

@@ -107,7 +107,8 @@ def test_simulate_json_and_npz_outputs(tiny, reference_gi, tmp_path, capsys):
     with np.load(out_file) as z:
         assert z["t"][-1] == pytest.approx(0.05)
         assert len(z["t"]) == 101                 # 2 kHz over 0.05 s from the file's experiment
-        assert "mesh.a_rel" in list(z["output_names"])
+        assert "mesh.a_rel" in z.files               # keyed by signal name (gearrattle.results)
+        assert len(z["mesh.a_rel"]) == 101
 
 
 def test_simulate_with_preset_and_set(tiny, capsys):

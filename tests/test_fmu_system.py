@@ -67,7 +67,7 @@ def _run_worker(name: str, timeout: float = 300.0, **kwargs):
 
 def _w_build_mono(out_dir):
     """The monolithic FMU, through the command line."""
-    from gearrattle.fmu_export.export import export_main
+    from gearrattle.cli_fmu import export_main
     rc = export_main([MODEL, "--out", str(Path(out_dir) / "PaperIdle.fmu")])
     assert rc == 0
     return {"mono": str(Path(out_dir) / "PaperIdle.fmu")}
@@ -584,8 +584,7 @@ def test_cosim_gear_index_matches_the_monolithic_ensemble(statistics):
 # command lines
 
 def test_cli_user_errors_are_one_line_exit_2(capsys, tmp_path):
-    from gearrattle.fmu_export.cosim import cosim_main
-    from gearrattle.fmu_export.export import export_main
+    from gearrattle.cli_fmu import cosim_main, export_main
     cases = [
         (export_main, [MODEL, "--out", str(tmp_path / "x.fmu"), "--cut", "nope"], "cannot cut at 'nope'"),
         (export_main, [MODEL, "--out", str(tmp_path / "x.fmu"), "--cut", "flywheel"], "only compliant"),

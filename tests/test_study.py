@@ -232,7 +232,7 @@ def test_run_case_user_errors_name_the_problem(tmp_path):
 # ---------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
-    from gearrattle.study.reproduce import reproduce_main
+    from gearrattle.cli_reproduce import reproduce_main
 
     out = tmp_path_factory.mktemp("reproduce")
     t0 = time.perf_counter()
@@ -317,7 +317,7 @@ def test_report_statements_are_computed_from_the_data(quick):
 
 @pytest.mark.slow  # a second reproduce (figures and report again): ~5-10 s
 def test_reproduce_rerun_resumes_without_running_cases(quick):
-    from gearrattle.study.reproduce import reproduce_main
+    from gearrattle.cli_reproduce import reproduce_main
 
     out, rc, _ = quick
     before = (out / "results.csv").read_text()
@@ -327,7 +327,7 @@ def test_reproduce_rerun_resumes_without_running_cases(quick):
 
 
 def test_reproduce_usage_errors_exit_2(tmp_path, capsys):
-    from gearrattle.study.reproduce import reproduce_main
+    from gearrattle.cli_reproduce import reproduce_main
 
     assert reproduce_main(["--help"]) == 0
     assert "--ensemble" in capsys.readouterr().out
@@ -367,7 +367,7 @@ def test_interrupted_sweep_rerun_records_every_case_once(tmp_path):
         "clutch.H_2" = [0.0, 1.0]
     """))
     db = tmp_path / "tiny.sqlite"
-    cmd = [sys.executable, "-c", "import sys; from gearrattle.study.sweep import sweep_main; "
+    cmd = [sys.executable, "-c", "import sys; from gearrattle.cli_sweep import sweep_main; "
            "sys.exit(sweep_main(sys.argv[1:]))", str(sweep), "-o", str(db), "-j", "1", "--no-progress"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:

@@ -31,8 +31,8 @@ from gearrattle.study.sweep import (  # noqa: E402
     _results_lock,
     load_sweep,
     run_sweep,
-    sweep_main,
 )
+from gearrattle.cli_sweep import sweep_main  # noqa: E402
 
 MODEL = 'name = "test idle model"\n[clutch]\nH1 = 0.0\nH2 = 0.0\n'
 
@@ -535,7 +535,7 @@ def test_sigkill_the_sweep_process_repeatedly_then_resume(tmp_path):
     spec = load_sweep(p)
     assert len(spec.cases()) == 30
     out = tmp_path / "r.sqlite"
-    cmd = [sys.executable, "-c", "import sys; from gearrattle.study.sweep import sweep_main; sys.exit(sweep_main())",
+    cmd = [sys.executable, "-c", "import sys; from gearrattle.cli_sweep import sweep_main; sys.exit(sweep_main())",
            str(p), "--out", str(out), "--case-fn", "sweep_helpers:oscillator", "--no-progress", "--histories",
            "--workers", "2"]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(TESTS_DIR), *[q for q in sys.path if q]]))

@@ -31,7 +31,8 @@ import sweep_helpers  # noqa: E402
 from gearrattle.assembly.model_file import ModelFileError, load_model  # noqa: E402
 from gearrattle.components.files import MODEL_FILE_LIMIT, shown  # noqa: E402
 from gearrattle.study import sweep as sweep_mod  # noqa: E402
-from gearrattle.study.sweep import SweepError, SweepSpecError, load_sweep, run_sweep, sweep_main  # noqa: E402
+from gearrattle.cli_sweep import sweep_main  # noqa: E402
+from gearrattle.study.sweep import SweepError, SweepSpecError, load_sweep, run_sweep  # noqa: E402
 
 #: the CLI of this checkout, started like the installed console script (its own directory, not the
 #: working directory, first on sys.path)

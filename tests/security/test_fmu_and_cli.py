@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 from gearrattle.cli import EXIT_SOLVE, EXIT_USER, main, run_command
-from gearrattle.fmu_export.export import _identifier, export_fmu, export_main
+from gearrattle.cli_fmu import export_main
+from gearrattle.fmu_export.export import _identifier, export_fmu
 from gearrattle.fmu_export.fmu import MAX_IDENTIFIER, FmuBuildError, build_fmu
 
 # y = k * u: no states, compiles in well under a second

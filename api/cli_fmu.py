@@ -1,0 +1,221 @@
+"""``gearrattle export-fmu`` and ``gearrattle cosim``: the command lines of gearrattle.fmu_export.
+
+``--set COMP.PARAM=VALUE [UNIT]`` means what it means for ``gearrattle simulate`` (gearrattle.cli):
+a bare number is SI, a unit is converted to the parameter's own, a structural or unknown name is
+refused with where to change it."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+from .cli import ArgumentParser, _load_model, _parse_set, _si_overrides, check_output, positive_int, run_command
+from .fmu_export.export import ExportError, export_fmu
+
+__all__ = ["build_cosim_parser", "build_export_parser", "cosim_main", "export_main", "set_values"]
+
+SET_HELP = "override a runtime parameter: a number in SI, or a number and a unit (\"clutch.H_1=0.2 N*m\")"
+
+
+def set_values(model, items) -> dict[str, float]:
+    """The --set items of ``model`` (a model file or shipped name) as SI runtime parameters."""
+    raw = _parse_set(items)
+    if not any(unit for _, unit in raw.values()):
+        return {k: v for k, (v, _) in raw.items()}
+    return _si_overrides(_load_model(model), raw)
+
+
+# ----------------------------------------------------------------------------------------------
+# export-fmu
+
+def build_export_parser() -> argparse.ArgumentParser:
+    ap = ArgumentParser(
+        prog="gearrattle export-fmu",
+        description="Export a model (or one part of it, cut at a compliant component) as a standalone "
+                    "FMI 2.0 FMU (Model Exchange + Co-Simulation, linux64 binary + sources).",
+        epilog="example: gearrattle export-fmu models/paper_idle.toml --out Gearbox.fmu --cut clutch "
+               "--side gearbox --preset full")
+    ap.add_argument("model", help="model file (TOML) or the name of a shipped model, e.g. paper_idle")
+    ap.add_argument("--out", required=True, help="the .fmu file to write")
+    ap.add_argument("--cut", default=None, help="cut at this compliant component (e.g. clutch) or connection "
+                                                "'comp.port--comp.port'")
+    ap.add_argument("--side", default="gearbox", help="with --cut: the part to export, gearbox or engine "
+                                                      "(default gearbox)")
+    ap.add_argument("--keep", default="a", choices=("a", "b"),
+                    help="with --cut at a component: keep it with the side of its flange_a (default) or flange_b")
+    ap.add_argument("--preset", default=None, help="parameter preset of the model file (e.g. starved, full)")
+    ap.add_argument("--set", action="append", metavar="COMP.PARAM=VALUE", help=SET_HELP)
+    ap.add_argument("--formulation", choices=("smooth", "stickslip"), default=None, help="clutch friction law")
+    ap.add_argument("--model-identifier", default=None, help="C identifier of the FMU (default: the model name)")
+    ap.add_argument("--cs-method", choices=("dopri5", "rodas4"), default=None,
+                    help="Co-Simulation integrator (default: rodas4 for the smooth clutch law, else dopri5)")
+    ap.add_argument("--pairing", default=None, metavar="FILE.json",
+                    help="with --cut: write the pairing table (which output feeds which input) as JSON")
+    return ap
+
+
+def export_main(argv=None) -> int:
+    """`gearrattle export-fmu ...`; exit 0 ok, 2 user error or compiler problem (one line)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = build_export_parser().parse_args(argv)
+    except SystemExit as e:
+        return int(e.code or 0)
+    return run_command("gearrattle export-fmu", _export_command, args)
+
+
+def _export_command(args) -> int:
+    if args.cut is None and args.side != "gearbox":
+        raise ExportError("--side needs --cut")
+    if args.pairing and args.cut is None:
+        raise ExportError("--pairing needs --cut")
+    if not args.out.endswith(".fmu"):
+        raise ExportError(f"--out {args.out!r}: the file name must end in .fmu")
+    check_output(args.pairing, "--pairing")
+    path, cut = export_fmu(args.model, args.out, preset=args.preset, parameters=set_values(args.model, args.set),
+                           cut=args.cut, side=args.side, keep=args.keep,
+                           model_identifier=args.model_identifier, cs_method=args.cs_method,
+                           formulation=args.formulation, return_cut=True)
+    print(f"wrote {path}")
+    if cut is not None:
+        print(cut.describe())
+        if args.pairing:
+            Path(args.pairing).write_text(json.dumps(cut.pairing_dicts(), indent=2) + "\n")
+            print(f"pairing table written to {args.pairing}")
+    return 0
+
+
+# ----------------------------------------------------------------------------------------------
+# cosim
+
+def build_cosim_parser() -> argparse.ArgumentParser:
+    ap = ArgumentParser(
+        prog="gearrattle cosim",
+        description="Co-simulate the two parts of a cut driveline as FMUs in fmpy (fixed communication step, "
+                    "input derivatives). Give a model file (the FMUs are exported first) or --fmus + --pairing.",
+        epilog="examples:\n  gearrattle cosim models/paper_idle.toml --cut clutch --t-end 3 --step 1e-4 --ensemble 8 "
+               "--compare\n  gearrattle cosim --fmus Engine.fmu Gearbox.fmu --pairing pairing.json --t-end 3",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("model", nargs="?", help="model file (TOML) or shipped model name (exports the two FMUs)")
+    ap.add_argument("--cut", default="clutch", help="component or connection to cut at (default clutch)")
+    ap.add_argument("--keep", choices=("a", "b"), default="a",
+                    help="which side keeps the cut component: a = its flange_a side (default: the engine keeps the "
+                         "clutch), b = its flange_b side (the gearbox keeps the clutch and receives the flywheel's "
+                         "motion; slow with hysteresis)")
+    ap.add_argument("--fmus", nargs=2, metavar=("ENGINE_FMU", "GEARBOX_FMU"), help="use these FMUs instead of a model")
+    ap.add_argument("--pairing", default=None, help="with --fmus: the pairing JSON written by export-fmu --pairing")
+    ap.add_argument("--preset", default=None, help="parameter preset of the model file (e.g. starved, full)")
+    ap.add_argument("--set", action="append", metavar="COMP.PARAM=VALUE", help=SET_HELP)
+    ap.add_argument("--t-end", type=float, default=None, help="simulated time [s] (default: the model's, or 3 s)")
+    ap.add_argument("--step", type=float, default=1e-4,
+                    help="communication step [s] (default 1e-4: converged with the linearized clutch interface and "
+                         "the default 2 corrector passes, see benchmarks/bench_fmu.py)")
+    ap.add_argument("--tolerance", type=float, default=None, help="relative tolerance of the FMUs (default 1e-6)")
+    ap.add_argument("--no-input-derivatives", action="store_true",
+                    help="hand over a staircase, not ramps (implies --plain-interface)")
+    ap.add_argument("--plain-interface", action="store_true",
+                    help="exchange only torque and motion (no linearization of the cut element; the baseline)")
+    ap.add_argument("--scheme", choices=("consistent", "jacobi"), default="consistent", help="master algorithm")
+    ap.add_argument("--iterations", type=int, default=2,
+                    help="corrector passes per step with FMU-state rollback (default 2; 0 = explicit)")
+    ap.add_argument("--refine", type=positive_int, default=1,
+                    help="split a step into this many when the linearization's stiffness/damping jumps over it "
+                         "(a clutch stage change; default 1 = never)")
+    ap.add_argument("--ensemble", type=positive_int, default=1, help="runs from starts perturbed by 1e-9 rad (model only)")
+    ap.add_argument("--compare", action="store_true", help="also run the monolithic model in-process (model only)")
+    ap.add_argument("--fmu-dir", default=None, help="keep the exported FMUs (and the SSP) in this folder")
+    ap.add_argument("--ssp", default=None, metavar="FILE.ssp", help="also write an SSP 1.0 package of the system")
+    ap.add_argument("--out", default=None, help="write the sampled signals (first run) to this .npz")
+    ap.add_argument("--max-wall", type=float, default=0.0, help="wall-time budget per run [s] (0 = none)")
+    return ap
+
+
+def cosim_main(argv=None) -> int:
+    """`gearrattle cosim ...`: 0 ok, 2 user error or compiler problem (one line), 3 co-simulation failed."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = build_cosim_parser().parse_args(argv)
+    except SystemExit as e:
+        return int(e.code or 0)
+    return run_command("gearrattle cosim", _cosim_command, args)
+
+
+def _cosim_command(args) -> int:
+    from .fmu_export.cosim import CosimUserError, cosim_fmus, cosim_info, load_pairing
+    from .fmu_export.cut import plain_pairing
+    check_output(args.out, "--out")
+    tmp = None
+    try:
+        if (args.model is None) == (args.fmus is None):
+            raise CosimUserError("give either a model file or --fmus ENGINE_FMU GEARBOX_FMU (with --pairing)")
+        params = set_values(args.model, args.set) if args.model is not None else _parse_set(args.set)
+        plain = args.plain_interface or args.no_input_derivatives
+        if args.fmus:
+            if not args.pairing:
+                raise CosimUserError("--fmus needs --pairing FILE.json (from gearrattle export-fmu --cut ... --pairing)")
+            if args.ensemble > 1 or args.compare or args.preset or params:
+                raise CosimUserError("--ensemble, --compare, --preset and --set need a model file, not --fmus")
+            fmus = {"engine": args.fmus[0], "gearbox": args.fmus[1]}
+            pairing = load_pairing(args.pairing)
+            if plain:
+                pairing = plain_pairing(pairing)
+            t_end = 3.0 if args.t_end is None else args.t_end
+            starts, info, sim = [None], {}, None
+        else:
+            from .fmu_export.export import export_cut_fmus
+            d = Path(args.fmu_dir) if args.fmu_dir else Path(tempfile.mkdtemp(prefix="gr_cosim_"))
+            if not args.fmu_dir:
+                tmp = d
+            fmus, cut, sim = export_cut_fmus(args.model, d, cut=args.cut, keep=args.keep, preset=args.preset,
+                                             parameters=params)
+            pairing = plain_pairing(cut.pairing) if plain else cut.pairing
+            exp = cut.mono.info.get("experiment", {})
+            t_end = float(exp.get("t_end", 3.0)) if args.t_end is None else args.t_end
+            info = cosim_info(cut)
+            starts = [cut.start_values(x, linearized=not plain) for x in sim.perturbed_starts(args.ensemble, seed=1)]
+            print(cut.describe())
+        if args.ssp:
+            from .fmu_export.ssp import write_ssp
+            write_ssp(args.ssp, fmus, pairing, stop_time=t_end, step_size=args.step)
+            print(f"SSP written to {args.ssp}")
+        gis = []
+        first = None
+        for i, sv in enumerate(starts):
+            res = cosim_fmus(fmus, pairing, t_end, args.step, start_values=sv, tolerance=args.tolerance,
+                             input_derivatives=not args.no_input_derivatives, scheme=args.scheme,
+                             iterations=args.iterations, progress=True, info=info, max_wall=args.max_wall,
+                             refine=args.refine)
+            first = first or res
+            g = res.gear_indices()
+            gis.append(g)
+            refined = res.info.get("refined_steps", 0)
+            print(f"run {i}: {t_end:g} s in {res.wall:.2f} s ({res.time_per_simulated_second:.2f} s per simulated s"
+                  + (f", {refined} steps refined" if refined else "") + "): "
+                  + ", ".join(f"G.I. {m} {v:.3f}" for m, v in g.items()))
+        from .analysis.rattle import ensemble_stats
+        if len(gis) > 1:
+            for m in gis[0]:
+                s = ensemble_stats([g[m] for g in gis])
+                print(f"  co-simulation G.I. {m}: {s.mean:.3f} ± {s.sem:.3f} (mean ± s.e., n = {s.n})")
+        if args.compare:
+            from .simulation import Simulation
+            mono = Simulation(args.model, preset=args.preset, parameters=params)
+            stats, _ = mono.ensemble(max(2, args.ensemble), t_end=t_end)
+            for m, s in stats.items():
+                c = ensemble_stats([g[m] for g in gis]) if len(gis) > 1 else None
+                line = f"  monolithic G.I. {m}: {s.mean:.3f} ± {s.sem:.3f} (n = {s.n})"
+                if c is not None:
+                    z = (c.mean - s.mean) / math.hypot(c.sem, s.sem)
+                    line += f"; difference {c.mean - s.mean:+.3f} = {z:+.2f} combined s.e."
+                print(line)
+        if args.out:
+            first.to_npz(args.out)
+            print(f"signals written to {args.out}")
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return 0

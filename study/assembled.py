@@ -1,0 +1,96 @@
+"""A model assembled once, below the api: what the runs, the study and the FMU export need of a model.
+
+:class:`AssembledModel` reads a model file (or takes a Model), sets the clutch formulation, assembles
+the System, applies a preset and runtime parameters (:func:`gearrattle.study.cases.configure`, the
+validation of the case runner) and makes the perturbed ensemble starts.  The api's
+:class:`gearrattle.Simulation` is the user's façade over the same steps.
+:func:`find_model_file` resolves a path or the name of a shipped model.
+"""
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+
+_MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+#: what may name a shipped model (no path, no suffix)
+_BARE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_-]*")
+
+__all__ = ["AssembledModel", "find_model_file"]
+
+
+def find_model_file(name) -> Path:
+    """A path, or the bare name of a model shipped with gearrattle (e.g. 'paper_idle').
+
+    Anything with a path separator or a .toml suffix is a path and must exist: a mistyped path
+    is an error, never silently a shipped model of the same stem."""
+    text = os.fspath(name)
+    p = Path(text)
+    if p.exists():
+        return p
+    from ..assembly.model_file import ModelFileError    # the error path only: it loads the components
+    explicit = os.sep in text or (os.altsep and os.altsep in text) or p.suffix.lower() == ".toml"
+    if explicit or not _BARE_NAME.fullmatch(text):
+        raise ModelFileError(f"{text}: no such model file")
+    try:
+        from importlib.resources import files
+        shipped = Path(str(files("gearrattle.models").joinpath(f"{text}.toml")))
+    except (ModuleNotFoundError, TypeError):
+        shipped = _MODELS_DIR / f"{text}.toml"
+    if shipped.exists():
+        return shipped
+    raise ModelFileError(f"{text}: no such model file (nor a shipped model of that name)")
+
+
+def set_formulation(model, formulation: str) -> None:
+    """Give every component with a ``formulation`` parameter (the clutch) this friction law."""
+    for c in model.components.values():
+        if "formulation" in c.PARAMS:
+            c.values["formulation"] = c.PARAMS["formulation"].check(c.name, "formulation", formulation)
+
+
+class AssembledModel:
+    """``model``: a Model (with its ``presets``), a model file or a shipped model's name.  A given
+    Model is changed by ``formulation``."""
+
+    def __init__(self, model, *, preset: str | None = None, parameters: dict | None = None,
+                 formulation: str | None = None, energy: bool = False, presets: dict | None = None):
+        from ..assembly import Model, assemble
+        from ..assembly.model_file import load_model
+        from .cases import configure
+        self.presets = dict(presets or {})
+        if isinstance(model, Model):
+            self.model = model
+        else:
+            self.model, self.presets = load_model(find_model_file(model))
+        if formulation is not None:
+            set_formulation(self.model, formulation)
+        self.system = assemble(self.model, energy=energy)
+        self.preset = preset
+        self.p, self.overrides = configure(self, preset, dict(parameters or {}))
+
+    def relative_angle_states(self) -> list[int]:
+        """State indices of the relative angles, as the assembler declared them
+        (``System.state_roles``), never guessed from the spelling of state names."""
+        return [i for i, (_, kind) in enumerate(self.system.state_roles) if kind == "phi_rel"]
+
+    def perturbed_starts(self, n: int, perturbation: float = 1e-9, seed: int = 0, p=None) -> list[np.ndarray]:
+        """n start states differing by ~perturbation rad in the relative angles (member 0 unperturbed),
+        for the parameter vector ``p`` (default: this model's); the starts of Simulation.ensemble."""
+        rng = np.random.default_rng(seed)
+        idx = self.relative_angle_states()
+        starts = []
+        for k in range(n):
+            x0 = self.system.start_state(self.p if p is None else p)
+            if k:
+                x0[idx] += perturbation * rng.uniform(-1, 1, size=len(idx))
+            starts.append(x0)
+        return starts
+
+    def solve(self, t_end=None, *, x0=None, **kwargs):
+        """:func:`gearrattle.solver.solve` with this model's parameters and start (a Solution)."""
+        from ..solver import solve
+        return solve(self.system, t_end, p=self.p, x0=self.system.start_state(self.p) if x0 is None else x0,
+                     **kwargs)
