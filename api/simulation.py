@@ -6,9 +6,6 @@
 """
 from __future__ import annotations
 
-import os
-import re
-from pathlib import Path
 
 import numpy as np
 
@@ -18,33 +15,7 @@ from .assembly.model_file import ModelFileError, load_model
 from .components.base import ParameterError
 from .results import Result
 from .solver import solve
-
-_MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
-#: what may name a shipped model (no path, no suffix)
-_BARE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_-]*")
-
-
-def find_model_file(name) -> Path:
-    """A path, or the bare name of a model shipped with gearrattle (e.g. 'paper_idle').
-
-    Anything with a path separator or a .toml suffix is a path and must exist: a mistyped path
-    is an error, never silently a shipped model of the same stem."""
-    text = os.fspath(name)
-    p = Path(text)
-    if p.exists():
-        return p
-    explicit = os.sep in text or (os.altsep and os.altsep in text) or p.suffix.lower() == ".toml"
-    if explicit or not _BARE_NAME.fullmatch(text):
-        raise ModelFileError(f"{text}: no such model file")
-    try:
-        from importlib.resources import files
-        shipped = Path(str(files("gearrattle.models").joinpath(f"{text}.toml")))
-    except (ModuleNotFoundError, TypeError):
-        shipped = _MODELS_DIR / f"{text}.toml"
-    if shipped.exists():
-        return shipped
-    raise ModelFileError(f"{text}: no such model file (nor a shipped model of that name)")
-
+from .study.assembled import find_model_file  # noqa: F401  (also gearrattle.simulation.find_model_file)
 
 class Simulation:
     def __init__(self, model, *, preset: str | None = None, parameters: dict | None = None,
