@@ -467,7 +467,7 @@ def _class_sources(model: Model) -> bytes | None:
         for cls in type(c).__mro__[:-1]:                  # all but object
             try:
                 path = inspect.getsourcefile(cls)
-            except TypeError:
+            except (TypeError, OSError):                  # OSError: defined in a REPL or python -c
                 return None
             if path is None:
                 return None
