@@ -73,7 +73,7 @@ class Simulation:
         return [i for i, (_, kind) in enumerate(self.system.state_roles) if kind == "phi_rel"]
 
     def ensemble(self, n: int = 8, *, perturbation: float = 1e-9, seed: int = 0, t_end=None, **kwargs):
-        """G.I. mean and standard error over n runs whose starts differ by ~perturbation (SPEC, Numerics)."""
+        """G.I. mean and standard error over n runs whose starts differ by ~perturbation (docs/model_notes.md, Numerics)."""
         gis = {}
         results = []
         for x0 in self.perturbed_starts(n, perturbation, seed):

@@ -48,7 +48,7 @@ preset and parameters are applied per case as a parameter vector (no re-assembly
 default "fork" start method the parent builds these Simulations once before forking, so the
 workers inherit them and repeated calls in one process (a test session, a notebook) pay nothing.
 
-:func:`ensemble_gi` runs N perturbed starts of one case (SPEC, Numerics: the G.I. of a single
+:func:`ensemble_gi` runs N perturbed starts of one case (docs/model_notes.md, Numerics: the G.I. of a single
 window spreads by 2-8 % over 1e-9 rad start perturbations, so compare ensemble means) and returns
 mean, std and standard error per mesh (:func:`gearrattle.analysis.rattle.ensemble_stats`);
 :func:`ensemble_gi_many` does several ensembles in one pool.
