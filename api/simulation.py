@@ -56,21 +56,14 @@ class Simulation:
 
     def perturbed_starts(self, n: int, perturbation: float = 1e-9, seed: int = 0, p=None) -> list[np.ndarray]:
         """n start states differing by ~perturbation rad in the relative angles (member 0 unperturbed),
-        for the parameter vector ``p`` (default: this simulation's)."""
-        rng = np.random.default_rng(seed)
-        idx = self.relative_angle_states()
-        starts = []
-        for k in range(n):
-            x0 = self.system.start_state(self.p if p is None else p)
-            if k:
-                x0[idx] += perturbation * rng.uniform(-1, 1, size=len(idx))
-            starts.append(x0)
-        return starts
+        for the parameter vector ``p`` (default: this simulation's); study.assembled.perturbed_starts."""
+        from .study.assembled import perturbed_starts
+        return perturbed_starts(self.system, self.p if p is None else p, n, perturbation, seed)
 
     def relative_angle_states(self) -> list[int]:
-        """State indices of the relative angles, as the assembler declared them
-        (``System.state_roles``), never guessed from the spelling of state names."""
-        return [i for i, (_, kind) in enumerate(self.system.state_roles) if kind == "phi_rel"]
+        """State indices of the relative angles, as the assembler declared them (``System.state_roles``)."""
+        from .study.assembled import relative_angle_states
+        return relative_angle_states(self.system)
 
     def ensemble(self, n: int = 8, *, perturbation: float = 1e-9, seed: int = 0, t_end=None, **kwargs):
         """G.I. mean and standard error over n runs whose starts differ by ~perturbation (docs/model_notes.md, Numerics)."""

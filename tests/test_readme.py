@@ -107,8 +107,12 @@ def test_components_command_prints_docs_components_md():
         assert heading in r.stdout
 
 
-def test_docs_do_not_point_at_an_unshipped_spec():
-    shipped = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
-    for path in shipped:
-        assert "SPEC" not in path.read_text(), f"{path.name} refers to SPEC; the notes are docs/model_notes.md"
+def test_nothing_points_at_an_unshipped_spec():
+    """The model notes users need are docs/model_notes.md; no shipped file names a SPEC."""
+    skip = {"tests", ".git", "build", "gearrattle.egg-info"}
+    shipped = [p for ext in ("py", "md", "toml") for p in ROOT.rglob(f"*.{ext}")
+               if not skip & set(p.relative_to(ROOT).parts)]
+    assert any(p.name == "README.md" for p in shipped)
+    offending = [str(p.relative_to(ROOT)) for p in shipped if re.search(r"\bSPEC\b", p.read_text(errors="replace"))]
+    assert not offending, f"refer to docs/model_notes.md instead of SPEC in {offending}"
     assert (ROOT / "docs" / "model_notes.md").is_file()
