@@ -18,7 +18,7 @@ _MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 #: what may name a shipped model (no path, no suffix)
 _BARE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_-]*")
 
-__all__ = ["AssembledModel", "find_model_file"]
+__all__ = ["AssembledModel", "find_model_file", "perturbed_starts", "relative_angle_states", "set_formulation"]
 
 
 def find_model_file(name) -> Path:
@@ -30,10 +30,9 @@ def find_model_file(name) -> Path:
     p = Path(text)
     if p.exists():
         return p
-    from ..assembly.model_file import ModelFileError    # the error path only: it loads the components
     explicit = os.sep in text or (os.altsep and os.altsep in text) or p.suffix.lower() == ".toml"
     if explicit or not _BARE_NAME.fullmatch(text):
-        raise ModelFileError(f"{text}: no such model file")
+        raise _no_model_file(f"{text}: no such model file")
     try:
         from importlib.resources import files
         shipped = Path(str(files("gearrattle.models").joinpath(f"{text}.toml")))
@@ -41,7 +40,12 @@ def find_model_file(name) -> Path:
         shipped = _MODELS_DIR / f"{text}.toml"
     if shipped.exists():
         return shipped
-    raise ModelFileError(f"{text}: no such model file (nor a shipped model of that name)")
+    raise _no_model_file(f"{text}: no such model file (nor a shipped model of that name)")
+
+
+def _no_model_file(message: str) -> Exception:
+    from ..assembly.model_file import ModelFileError    # on the error path only: it loads the components
+    return ModelFileError(message)
 
 
 def set_formulation(model, formulation: str) -> None:
@@ -49,6 +53,26 @@ def set_formulation(model, formulation: str) -> None:
     for c in model.components.values():
         if "formulation" in c.PARAMS:
             c.values["formulation"] = c.PARAMS["formulation"].check(c.name, "formulation", formulation)
+
+
+def relative_angle_states(system) -> list[int]:
+    """State indices of the relative angles, as the assembler declared them
+    (``System.state_roles``), never guessed from the spelling of state names."""
+    return [i for i, (_, kind) in enumerate(system.state_roles) if kind == "phi_rel"]
+
+
+def perturbed_starts(system, p, n: int, perturbation: float = 1e-9, seed: int = 0) -> list[np.ndarray]:
+    """n start states of ``system`` for the parameter vector ``p``, differing by ~perturbation rad in
+    the relative angles (member 0 unperturbed): the starts of every ensemble."""
+    rng = np.random.default_rng(seed)
+    idx = relative_angle_states(system)
+    starts = []
+    for k in range(n):
+        x0 = system.start_state(p)
+        if k:
+            x0[idx] += perturbation * rng.uniform(-1, 1, size=len(idx))
+        starts.append(x0)
+    return starts
 
 
 class AssembledModel:
@@ -72,22 +96,11 @@ class AssembledModel:
         self.p, self.overrides = configure(self, preset, dict(parameters or {}))
 
     def relative_angle_states(self) -> list[int]:
-        """State indices of the relative angles, as the assembler declared them
-        (``System.state_roles``), never guessed from the spelling of state names."""
-        return [i for i, (_, kind) in enumerate(self.system.state_roles) if kind == "phi_rel"]
+        return relative_angle_states(self.system)
 
     def perturbed_starts(self, n: int, perturbation: float = 1e-9, seed: int = 0, p=None) -> list[np.ndarray]:
-        """n start states differing by ~perturbation rad in the relative angles (member 0 unperturbed),
-        for the parameter vector ``p`` (default: this model's); the starts of Simulation.ensemble."""
-        rng = np.random.default_rng(seed)
-        idx = self.relative_angle_states()
-        starts = []
-        for k in range(n):
-            x0 = self.system.start_state(self.p if p is None else p)
-            if k:
-                x0[idx] += perturbation * rng.uniform(-1, 1, size=len(idx))
-            starts.append(x0)
-        return starts
+        """:func:`perturbed_starts` for ``p`` (default: this model's parameters)."""
+        return perturbed_starts(self.system, self.p if p is None else p, n, perturbation, seed)
 
     def solve(self, t_end=None, *, x0=None, **kwargs):
         """:func:`gearrattle.solver.solve` with this model's parameters and start (a Solution)."""
