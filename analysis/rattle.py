@@ -18,7 +18,6 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from scipy import signal as _signal
 
 from ..solver.solution import _as_1d, gear_index, rms  # noqa: F401  (the G.I. metric, re-exported)
 
@@ -56,6 +55,7 @@ def psd(x, fs: float, *, nperseg: int | None = None, window: str = "hann",
     if nperseg is None:
         nperseg = min(a.size, max(8, int(round(fs))))
     nperseg = int(min(nperseg, a.size))
+    from scipy import signal as _signal   # here: the G.I. of a run needs no scipy
     return _signal.welch(a, fs=fs, window=window, nperseg=nperseg, noverlap=nperseg // 2,
                          detrend=detrend, return_onesided=True, scaling="density")
 

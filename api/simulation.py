@@ -6,49 +6,126 @@
 """
 from __future__ import annotations
 
+import hashlib
+import os
 
 import numpy as np
 
-from .analysis.rattle import ensemble_stats
-from .assembly import Model, assemble
-from .assembly.model_file import ModelFileError, load_model
-from .components.base import ParameterError
 from .results import Result
 from .solver import solve
-from .study.assembled import find_model_file  # noqa: F401  (also gearrattle.simulation.find_model_file)
+from .study.assembled import find_model_file, set_formulation  # also gearrattle.simulation.find_model_file
+from .system.numeric import NumericSystem, inside, model_entry, read_file, store_model_entry
+
 
 class Simulation:
+    """A model with its parameters, ready to solve.  A model file whose numeric form is cached
+    (system/numeric.py) starts without sympy: ``system`` is then a NumericSystem, ``model`` is
+    read on first use, and the symbolic System is assembled only when something needs it."""
+
     def __init__(self, model, *, preset: str | None = None, parameters: dict | None = None,
                  formulation: str | None = None, energy: bool = False, presets: dict | None = None):
         """``model``: a Model (with its ``presets``, e.g. from ``parse_model``), a model file or
         the name of a shipped model."""
         self.presets = dict(presets or {})
-        if isinstance(model, Model):
-            self.model = model
+        self.preset = preset
+        self._formulation, self._energy = formulation, energy
+        self._path, self._model, self._reads = None, None, {}
+        parameters = dict(parameters or {})
+        if isinstance(model, (str, os.PathLike)):
+            self._path = find_model_file(model)
+            if self._warm_start(preset, parameters):
+                return
+            self._model, self.presets = self._load()
         else:
-            self.model, self.presets = load_model(find_model_file(model))
-        if formulation is not None:
-            clutches = [c for c in self.model.components.values() if "formulation" in c.PARAMS]
-            for c in clutches:
-                c.values["formulation"] = c.PARAMS["formulation"].check(c.name, "formulation", formulation)
-        self.system = assemble(self.model, energy=energy)
+            self._model = model
+            self._apply_formulation(model)
+        self._cold_start(preset, parameters)
+
+    @property
+    def model(self):
+        """The declared Model (read from the model file on first use after a warm start)."""
+        if self._model is None:
+            self._model, _ = self._load()
+        return self._model
+
+    @model.setter
+    def model(self, value):
+        self._model = value
+
+    # --- warm: the cached numeric form, no sympy --------------------------------------------------
+    def _warm_start(self, preset, parameters) -> bool:
+        """Start from the cache when it holds this model file and every value is plainly valid
+        (anything in doubt takes the cold path, whose checks give the messages)."""
+        entry = model_entry(self._path, self._formulation, self._energy)
+        if entry is None:
+            return False
+        overrides = _plainly_valid(entry, preset, parameters)
+        if overrides is None:
+            return False
+        system = NumericSystem.load(entry["structure_key"], self._assemble_symbolic)
+        if system is None:
+            return False
+        self.presets = entry["presets"]
+        self.system, self.overrides = system, overrides
+        self.p = system.parameter_vector(overrides)
+        return True
+
+    def _assemble_symbolic(self):
+        from .assembly import assemble
+        return assemble(self.model, energy=self._energy)
+
+    # --- cold: read, check, assemble (or take the numeric form by structure key) ------------------
+    def _load(self):
+        from .assembly.model_file import load_model
+        from .components.files import recording_reads
+        with recording_reads() as reads:
+            model, presets = load_model(self._path)
+        self._reads = reads
+        self._apply_formulation(model)
+        return model, presets
+
+    def _apply_formulation(self, model) -> None:
+        if self._formulation is not None:
+            set_formulation(model, self._formulation)
+
+    def _cold_start(self, preset, parameters) -> None:
+        from .assembly.assembler import assemble_numeric
+        from .assembly.model_file import ModelFileError
+        from .components.base import ParameterError
+        model = self._model
         overrides = {}
         if preset is not None:
             if preset not in self.presets:
-                raise ModelFileError(f"{self.model.source or self.model.name}: no preset {preset!r} "
+                raise ModelFileError(f"{model.source or model.name}: no preset {preset!r} "
                                      f"(available: {', '.join(self.presets) or 'none'})")
             overrides.update(self.presets[preset])
-        for k, v in (parameters or {}).items():
+        for k, v in parameters.items():
             cname, _, par = k.partition(".")
-            comp = self.model.components.get(cname)
+            comp = model.components.get(cname)
             if k != "w0" and (comp is None or par not in comp.PARAMS):
-                raise ParameterError(f"{self.model.name}: no parameter {k!r}")
+                raise ParameterError(f"{model.name}: no parameter {k!r}")
             if comp is not None:
                 comp.PARAMS[par].check(cname, par, v)
             overrides[k] = v
-        self.preset = preset
+        self.system = assemble_numeric(model, energy=self._energy)
         self.overrides = overrides
         self.p = self.system.parameter_vector(overrides)
+        if self._path is not None and isinstance(self.system, NumericSystem):
+            self._remember()
+
+    def _remember(self) -> None:
+        """Index this model file's numeric form for the next start (if the file is unchanged since
+        it was read)."""
+        data = read_file(self._path)
+        if data is None or self._reads.get(os.path.realpath(self._path)) != hashlib.sha256(data).hexdigest():
+            return
+        runtime = set(self.system.param_names)
+        ranges = {f"{c.name}.{k}": [s.lo, s.hi] for c in self._model.components.values()
+                  for k, s in c.PARAMS.items()
+                  if f"{c.name}.{k}" in runtime and s.kind is float and s.choices is None and not s.structural}
+        store_model_entry(self._path, self._formulation, self._energy, data=data,
+                          structure_key=self.system.structure_key, model_name=self._model.name,
+                          presets=self.presets, ranges=ranges, reads=self._reads)
 
     def solve(self, t_end=None, *, x0=None, **kwargs) -> Result:
         return Result.of(solve(self.system, t_end, p=self.p,
@@ -74,4 +151,21 @@ class Simulation:
             results.append(res)
             for m, g in res.gear_indices().items():
                 gis.setdefault(m, []).append(g)
+        from .analysis.rattle import ensemble_stats
         return {m: ensemble_stats(v) for m, v in gis.items()}, results
+
+
+def _plainly_valid(entry: dict, preset, parameters: dict) -> dict | None:
+    """The overrides of ``preset`` and ``parameters`` if the cached entry shows them valid (a
+    known preset; runtime parameters strictly inside their ranges; w0 finite), else None."""
+    overrides = {}
+    if preset is not None:
+        if preset not in entry["presets"]:
+            return None
+        overrides.update(entry["presets"][preset])
+    for k, v in parameters.items():
+        bounds = [None, None] if k == "w0" else entry["ranges"].get(k)
+        if bounds is None or not inside(v, bounds):
+            return None
+        overrides[k] = v
+    return overrides

@@ -29,6 +29,8 @@ from ..components.fixed import Fixed
 from ..components.harmonic_torque import HarmonicTorque
 from ..components.ideal_gear import IdealGear
 from ..components.inertia import Inertia
+from ..system.cache import announce
+from ..system.numeric import NumericSystem, code_version
 from ..system.system import FrictionElement, System
 from .model import Model, ModelError
 
@@ -433,6 +435,29 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     )
 
 
+def assemble_numeric(model: Model, *, energy: bool = False):
+    """The model's system in its numeric form: from the cache by structure key when it is there
+    (no sympy), else assembled now and cached; the symbolic System assembles on first use.  A
+    model without a structure key (a component class without source) gives the symbolic System."""
+    key = structure_key(model, energy)
+
+    def symbolic():
+        return assemble(model, energy=energy)
+    cached = NumericSystem.load(key, symbolic) if key else None
+    if cached is not None:
+        return cached
+    announce(f"assembling {model.name}")
+    system = symbolic()
+    if not system.structure_key:
+        return system
+    try:
+        numeric = NumericSystem.from_system(system, symbolic)
+    except (TypeError, ValueError):          # info that JSON cannot hold: not cached
+        return system
+    numeric.store()
+    return numeric
+
+
 def check_unique_signals(model_name: str, **kinds):
     """Each kind of signal (states, outputs, ...) and the symbol names are free of duplicates:
     a second ``total.loss_power`` would silently shadow the first."""
@@ -441,22 +466,6 @@ def check_unique_signals(model_name: str, **kinds):
         if dup:
             raise ModelError(f"{model_name}: duplicate {kind[:-1]} name {dup[0]!r} (two components or a component "
                              f"and the assembler emit it); rename one")
-
-
-def _code_version() -> str:
-    """Hash of the code that turns a model into equations (a change invalidates cached C)."""
-    global _CODE_VERSION
-    if _CODE_VERSION is None:
-        h = hashlib.sha256(f"sympy {sp.__version__}".encode())
-        root = Path(__file__).resolve().parent.parent
-        for pkg in ("components", "assembly", "system"):
-            for f in sorted((root / pkg).glob("*.py")):
-                h.update(f.read_bytes())
-        _CODE_VERSION = h.hexdigest()
-    return _CODE_VERSION
-
-
-_CODE_VERSION = None
 
 
 def _class_sources(model: Model) -> bytes | None:
@@ -487,7 +496,7 @@ def structure_key(model: Model, energy: bool) -> str | None:
     sources = _class_sources(model)
     if sources is None:
         return None
-    h = hashlib.sha256(_code_version().encode())
+    h = hashlib.sha256(code_version().encode())
     h.update(sources)
     h.update(repr(("model", model.name)).encode())
     # in declaration order: the order of components and connections fixes the state, parameter and

@@ -37,7 +37,7 @@ from typing import Iterable, Sequence
 # the verified cache lives in system/ (the generated C is cached there too); re-exported here
 from ..system.cache import (  # noqa: F401
     _CHECKED, _FALLBACK, _HOST, _MAX_ARTIFACT, _MAX_RECORD, _NOTED, _lib_suffix, _read_regular, _reason, _record,
-    _temp_name, _unsafe_owner, atomic_write, cache_dir, configured_cache_dir, discard, note_once, read_verified,
+    _temp_name, _unsafe_owner, announce, atomic_write, cache_dir, configured_cache_dir, discard, note_once, read_verified,
     record_path, store_verified, use_fallback, writable_cache_dir,
 )
 
@@ -255,6 +255,7 @@ def build_library(
     lib = writable_cache_dir() / name          # checked first: never load from an unsafe directory
     if _cached(lib, digest, content_hash):
         return lib
+    announce("compiling the model (first run, cached)")
     for _ in range(2):
         directory = writable_cache_dir()
         try:

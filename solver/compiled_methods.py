@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..system.numeric import NumericSystem
 from .base import Method, RawSolution, register
-from .build import discard
-from .compiled import BuildError, CompiledModel, build_library
+from .build import compiler_usable, discard
+from .compiled import _GR_FUN, BuildError, CompiledModel, build_library
 
 _LOADED: dict[str, CompiledModel] = {}
 
@@ -39,6 +40,35 @@ def _mismatch(cm: CompiledModel, system) -> str:
     return f"{bad[0]} {got[bad[0]]!r}, expected {want[bad[0]]!r}" if bad else ""
 
 
+class CompiledEvaluator:
+    """A NumericSystem's evaluations (start state, outputs, modes, balance speeds) by its compiled
+    library: the warm start needs no sympy.  The same generated C as the solve itself."""
+
+    def __init__(self, system):
+        self.cm = compiled_model(system)
+        self.n_start, self.n_balance, self.nx = system.n_start, len(system.balance_names), system.nx
+        lib = self.cm._lib
+        self._start = _GR_FUN(("gr_model_start_state", lib))
+        self._balance = _GR_FUN(("gr_model_balance_speed", lib))
+
+    @classmethod
+    def for_system(cls, system):
+        """The evaluator, or None where the compiled path is not usable (the symbolic one serves)."""
+        return cls(system) if "dopri5" in METHODS_COMPILED and compiler_usable() else None
+
+    def outputs(self, t, x, p, u, mode):
+        return self.cm.outputs(t, x, p, u, mode)
+
+    def init_modes(self, t, x, p, u):
+        return self.cm.init_modes(t, x, p, u)
+
+    def start_positions(self, p):
+        return self.cm._call(self._start, self.n_start, 0.0, np.zeros(self.nx), p, None, np.zeros(self.cm.nm))
+
+    def balance_speeds(self, x, p, u):
+        return [float(w) for w in self.cm._call(self._balance, self.n_balance, 0.0, x, p, u, np.zeros(self.cm.nm))]
+
+
 class _CompiledMethod(Method):
     needs_compiler = True
     code = ""
@@ -68,3 +98,7 @@ class Rodas4(_CompiledMethod):
     name = "rodas4"
     code = "rodas4"
     description = "Rosenbrock RODAS4 in C with the analytic Jacobian; for the paper's smoothed (stiff) clutch law"
+
+
+METHODS_COMPILED = (Dopri5.name, Rodas4.name)
+NumericSystem.register_evaluator(CompiledEvaluator.for_system)

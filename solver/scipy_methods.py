@@ -11,7 +11,6 @@ import math
 import time
 
 import numpy as np
-from scipy import integrate, optimize
 
 from .base import Method, RawSolution, register
 
@@ -28,6 +27,7 @@ class _ScipyMethod(Method):
     scipy_name = ""
 
     def run(self, system, t_out, x0, p, u, *, rtol, atol, max_steps, max_wall):
+        from scipy import integrate, optimize   # here: the compiled path starts without scipy
         cls = getattr(integrate, self.scipy_name)
         n_out, nx = len(t_out), system.nx
         X = np.full((n_out, nx), np.nan)

@@ -38,6 +38,12 @@ def note_once(kind: str, message: str) -> None:
         print(f"gearrattle: note: {message}", file=sys.stderr)
 
 
+def announce(message: str) -> None:
+    """Say what a slow first-run step is doing (``gearrattle: <message>``) on an interactive stderr."""
+    stream = sys.stderr
+    if stream is not None and getattr(stream, "isatty", lambda: False)():
+        print(f"gearrattle: {message}", file=stream, flush=True)
+
 
 # ---------------------------------------------------------------------------------------------
 # Cache directory (with a private fall-back)

@@ -135,6 +135,14 @@ def generate_c(system) -> str:
         f"static void events{_SIG}\n{{\n    (void)t; (void)p; (void)u; (void)mode;\n"
         f"{_body(system, system.event_exprs) if ng else '    (void)x; (void)out;'}\n}}",
         "",
+        "/* for the warm start (ctypes, system/numeric.py): the position starts in terms of the parameters",
+        " * (System.start_state) and the flange speed of each source balancing the losses (resolve_parameters) */",
+        f"void gr_model_start_state{_SIG}\n{{\n    (void)t; (void)x; (void)p; (void)u; (void)mode;\n"
+        f"{_body(system, system._start_exprs)}\n}}",
+        "",
+        f"void gr_model_balance_speed{_SIG}\n{{\n    (void)t; (void)x; (void)p; (void)u; (void)mode;\n"
+        f"{_body(system, list(system.balance.values()))}\n}}",
+        "",
     ]
     if nm:
         n = int(system.n_dof)

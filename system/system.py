@@ -16,7 +16,7 @@ from functools import cached_property
 import numpy as np
 import sympy as sp
 
-from ..components.base import ParameterError
+from .numeric import SystemBase
 
 
 @dataclass
@@ -41,7 +41,7 @@ _LAMBDA_MODULES = [{"Wrap": _wrap}, "math"]
 STICK_SPEED = 1e-9
 
 
-class System:
+class System(SystemBase):
     def __init__(self, *, structure_key=None, start_exprs=None, name, t, n_dof, state_roles=None, states, state_names,
                  state_units, x0, atol, params, param_symbols, inputs, input_symbols, rhs, outputs, events, frictions,
                  balance, info):
@@ -78,92 +78,24 @@ class System:
         self.mode_symbols = [f.mode for f in frictions]
         self.mode_names = [f.name for f in frictions]
         self.balance = balance               # HarmonicTorque name -> its flange speed expression
+        self.balance_names = list(balance)
         self.info = info
         self._start_exprs = list(start_exprs or [])        # position starts in terms of the parameters
+        self.n_start = len(self._start_exprs)
         if self._start_exprs:                               # one evaluation path: x0 == start_state(p0)
-            self.x0[:len(self._start_exprs)] = self._f_start(list(map(float, self.p0)))
+            self.x0[:self.n_start] = self._start_positions(self.p0)
         if self.balance:
             self.p0 = self.resolve_parameters(self.p0)
-
-    # --- sizes and names -------------------------------------------------------------------
-    nx = property(lambda self: len(self.x_symbols))
-    np_ = property(lambda self: len(self.p_symbols))
-    nu = property(lambda self: len(self.u_symbols))
-    ny = property(lambda self: len(self.output_names))
-    ng = property(lambda self: len(self.event_names))
-    nm = property(lambda self: len(self.mode_symbols))
-
-    def __repr__(self):
-        return (f"<System {self.name}: {self.nx} states, {self.np_} parameters, {self.nu} inputs, "
-                f"{self.ny} outputs, {self.ng} event indicators, {self.nm} modes>")
-
-    def describe(self) -> str:
-        lines = [repr(self), "states:"]
-        lines += [f"  {n} [{u}] start={s:g} atol={a:g}" for n, u, s, a in
-                  zip(self.state_names, self.state_units, self.x0, self.atol)]
-        lines.append("parameters:")
-        lines += [f"  {n} = {v:g} {u}  {d}" for n, v, u, d in zip(self.param_names, self.p0, self.param_units,
-                                                                  self.param_docs)]
-        lines.append(f"bodies: {', '.join(self.info['bodies'])}; roots: {', '.join(self.info['roots'])}; "
-                     f"relative coordinates: {', '.join(self.info['tree_edges'])}")
-        return "\n".join(lines)
-
-    def index(self, kind: str, name: str) -> int:
-        table = {"state": self.state_names, "param": self.param_names, "output": self.output_names,
-                 "input": self.input_names, "event": self.event_names}[kind]
-        try:
-            return table.index(name)
-        except ValueError:
-            raise KeyError(f"{self.name}: no {kind} named {name!r}") from None
-
-    # --- parameters -------------------------------------------------------------------------
-    def parameter_vector(self, overrides: dict | None = None, base=None) -> np.ndarray:
-        """p0 with named overrides (SI), derived parameters (mean='balance') re-resolved."""
-        p = np.array(self.p0 if base is None else base, dtype=float)
-        for k, v in (overrides or {}).items():
-            i = self.index("param", k)
-            v = float(v)
-            if not math.isfinite(v):
-                raise ParameterError(f"{self.name}: parameter {k} = {v!r} must be finite")
-            p[i] = v
-        return self.resolve_parameters(p)
-
-    def start_state(self, p=None) -> np.ndarray:
-        """x0 for the parameter vector ``p`` (e.g. meshes resting on their drive flanks for the run's
-        backlash); speed starts are those computed at assembly."""
-        x = self.x0.copy()
-        if p is None or not self._start_exprs:
-            return x
-        f = self._f_start
-        x[:len(self._start_exprs)] = f(list(map(float, p)))
-        return x
 
     @cached_property
     def _f_start(self):
         return sp.lambdify([self.p_symbols], self._start_exprs, modules=_LAMBDA_MODULES)
 
-    def reference_state(self) -> np.ndarray:
-        """x0 with every speed state at its reference (all bodies at w0 times their ratios)."""
-        x = self.x0.copy()
-        x[self.n_dof:2 * self.n_dof] = 0.0
-        return x
+    def _start_positions(self, p):
+        return self._f_start(list(map(float, p)))
 
-    def resolve_parameters(self, p):
-        """Set each balancing source's mean to the losses at the start state / its speed."""
-        if not self.balance:
-            return p
-        p = np.array(p, dtype=float)
-        for name in self.balance:
-            p[self.index("param", f"{name}.mean")] = 0.0
-        x_ref = self.reference_state()
-        y = self.outputs_at(0.0, x_ref, p, self.u0, self.init_modes(0.0, x_ref, p))
-        loss = y[self.index("output", "total.loss_power")]
-        for name, speed_expr in self.balance.items():
-            w = float(self._balance_speed[name](0.0, list(x_ref), list(p), list(self.u0)))
-            if w == 0:
-                raise ParameterError(f"{self.name}: {name}.mean = 'balance' needs a non-zero start speed (w0)")
-            p[self.index("param", f"{name}.mean")] = loss / w / len(self.balance)
-        return p
+    def _balance_speeds(self, x, p):
+        return [float(self._balance_speed[n](0.0, list(x), list(p), list(self.u0))) for n in self.balance]
 
     # --- numeric evaluation (Python path) ----------------------------------------------------
     def _lambdify(self, exprs):
@@ -266,30 +198,16 @@ class System:
         """C source for solver/csrc/gr_model.h; cached on disk by structure key (sympy codegen
         takes seconds, a sweep case should not pay it) as csrc/<key>.c with a record of its size
         and sha256 beside it: a damaged or foreign entry is regenerated."""
-        from .cache import read_verified, store_verified, writable_cache_dir
+        from .cache import store_verified
         from .codegen import generate_c
-        key = self.structure_key
-        if not key:
+        if not self.structure_key:
             return generate_c(self)
-        data = read_verified(writable_cache_dir() / self._c_cache_name, key)
-        if data is not None:
-            text = data.decode("utf-8", errors="replace")
-            if self._c_matches(text):
-                return text
+        cached = self._cached_c()
+        if cached is not None:
+            return cached
         src = generate_c(self)
-        store_verified(self._c_cache_name, src.encode("utf-8"), key)
+        store_verified(self._c_cache_name, src.encode("utf-8"), self.structure_key)
         return src
-
-    @property
-    def _c_cache_name(self) -> str:
-        return f"csrc/{self.structure_key}.c"
-
-    def _c_matches(self, text: str) -> bool:
-        """Whether C source states this system's content hash and sizes (a cache entry recorded
-        under the right key may still hold another system's C)."""
-        sizes = dict(NX=self.nx, NP=self.np_, NU=self.nu, NY=self.ny, NG=self.ng, NM=self.nm, NDOF=self.n_dof)
-        return (f'    "{self.content_hash}"\n' in text
-                and all(f"\n#define GR_{k} {v}\n" in text for k, v in sizes.items()))
 
     def forget_c_source(self) -> None:
         """Drop the C source (in memory and in the cache): the next use regenerates it."""

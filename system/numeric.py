@@ -1,0 +1,366 @@
+"""The numeric form of an assembled System: what a compiled run needs, without sympy.
+
+A warm start reads it from the cache instead of assembling (sympy takes seconds; this takes
+milliseconds).  Two verified entries (system/cache.py), JSON only (never pickle or eval):
+
+    numeric/<structure key>.json   the layout: names, units, roles, x0, atol, p0, u0, info, ...
+    models/<file key>.json         a model file's structure key, model name, presets, the
+                                   runtime parameters' ranges and every file it read (sha256)
+
+The file key covers the code version, the model file's path and bytes, the formulation and the
+energy flag; the files a model read (pressure CSVs) are re-hashed on load, so an edited file
+misses.  Evaluation (start state, outputs, modes, balance speeds) goes through an evaluator
+registered by the compiled solver (:meth:`NumericSystem.register_evaluator`), else through the
+symbolic System, assembled on first use (:attr:`NumericSystem.symbolic`); anything the numeric
+form does not hold (rhs, jac, expressions) is taken from the symbolic one as well.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .cache import _read_regular, read_verified, store_verified, writable_cache_dir
+
+FORMAT = 1
+#: Largest model file or referenced file the warm start reads [bytes]; a larger one takes the slow
+#: path, whose own limits (components/files.py) give the message.
+READ_BOUND = 64 << 20
+_CODE_VERSION: str | None = None
+
+
+def code_version() -> str:
+    """Hash of the code that turns a model into equations (components, assembly, system) and of
+    the sympy release; a change invalidates every cached C source and numeric form."""
+    global _CODE_VERSION
+    if _CODE_VERSION is None:
+        h = hashlib.sha256(b"gearrattle code version 2")
+        spec = importlib.util.find_spec("sympy")             # its release file, without importing it
+        release = Path(spec.origin).parent / "release.py" if spec and spec.origin else None
+        h.update(release.read_bytes() if release and release.is_file() else b"no sympy")
+        root = Path(__file__).resolve().parent.parent
+        for pkg in ("components", "assembly", "system"):
+            for f in sorted((root / pkg).glob("*.py")):
+                h.update(f.name.encode() + b"\0" + f.read_bytes())
+        _CODE_VERSION = h.hexdigest()
+    return _CODE_VERSION
+
+
+class SystemBase:
+    """Names, sizes, parameter handling and the C cache entry, shared by the symbolic System and
+    its numeric form.  Subclasses evaluate: outputs_at, init_modes, _start_positions, _balance_speeds."""
+
+    name: str
+    structure_key: str | None
+
+    # --- sizes and names -------------------------------------------------------------------
+    nx = property(lambda self: len(self.state_names))
+    np_ = property(lambda self: len(self.param_names))
+    nu = property(lambda self: len(self.input_names))
+    ny = property(lambda self: len(self.output_names))
+    ng = property(lambda self: len(self.event_names))
+    nm = property(lambda self: len(self.mode_names))
+
+    def __repr__(self):
+        return (f"<System {self.name}: {self.nx} states, {self.np_} parameters, {self.nu} inputs, "
+                f"{self.ny} outputs, {self.ng} event indicators, {self.nm} modes>")
+
+    def describe(self) -> str:
+        lines = [repr(self), "states:"]
+        lines += [f"  {n} [{u}] start={s:g} atol={a:g}" for n, u, s, a in
+                  zip(self.state_names, self.state_units, self.x0, self.atol)]
+        lines.append("parameters:")
+        lines += [f"  {n} = {v:g} {u}  {d}" for n, v, u, d in zip(self.param_names, self.p0, self.param_units,
+                                                                  self.param_docs)]
+        lines.append(f"bodies: {', '.join(self.info['bodies'])}; roots: {', '.join(self.info['roots'])}; "
+                     f"relative coordinates: {', '.join(self.info['tree_edges'])}")
+        return "\n".join(lines)
+
+    def index(self, kind: str, name: str) -> int:
+        table = {"state": self.state_names, "param": self.param_names, "output": self.output_names,
+                 "input": self.input_names, "event": self.event_names}[kind]
+        try:
+            return table.index(name)
+        except ValueError:
+            raise KeyError(f"{self.name}: no {kind} named {name!r}") from None
+
+    # --- parameters -------------------------------------------------------------------------
+    def parameter_vector(self, overrides: dict | None = None, base=None) -> np.ndarray:
+        """p0 with named overrides (SI), derived parameters (mean='balance') re-resolved."""
+        p = np.array(self.p0 if base is None else base, dtype=float)
+        for k, v in (overrides or {}).items():
+            i = self.index("param", k)
+            v = float(v)
+            if not math.isfinite(v):
+                from ..components.base import ParameterError
+                raise ParameterError(f"{self.name}: parameter {k} = {v!r} must be finite")
+            p[i] = v
+        return self.resolve_parameters(p)
+
+    def start_state(self, p=None) -> np.ndarray:
+        """x0 for the parameter vector ``p`` (e.g. meshes resting on their drive flanks for the run's
+        backlash); speed starts are those computed at assembly."""
+        x = self.x0.copy()
+        if p is None or not self.n_start:
+            return x
+        x[:self.n_start] = self._start_positions(p)
+        return x
+
+    def reference_state(self) -> np.ndarray:
+        """x0 with every speed state at its reference (all bodies at w0 times their ratios)."""
+        x = self.x0.copy()
+        x[self.n_dof:2 * self.n_dof] = 0.0
+        return x
+
+    def resolve_parameters(self, p):
+        """Set each balancing source's mean to the losses at the start state / its speed."""
+        if not self.balance_names:
+            return p
+        p = np.array(p, dtype=float)
+        for name in self.balance_names:
+            p[self.index("param", f"{name}.mean")] = 0.0
+        x_ref = self.reference_state()
+        y = self.outputs_at(0.0, x_ref, p, self.u0, self.init_modes(0.0, x_ref, p))
+        loss = y[self.index("output", "total.loss_power")]
+        for name, w in zip(self.balance_names, self._balance_speeds(x_ref, p)):
+            if w == 0:
+                from ..components.base import ParameterError
+                raise ParameterError(f"{self.name}: {name}.mean = 'balance' needs a non-zero start speed (w0)")
+            p[self.index("param", f"{name}.mean")] = loss / w / len(self.balance_names)
+        return p
+
+    # --- the generated C, cached by structure key -----------------------------------------------
+    @property
+    def _c_cache_name(self) -> str:
+        return f"csrc/{self.structure_key}.c"
+
+    def _cached_c(self) -> str | None:
+        """The cached C source of this system, if its entry is intact and states this system."""
+        if not self.structure_key:
+            return None
+        data = read_verified(writable_cache_dir() / self._c_cache_name, self.structure_key)
+        if data is None:
+            return None
+        text = data.decode("utf-8", errors="replace")
+        return text if self._c_matches(text) else None
+
+    def _c_matches(self, text: str) -> bool:
+        """Whether C source states this system's content hash and sizes (a cache entry recorded
+        under the right key may still hold another system's C)."""
+        sizes = dict(NX=self.nx, NP=self.np_, NU=self.nu, NY=self.ny, NG=self.ng, NM=self.nm, NDOF=self.n_dof)
+        return (f'    "{self.content_hash}"\n' in text
+                and all(f"\n#define GR_{k} {v}\n" in text for k, v in sizes.items()))
+
+
+# ---------------------------------------------------------------------------------------------
+# The numeric form
+# ---------------------------------------------------------------------------------------------
+_LISTS = ("state_names", "state_units", "param_names", "param_units", "param_docs", "input_names", "input_units",
+          "output_names", "output_units", "event_names", "mode_names", "balance_names")
+_ARRAYS = ("x0", "atol", "p0", "u0")
+
+
+def numeric_record(system) -> dict:
+    """The JSON-able numeric form of an assembled System."""
+    rec = {"format": FORMAT, "name": system.name, "structure_key": system.structure_key,
+           "n_dof": int(system.n_dof), "n_start": int(system.n_start),
+           "state_roles": [list(r) for r in system.state_roles], "info": system.info}
+    rec.update({k: [str(v) for v in getattr(system, k)] for k in _LISTS})
+    rec.update({k: [float(v) for v in getattr(system, k)] for k in _ARRAYS})
+    return rec
+
+
+def _valid(rec, key: str) -> bool:
+    """A record of the expected shape for ``key`` (a verified entry may still be a foreign one)."""
+    try:
+        sizes = {"x0": len(rec["state_names"]), "atol": len(rec["state_names"]), "p0": len(rec["param_names"]),
+                 "u0": len(rec["input_names"])}
+        return (rec.get("format") == FORMAT and rec.get("structure_key") == key and isinstance(rec["name"], str)
+                and all(isinstance(rec[k], list) and all(isinstance(v, str) for v in rec[k]) for k in _LISTS)
+                and all(isinstance(rec[k], list) and len(rec[k]) == n
+                        and all(isinstance(v, (int, float)) and math.isfinite(v) for v in rec[k])
+                        for k, n in sizes.items())
+                and len(rec["state_roles"]) == sizes["x0"] and isinstance(rec["info"], dict)
+                and 0 <= 2 * rec["n_dof"] <= sizes["x0"] and 0 <= rec["n_start"] <= sizes["x0"])
+    except (KeyError, TypeError):
+        return False
+
+
+class NumericSystem(SystemBase):
+    """An assembled system's numeric form (see the module docstring).  ``loader()`` assembles the
+    symbolic System when something needs it; ``symbolic`` may hand it over when it is at hand."""
+
+    _evaluator_factories: list = []
+
+    def __init__(self, record: dict, loader=None, symbolic=None):
+        self.name = record["name"]
+        self.structure_key = record["structure_key"]
+        self.n_dof = int(record["n_dof"])
+        self.n_start = int(record["n_start"])
+        self.state_roles = [tuple(r) for r in record["state_roles"]]
+        for k in _LISTS:
+            setattr(self, k, list(record[k]))
+        for k in _ARRAYS:
+            setattr(self, k, np.array(record[k], dtype=float))
+        self.info = record["info"]
+        self._loader = loader
+        self._symbolic = symbolic
+        self._evaluator = None
+
+    content_hash = property(lambda self: self.structure_key)
+
+    @classmethod
+    def from_system(cls, system, loader=None) -> "NumericSystem":
+        """The numeric form of ``system`` (which stays at hand as its symbolic form)."""
+        return cls(json.loads(json.dumps(numeric_record(system))), loader, symbolic=system)
+
+    @classmethod
+    def load(cls, key: str, loader=None) -> "NumericSystem | None":
+        """The cached numeric form of structure ``key``; None if it is missing or damaged."""
+        rec = _load_json(f"numeric/{key}.json", key)
+        return cls(rec, loader) if rec is not None and _valid(rec, key) else None
+
+    def store(self) -> None:
+        _store_json(f"numeric/{self.structure_key}.json", numeric_record(self), self.structure_key)
+
+    # --- the symbolic form, on first use -------------------------------------------------------
+    @property
+    def symbolic(self):
+        """The symbolic System (assembled on first use), checked to be this system's."""
+        if self._symbolic is None:
+            if self._loader is None:
+                raise RuntimeError(f"{self.name}: the symbolic system is not available (no model to assemble)")
+            sym = self._loader()
+            if sym.structure_key != self.structure_key or numeric_record(sym)["state_names"] != self.state_names:
+                raise RuntimeError(f"{self.name}: the assembled system does not match its cached numeric form")
+            self._symbolic = sym
+        return self._symbolic
+
+    def __getattr__(self, name):
+        # only what the numeric form does not hold (rhs, jac, expressions, ...); never private names
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self.symbolic, name)
+
+    # --- evaluation: the compiled library when one is registered and usable, else sympy ----------
+    @classmethod
+    def register_evaluator(cls, factory) -> None:
+        """``factory(system)`` -> an object with outputs(t, x, p, u, mode), init_modes(t, x, p, u),
+        start_positions(p) and balance_speeds(x, p, u), or None where it cannot serve."""
+        if factory not in cls._evaluator_factories:
+            cls._evaluator_factories.append(factory)
+
+    def _numeric(self):
+        if self._evaluator is None:
+            self._evaluator = next((e for e in (f(self) for f in self._evaluator_factories) if e is not None),
+                                   False)
+        return self._evaluator or None
+
+    def outputs_at(self, t, x, p=None, u=None, mode=None) -> np.ndarray:
+        ev = self._numeric()
+        if ev is None:
+            return self.symbolic.outputs_at(t, x, p, u, mode)
+        p = self.p0 if p is None else p
+        u = self.u0 if u is None else u
+        return ev.outputs(t, x, p, u, self.init_modes(t, x, p, u) if mode is None else mode)
+
+    def init_modes(self, t, x, p=None, u=None) -> list[int]:
+        ev = self._numeric()
+        if ev is None:
+            return self.symbolic.init_modes(t, x, p, u)
+        return [int(m) for m in ev.init_modes(t, x, self.p0 if p is None else p, self.u0 if u is None else u)]
+
+    def _start_positions(self, p):
+        ev = self._numeric()
+        return ev.start_positions(p) if ev is not None else self.symbolic._start_positions(p)
+
+    def _balance_speeds(self, x, p):
+        ev = self._numeric()
+        return ev.balance_speeds(x, p, self.u0) if ev is not None else self.symbolic._balance_speeds(x, p)
+
+    # --- the generated C -------------------------------------------------------------------------
+    @property
+    def c_source(self) -> str:
+        return self._cached_c() or self.symbolic.c_source
+
+    def forget_c_source(self) -> None:
+        from .cache import discard
+        self.symbolic.forget_c_source() if self._symbolic is not None else discard(
+            writable_cache_dir() / self._c_cache_name)
+
+
+# ---------------------------------------------------------------------------------------------
+# JSON entries and the model-file index
+# ---------------------------------------------------------------------------------------------
+def _load_json(relpath: str, key: str):
+    data = read_verified(writable_cache_dir() / relpath, key)
+    if data is None:
+        return None
+    try:
+        return json.loads(data.decode("utf-8"))
+    except (UnicodeError, ValueError, RecursionError):
+        return None
+
+
+def _store_json(relpath: str, obj, key: str) -> None:
+    store_verified(relpath, json.dumps(obj, sort_keys=True, allow_nan=False).encode("utf-8"), key)
+
+
+def file_key(path, data: bytes, formulation, energy: bool) -> str:
+    """Identifies what a model file assembles to: code version, path, bytes and options."""
+    h = hashlib.sha256(code_version().encode())
+    h.update(repr(("model file", str(path), formulation, bool(energy), len(data))).encode())
+    h.update(data)
+    return h.hexdigest()
+
+
+def read_file(path) -> bytes | None:
+    """A regular file's bytes for the warm start (None: anything else, the slow path decides)."""
+    return _read_regular(Path(path), READ_BOUND)
+
+
+def model_entry(path, formulation, energy: bool) -> dict | None:
+    """The cached entry of a model file (see the module docstring), if the file and every file it
+    read are unchanged; None otherwise."""
+    data = read_file(path)
+    if data is None:
+        return None
+    key = file_key(path, data, formulation, energy)
+    entry = _load_json(f"models/{key}.json", key)
+    try:
+        if entry is None or entry.get("format") != FORMAT or entry.get("file_key") != key:
+            return None
+        for read, digest in entry["reads"].items():
+            content = read_file(read)
+            if content is None or hashlib.sha256(content).hexdigest() != digest:
+                return None
+        if not (isinstance(entry["structure_key"], str) and isinstance(entry["presets"], dict)
+                and isinstance(entry["ranges"], dict)):
+            return None
+    except (KeyError, TypeError, AttributeError):
+        return None
+    return entry
+
+
+def store_model_entry(path, formulation, energy: bool, *, data: bytes, structure_key: str, model_name: str,
+                      presets: dict, ranges: dict, reads: dict) -> None:
+    """Record what the model file at ``path`` (with ``data``, as read) assembled to.  ``ranges``:
+    {parameter: [lo, hi]} of the runtime parameters (None: unbounded), ``reads``: {path: sha256}."""
+    key = file_key(path, data, formulation, energy)
+    _store_json(f"models/{key}.json", {"format": FORMAT, "file_key": key, "structure_key": structure_key,
+                                        "model_name": model_name, "presets": presets, "ranges": ranges,
+                                        "reads": reads}, key)
+
+
+def inside(value, bounds) -> bool:
+    """Whether ``value`` is a finite number strictly inside ``bounds`` ([lo, hi], None unbounded):
+    the warm start accepts it without the component's check; anything else (a bound itself, a
+    string, ...) takes the slow path, whose check gives the message."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        return False
+    lo, hi = bounds
+    return (lo is None or value > lo) and (hi is None or value < hi)
