@@ -135,16 +135,6 @@ def _parse_set(items) -> dict[str, tuple[float, str | None]]:
     return out
 
 
-def _parameter_spec(model, key: str):
-    """(SI unit, structural, component type) of the parameter ``key`` of ``model``, None if unknown."""
-    if key == "w0":
-        return "rad/s", False, "the model"
-    cname, _, par = key.partition(".")
-    comp = model.components.get(cname)
-    spec = comp.PARAMS.get(par) if comp is not None else None
-    return None if spec is None else (spec.unit, spec.structural, type(comp).__name__)
-
-
 def _override_error(model, key: str) -> ValueError:
     """Why ``key`` cannot be set at run time, and where to change it instead."""
     cname, _, par = key.partition(".")
@@ -162,38 +152,55 @@ def _override_error(model, key: str) -> ValueError:
                       f"at assembly; --set changes runtime parameters only): change {par} in {table}{option}")
 
 
-def _si_overrides(model, raw: dict) -> dict[str, float]:
+def _runtime_units(model) -> dict[str, str]:
+    """{name: SI unit} of the runtime parameters of a declared Model."""
+    units = {n: u for c in model.components.values() for n, _, u, _ in c.runtime_parameters()}
+    return {"w0": "rad/s", **units}
+
+
+def _si_values(raw: dict, units: dict[str, str], refuse) -> dict[str, float]:
     """--set values in SI: a unit is converted to the parameter's own unit (one line if its
-    dimension differs); an unknown or structural parameter is refused with where to change it."""
+    dimension differs); a name that is not a runtime parameter gets ``refuse(name)`` raised."""
     from .components.units import UnitError, to_si
     out = {}
     for key, (v, unit) in raw.items():
-        spec = _parameter_spec(model, key)
-        if spec is None or spec[1]:
-            raise _override_error(model, key)
+        if key not in units:
+            raise refuse(key)
         if unit is not None:
             try:
-                v = to_si(v, unit, spec[0] if spec[0] not in ("", "-") else "1")
+                v = to_si(v, unit, units[key] if units[key] not in ("", "-") else "1")
             except UnitError as e:
                 raise ValueError(f"--set {key}: {e} (the unit of {key})") from None
         out[key] = v
     return out
 
 
+def _si_overrides(model, raw: dict) -> dict[str, float]:
+    """--set values in SI for a declared Model (unknown and structural names refused)."""
+    return _si_values(raw, _runtime_units(model), lambda key: _override_error(model, key))
+
+
 def _configured_simulation(args, **kwargs):
     """The Simulation of args.model with --preset, --set and --formulation.  --set values without a
-    unit go straight to Simulation (no extra work); the model file is read for the parameters'
-    units only when a unit is given, and for the structural check only when Simulation refused."""
+    unit go straight to Simulation; with a unit, the parameters' units come from the assembled
+    system (a warm start: no sympy).  The model file is read for the message only when a name is
+    not a runtime parameter."""
     from .simulation import Simulation
     raw = _parse_set(getattr(args, "set", None))
+    refuse = lambda key: _override_error(_load_model(args.model), key)      # noqa: E731 (error path only)
+
+    def simulation(parameters=None):
+        return Simulation(args.model, preset=args.preset, parameters=parameters, formulation=args.formulation,
+                          **kwargs)
     si = {k: v for k, (v, _) in raw.items()}
     if any(unit for _, unit in raw.values()):
-        si = _si_overrides(_load_model(args.model), raw)
+        system = simulation().system
+        si = _si_values(raw, dict(zip(system.param_names, system.param_units)), refuse)
     try:
-        return Simulation(args.model, preset=args.preset, parameters=si, formulation=args.formulation, **kwargs)
+        return simulation(si)
     except (ValueError, KeyError):
         if raw:
-            _si_overrides(_load_model(args.model), raw)      # raises the structural message if that is why
+            _si_overrides(_load_model(args.model), raw)      # raises why a name cannot be set, if that is it
         raise
 
 

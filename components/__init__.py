@@ -1,20 +1,30 @@
-"""Port-based driveline components: one module per component, one constitutive law each."""
-from .base import Component, FrictionSpec, Law, ParameterError, ParamSpec, Port
-from .bearing_drag import BearingDrag
-from .clutch import Clutch
-from .fixed import Fixed
-from .gear_mesh import GearMesh
-from .harmonic_torque import HarmonicTorque
-from .ideal_gear import IdealGear
-from .inertia import Inertia
-from .prescribed_motion import MotionInput, PrescribedSpeed
-from .spring_damper import Damper, Spring, SpringDamper
-from .torque_input import TorqueInput
+"""Port-based driveline components: one module per component, one constitutive law each.
 
-#: type name (as used in model files) -> class
-COMPONENT_TYPES = {cls.__name__: cls for cls in (
-    Inertia, Fixed, IdealGear, Spring, Damper, SpringDamper, Clutch, GearMesh, BearingDrag,
-    HarmonicTorque, TorqueInput, PrescribedSpeed, MotionInput)}
+The names are imported on first use (module ``__getattr__``), so that the light modules of this
+package (``units``, ``files``) can be imported without sympy."""
+from importlib import import_module
 
-__all__ = ["Component", "FrictionSpec", "Law", "ParameterError", "ParamSpec", "Port", "COMPONENT_TYPES",
-           *COMPONENT_TYPES]
+_MODULES = {
+    "Component": "base", "FrictionSpec": "base", "Law": "base", "ParameterError": "base", "ParamSpec": "base",
+    "Port": "base", "BearingDrag": "bearing_drag", "Clutch": "clutch", "Fixed": "fixed", "GearMesh": "gear_mesh",
+    "HarmonicTorque": "harmonic_torque", "IdealGear": "ideal_gear", "Inertia": "inertia",
+    "MotionInput": "prescribed_motion", "PrescribedSpeed": "prescribed_motion", "Damper": "spring_damper",
+    "Spring": "spring_damper", "SpringDamper": "spring_damper", "TorqueInput": "torque_input",
+}
+#: the registered types, in the order of the reference documentation
+_TYPES = ("Inertia", "Fixed", "IdealGear", "Spring", "Damper", "SpringDamper", "Clutch", "GearMesh", "BearingDrag",
+          "HarmonicTorque", "TorqueInput", "PrescribedSpeed", "MotionInput")
+
+__all__ = ["Component", "FrictionSpec", "Law", "ParameterError", "ParamSpec", "Port", "COMPONENT_TYPES", *_TYPES]
+
+
+def __getattr__(name):
+    if name == "COMPONENT_TYPES":
+        #: type name (as used in model files) -> class
+        value = {t: __getattr__(t) for t in _TYPES}
+    elif name in _MODULES:
+        value = getattr(import_module(f"{__name__}.{_MODULES[name]}"), name)
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value

@@ -187,3 +187,14 @@ def test_argument_error_imports_no_numeric_library():
     imported = {ln.split("|")[-1].strip() for ln in r.stderr.splitlines() if ln.startswith("import time:")}
     assert not {"numpy", "sympy", "scipy"} & imported, sorted({"numpy", "sympy", "scipy"} & imported)
     assert "invalid float value: 'abc'" in r.stderr
+
+
+def test_the_unit_parser_imports_without_sympy():
+    """--set with a unit converts through components/units.py, which must not pull in the component
+    laws (sympy) on a warm start."""
+    r = subprocess.run([sys.executable, "-X", "importtime", "-c",
+                        "from gearrattle.components.units import to_si; print(to_si(0.2, 'N*mm', 'N*m'))"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and float(r.stdout) == pytest.approx(2e-4, rel=1e-12)
+    imported = {ln.split("|")[-1].strip() for ln in r.stderr.splitlines() if ln.startswith("import time:")}
+    assert "sympy" not in imported
