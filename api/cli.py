@@ -187,7 +187,9 @@ def _configured_simulation(args, **kwargs):
     not a runtime parameter."""
     from .simulation import Simulation
     raw = _parse_set(getattr(args, "set", None))
-    refuse = lambda key: _override_error(_load_model(args.model), key)      # noqa: E731 (error path only)
+
+    def refuse(key):                   # the error path only: reads the model file for the message
+        return _override_error(_load_model(args.model), key)
 
     def simulation(parameters=None):
         return Simulation(args.model, preset=args.preset, parameters=parameters, formulation=args.formulation,
