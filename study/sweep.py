@@ -417,7 +417,7 @@ def _code_version() -> str:
     """gearrattle's version and the hash of the code that turns a model into equations."""
     from importlib.metadata import PackageNotFoundError, version   # not gearrattle.__version__: the api is above
 
-    from ..assembly.assembler import _code_version as equations_code_version
+    from ..system.numeric import code_version as equations_code_version
 
     try:
         release = version("gearrattle")
