@@ -194,7 +194,7 @@ def load_for_export(source, *, preset=None, parameters=None, formulation=None):
     from ..study.assembled import AssembledModel
     if isinstance(source, Model):
         source = copy.deepcopy(source)        # formulation=... changes the model it is given
-    return AssembledModel(source, preset=preset, parameters=parameters, formulation=formulation)
+    return AssembledModel(source, preset=preset, parameters=parameters, formulation=formulation, numeric=False)
 
 
 def _precheck(source, cut, keep, side=None) -> None:

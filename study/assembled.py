@@ -77,11 +77,15 @@ def perturbed_starts(system, p, n: int, perturbation: float = 1e-9, seed: int = 
 
 class AssembledModel:
     """``model``: a Model (with its ``presets``), a model file or a shipped model's name.  A given
-    Model is changed by ``formulation``."""
+    Model is changed by ``formulation``.  ``numeric``: the system in its numeric form, taken from
+    the cache by structure when it is there (assembly.assemble_numeric: no sympy); False: the
+    symbolic System (what code generation and model surgery work on)."""
 
     def __init__(self, model, *, preset: str | None = None, parameters: dict | None = None,
-                 formulation: str | None = None, energy: bool = False, presets: dict | None = None):
-        from ..assembly import Model, assemble
+                 formulation: str | None = None, energy: bool = False, presets: dict | None = None,
+                 numeric: bool = True):
+        from ..assembly import Model
+        from ..assembly.assembler import assemble, assemble_numeric
         from ..assembly.model_file import load_model
         from .cases import configure
         self.presets = dict(presets or {})
@@ -91,7 +95,7 @@ class AssembledModel:
             self.model, self.presets = load_model(find_model_file(model))
         if formulation is not None:
             set_formulation(self.model, formulation)
-        self.system = assemble(self.model, energy=energy)
+        self.system = (assemble_numeric if numeric else assemble)(self.model, energy=energy)
         self.preset = preset
         self.p, self.overrides = configure(self, preset, dict(parameters or {}))
 
