@@ -9,6 +9,7 @@ Cache layout (:func:`cache_dir`: ``$GEARRATTLE_CACHE``, else ``~/.cache/gearratt
     csrc/<key>.c (+ .sha256)  the generated C of a System, by structure key (system/system.py)
     numeric/<key>.json (+ .sha256)  a System's numeric form, by structure key (system/numeric.py)
     models/<key>.json (+ .sha256)   a model file's structure key and presets, by file key (system/numeric.py)
+    probe/<key>.ok (+ .sha256)      the C compiler (command, version, flags) built a test library that loaded
 
 ``<digest>`` is the sha256 of everything that goes into the library (model C, integrator sources
 and headers, flags, compiler identity, platform).  Every entry is checked against its record
@@ -139,11 +140,25 @@ def _probe(cmd: tuple[str, ...]) -> str:
     return ""
 
 
+def _probe_remembered(cmd: tuple[str, ...]) -> str:
+    """:func:`_probe`, its success remembered in the verified cache (``probe/<key>.ok``) for this
+    compiler (command, version), flags and platform: a warm start compiles no test file."""
+    key = hashlib.sha256("\0".join([*cmd, _compiler_version(cmd[0]), *DEFAULT_CFLAGS, sys.platform,
+                                    _PROBE_C]).encode()).hexdigest()
+    relpath = f"probe/{key}.ok"
+    if read_verified(writable_cache_dir() / relpath, key) == b"ok":
+        return ""
+    why = _probe(cmd)
+    if not why:
+        store_verified(relpath, b"ok", key)
+    return why
+
+
 def check_compiler() -> None:
     """Raise :class:`CompilerNotFoundError` unless the C compiler builds a shared library that
     loads (tried once per process and compiler)."""
     cmd = _compiler_command()
-    why = _probe(tuple(cmd))
+    why = _probe_remembered(tuple(cmd))
     if why:
         raise CompilerNotFoundError(f"the C compiler is not usable: {why}")
 

@@ -6,7 +6,7 @@ import numpy as np
 
 from ..system.numeric import NumericSystem
 from .base import Method, RawSolution, register
-from .build import compiler_usable, discard
+from .build import CompilerNotFoundError, check_compiler, discard
 from .compiled import _GR_FUN, BuildError, CompiledModel, build_library
 
 _LOADED: dict[str, CompiledModel] = {}
@@ -53,8 +53,13 @@ class CompiledEvaluator:
 
     @classmethod
     def for_system(cls, system):
-        """The evaluator, or None where the compiled path is not usable (the symbolic one serves)."""
-        return cls(system) if "dopri5" in METHODS_COMPILED and compiler_usable() else None
+        """The evaluator, or None where no usable compiler builds one (the symbolic System serves;
+        silently: the solve's method choice is where a missing compiler is noted)."""
+        try:
+            check_compiler()
+        except CompilerNotFoundError:
+            return None
+        return cls(system)
 
     def outputs(self, t, x, p, u, mode):
         return self.cm.outputs(t, x, p, u, mode)
@@ -100,5 +105,4 @@ class Rodas4(_CompiledMethod):
     description = "Rosenbrock RODAS4 in C with the analytic Jacobian; for the paper's smoothed (stiff) clutch law"
 
 
-METHODS_COMPILED = (Dopri5.name, Rodas4.name)
 NumericSystem.register_evaluator(CompiledEvaluator.for_system)
