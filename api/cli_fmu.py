@@ -14,7 +14,6 @@ import tempfile
 from pathlib import Path
 
 from .cli import ArgumentParser, _load_model, _parse_set, _si_overrides, check_output, positive_int, run_command
-from .fmu_export.export import ExportError, export_fmu
 
 __all__ = ["build_cosim_parser", "build_export_parser", "cosim_main", "export_main", "set_values"]
 
@@ -69,6 +68,7 @@ def export_main(argv=None) -> int:
 
 
 def _export_command(args) -> int:
+    from .fmu_export.export import ExportError, export_fmu
     if args.cut is None and args.side != "gearbox":
         raise ExportError("--side needs --cut")
     if args.pairing and args.cut is None:
@@ -144,21 +144,27 @@ def cosim_main(argv=None) -> int:
     return run_command("gearrattle cosim", _cosim_command, args)
 
 
+def _check_cosim_arguments(args) -> None:
+    """The combinations of options that cannot work, before anything is loaded (one line, exit 2)."""
+    if (args.model is None) == (args.fmus is None):
+        raise ValueError("give either a model file or --fmus ENGINE_FMU GEARBOX_FMU (with --pairing)")
+    if args.fmus:
+        if not args.pairing:
+            raise ValueError("--fmus needs --pairing FILE.json (from gearrattle export-fmu --cut ... --pairing)")
+        if args.ensemble > 1 or args.compare or args.preset or args.set:
+            raise ValueError("--ensemble, --compare, --preset and --set need a model file, not --fmus")
+
+
 def _cosim_command(args) -> int:
-    from .fmu_export.cosim import CosimUserError, cosim_fmus, cosim_info, load_pairing
-    from .fmu_export.cut import plain_pairing
+    _check_cosim_arguments(args)
     check_output(args.out, "--out")
+    from .fmu_export.cosim import cosim_fmus, cosim_info, load_pairing
+    from .fmu_export.cut import plain_pairing
     tmp = None
     try:
-        if (args.model is None) == (args.fmus is None):
-            raise CosimUserError("give either a model file or --fmus ENGINE_FMU GEARBOX_FMU (with --pairing)")
-        params = set_values(args.model, args.set) if args.model is not None else _parse_set(args.set)
+        params = set_values(args.model, args.set) if args.model is not None else {}
         plain = args.plain_interface or args.no_input_derivatives
         if args.fmus:
-            if not args.pairing:
-                raise CosimUserError("--fmus needs --pairing FILE.json (from gearrattle export-fmu --cut ... --pairing)")
-            if args.ensemble > 1 or args.compare or args.preset or params:
-                raise CosimUserError("--ensemble, --compare, --preset and --set need a model file, not --fmus")
             fmus = {"engine": args.fmus[0], "gearbox": args.fmus[1]}
             pairing = load_pairing(args.pairing)
             if plain:

@@ -52,13 +52,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def reproduce_main(argv: Sequence[str] | None = None) -> int:
     """``gearrattle reproduce`` (``argv``: the arguments after ``reproduce``); returns the exit status."""
-    from .assembly.model import ModelError
-    from .assembly.model_file import ModelFileError
-    from .components.base import ParameterError
-    from .components.units import UnitError
-    from .study.reproduce import run_study
-    from .study.sweep import SweepError
-
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["--"]:  # `gearrattle reproduce -- --out ...` (the top-level CLI passes the "--" on)
@@ -70,6 +63,13 @@ def reproduce_main(argv: Sequence[str] | None = None) -> int:
         return 2
     except SystemExit as exc:  # --help
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    # after the arguments: a usage error answers without loading the models' code
+    from .assembly.model import ModelError
+    from .assembly.model_file import ModelFileError
+    from .components.base import ParameterError
+    from .components.units import UnitError
+    from .study.reproduce import run_study
+    from .study.sweep import SweepError
     try:
         return run_study(args, " ".join(argv))
     except (SweepError, ModelFileError, ModelError, ParameterError, UnitError, ValueError, FileNotFoundError) as exc:
