@@ -23,10 +23,14 @@ import zipfile
 
 import numpy as np
 
+from ..solver.base import MAX_OUTPUT_BYTES
 from ..solver.solution import Layout, Solution
 
 #: written into meta["format"]; a file of another format is refused
 FORMAT = "gearrattle-result-1"
+#: the most a result file may unpack to: what one solve may produce (solver.base.MAX_OUTPUT_BYTES),
+#: plus 64 MiB for the metadata and the parameters
+LOAD_LIMIT = MAX_OUTPUT_BYTES + (64 << 20)
 _RESERVED = ("t", "mode", "p", "meta")
 
 
@@ -70,6 +74,7 @@ class Result(Solution):
         """The Result written by :meth:`to_npz` (no System attached: ``res.system`` is None)."""
         where = os.fspath(path)
         try:
+            _check_unpacked_size(where, path)
             with np.load(path, allow_pickle=False) as f:
                 data = {k: f[k] for k in f.files}
         except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
@@ -121,6 +126,15 @@ class Result(Solution):
         with open(path, "w", newline="") as fh:
             csv.writer(fh).writerow(["t [s]"] + [f"{n} [{units[n]}]" for n in names])
             np.savetxt(fh, table, delimiter=",", fmt="%.17g")
+
+
+def _check_unpacked_size(where: str, path) -> None:
+    """Refuse a file that would unpack to more than LOAD_LIMIT bytes, before reading it."""
+    with zipfile.ZipFile(path) as zf:
+        size = sum(info.file_size for info in zf.infolist())
+    if size > LOAD_LIMIT:
+        raise ResultFileError(f"{where}: unpacks to {size / 2**30:.3g} GiB, more than the "
+                              f"{LOAD_LIMIT / 2**30:.3g} GiB a result can hold")
 
 
 def _stack(where: str, data: dict, names, n: int) -> np.ndarray:

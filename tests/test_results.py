@@ -76,6 +76,15 @@ def test_load_refuses_what_is_not_a_result(tmp_path):
         Result.load(junk)
 
 
+def test_load_refuses_a_file_that_unpacks_too_large(tmp_path, monkeypatch):
+    import gearrattle.results.result as result_mod
+    path = tmp_path / "big.npz"
+    np.savez_compressed(path, t=np.zeros(200_000))          # 1.6 MB unpacked, a few kB on disk
+    monkeypatch.setattr(result_mod, "LOAD_LIMIT", 1_000_000)
+    with pytest.raises(ResultFileError, match="big.npz: unpacks to .* GiB, more than"):
+        Result.load(path)
+
+
 def test_load_refuses_a_truncated_signal(res, tmp_path):
     path = tmp_path / "run.npz"
     res.to_npz(path)
