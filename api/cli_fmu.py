@@ -57,14 +57,18 @@ def build_export_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _main(parser: argparse.ArgumentParser, command, argv) -> int:
+    """Parse ``argv`` (default: sys.argv[1:]) and run ``command(args)`` under gearrattle.cli's exit codes."""
+    try:
+        args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    except SystemExit as e:        # --help (0) or a usage error (2, one line)
+        return int(e.code or 0)
+    return run_command(parser.prog, command, args)
+
+
 def export_main(argv=None) -> int:
     """`gearrattle export-fmu ...`; exit 0 ok, 2 user error or compiler problem (one line)."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    try:
-        args = build_export_parser().parse_args(argv)
-    except SystemExit as e:
-        return int(e.code or 0)
-    return run_command("gearrattle export-fmu", _export_command, args)
+    return _main(build_export_parser(), _export_command, argv)
 
 
 def _export_command(args) -> int:
@@ -136,12 +140,7 @@ def build_cosim_parser() -> argparse.ArgumentParser:
 
 def cosim_main(argv=None) -> int:
     """`gearrattle cosim ...`: 0 ok, 2 user error or compiler problem (one line), 3 co-simulation failed."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    try:
-        args = build_cosim_parser().parse_args(argv)
-    except SystemExit as e:
-        return int(e.code or 0)
-    return run_command("gearrattle cosim", _cosim_command, args)
+    return _main(build_cosim_parser(), _cosim_command, argv)
 
 
 def _check_cosim_arguments(args) -> None:

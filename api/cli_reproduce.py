@@ -2,20 +2,11 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from collections.abc import Sequence
 
-from .cli_sweep import _ArgumentParser, _positive_int, _UsageError
-
-def _positive_float(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(x) and x > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return x
+from .cli import positive_int
+from .cli_sweep import _ArgumentParser, parse, positive_float
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,13 +17,13 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="exit status: 0 ok, 2 usage or input error, 3 some cases failed, 130 interrupted",
     )
     p.add_argument("--out", "-o", default="results", metavar="DIR", help="output directory (default: results)")
-    p.add_argument("--ensemble", type=_positive_int, default=None, metavar="N",
+    p.add_argument("--ensemble", type=positive_int, default=None, metavar="N",
                    help="runs per case with 1e-9 rad start perturbations (default 8; 4 with --quick)")
-    p.add_argument("--workers", "-j", type=_positive_int, default=None, metavar="N",
+    p.add_argument("--workers", "-j", type=positive_int, default=None, metavar="N",
                    help="worker processes (default: the CPUs this process may use)")
     p.add_argument("--quick", action="store_true",
                    help="reduced grid (H_1 in {0, 0.2}, H_2 in {0, 1, 10}), 4 runs of 1 s: for tests")
-    p.add_argument("--t-end", type=_positive_float, default=None, metavar="S",
+    p.add_argument("--t-end", type=positive_float, default=None, metavar="S",
                    help="simulated time per run [s] (default: the model's, 3 s)")
     p.add_argument("--transient", type=float, default=None, metavar="S",
                    help="start of the analysis window [s] (default: the model's, 2 s)")
@@ -41,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--formulation", choices=("stickslip", "smooth"), default=None,
                    help="clutch friction law (default: the model file's, stickslip)")
     p.add_argument("--method", default="auto", help="solver method (default: auto)")
-    p.add_argument("--rtol", type=_positive_float, default=1e-6, help="relative tolerance (default 1e-6)")
+    p.add_argument("--rtol", type=positive_float, default=1e-6, help="relative tolerance (default 1e-6)")
     p.add_argument("--seed", type=int, default=0, help="seed of the start perturbations (default 0)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="run the cases on this Dask scheduler, e.g. tcp://host:8786")
@@ -56,13 +47,9 @@ def reproduce_main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["--"]:  # `gearrattle reproduce -- --out ...` (the top-level CLI passes the "--" on)
         argv = argv[1:]
-    try:
-        args = parser.parse_args(argv)
-    except _UsageError as exc:
-        print(f"{parser.prog}: error: {exc} (see --help)", file=sys.stderr)
-        return 2
-    except SystemExit as exc:  # --help
-        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    args, rc = parse(parser, argv)
+    if args is None:
+        return rc
     # after the arguments: a usage error answers without loading the models' code
     from .assembly.model import ModelError
     from .assembly.model_file import ModelFileError

@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .study.sweep import DEFAULT_CASE_FN, SweepError, _is_positive_seconds, load_sweep, resolve_case_fn, run_sweep
+from .cli import positive_int
+from .study.sweep import DEFAULT_CASE_FN, SweepError, load_sweep, resolve_case_fn, run_sweep
 
 
 class _UsageError(Exception):
@@ -22,24 +24,26 @@ class _ArgumentParser(argparse.ArgumentParser):
         raise _UsageError(message)
 
 
-def _positive_int(text: str) -> int:
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
     try:
-        n = int(text)
+        x = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return n
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(x) and x > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return x
 
 
-def _positive_seconds(text: str) -> float:
+def parse(parser: argparse.ArgumentParser, argv: Sequence[str]):
+    """(args, None), or (None, exit status) after a one-line usage error (2) or --help (0)."""
     try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
-    if not _is_positive_seconds(v):
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
-    return v
+        return parser.parse_args(list(argv)), None
+    except _UsageError as exc:
+        print(f"{parser.prog}: error: {exc} (see --help)", file=sys.stderr)
+        return None, 2
+    except SystemExit as exc:  # --help
+        return None, (int(exc.code or 0) if not isinstance(exc.code, str) else 2)
 
 
 def build_parser(prog: str = "gearrattle sweep") -> argparse.ArgumentParser:
@@ -57,7 +61,7 @@ def build_parser(prog: str = "gearrattle sweep") -> argparse.ArgumentParser:
                    help="run on the Dask cluster of this scheduler, e.g. tcp://host:8786 (default: local processes)")
     p.add_argument("--executor", choices=("local", "dask"),
                    help="'dask' without --scheduler starts a private local Dask cluster")
-    p.add_argument("-j", "--workers", type=_positive_int, metavar="N",
+    p.add_argument("-j", "--workers", type=positive_int, metavar="N",
                    help="worker processes (default: number of CPUs)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--reuse-workers", action="store_true",
@@ -69,7 +73,7 @@ def build_parser(prog: str = "gearrattle sweep") -> argparse.ArgumentParser:
     p.add_argument("--case-fn", default=DEFAULT_CASE_FN, metavar="MODULE:FUNCTION",
                    help=f"case function: an importable module (the current directory is not searched) "
                    f"or path/to/file.py:function (default: {DEFAULT_CASE_FN})")
-    p.add_argument("--case-timeout", type=_positive_seconds, metavar="SECONDS",
+    p.add_argument("--case-timeout", type=positive_float, metavar="SECONDS",
                    help="stop a case still running after this long and record it as failed (default: "
                    "[options] case_timeout of the sweep file, else 600 s + 60 s x t_end x ensemble)")
     return p
@@ -78,13 +82,9 @@ def build_parser(prog: str = "gearrattle sweep") -> argparse.ArgumentParser:
 def sweep_main(argv: Sequence[str] | None = None) -> int:
     """``gearrattle sweep`` (``argv`` are the arguments after ``sweep``); returns the exit status."""
     parser = build_parser()
-    try:
-        args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
-    except _UsageError as exc:
-        print(f"{parser.prog}: error: {exc} (see --help)", file=sys.stderr)
-        return 2
-    except SystemExit as exc:  # --help
-        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    args, rc = parse(parser, sys.argv[1:] if argv is None else argv)
+    if args is None:
+        return rc
 
     try:
         spec = load_sweep(args.sweep_file)
