@@ -14,6 +14,7 @@ Steps (each a function below, each inspectable on its own):
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import inspect
 import math
@@ -440,9 +441,7 @@ def assemble_numeric(model: Model, *, energy: bool = False):
     (no sympy), else assembled now and cached; the symbolic System assembles on first use.  A
     model without a structure key (a component class without source) gives the symbolic System."""
     key = structure_key(model, energy)
-
-    def symbolic():
-        return assemble(model, energy=energy)
+    symbolic = functools.partial(assemble, model, energy=energy)     # picklable, for worker processes
     cached = NumericSystem.load(key, symbolic) if key else None
     if cached is not None:
         return cached

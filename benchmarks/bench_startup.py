@@ -4,6 +4,7 @@
     python benchmarks/bench_startup.py --repeat 9
 
 Rows (every one a fresh process, measured in this run):
+  python          ``python -c pass``: the interpreter's own start, the floor of every other row
   import          ``python -c "import gearrattle"``, whole process wall
   warm simulate   ``gearrattle simulate paper_idle --t-end 3 --set clutch.H_1=0.2 --set clutch.H_2=1
                   --json`` with a warm cache: whole process wall, and the process minus the
@@ -77,6 +78,7 @@ def main(argv=None) -> int:
     try:
         cold, _ = timed(CLI + SIMULATE, cold_cache)
         timed(CLI + SIMULATE, warm_cache)                                 # prepares the warm cache
+        bare = median_of(n, lambda: timed([sys.executable, "-c", "pass"], warm_cache)[0])
         imp = median_of(n, lambda: timed([sys.executable, "-c", "import gearrattle"], warm_cache)[0])
         runs = [timed(CLI + SIMULATE, warm_cache) for _ in range(n)]
         warm = statistics.median(w for w, _ in runs)
@@ -93,6 +95,7 @@ def main(argv=None) -> int:
           f"median of {n}")
     print("| what                               |     wall   |    target | result | note")
     print("|------------------------------------|------------|-----------|--------|-----")
+    print(row("python -c pass (process)", bare, None, "the interpreter alone: the floor of every row"))
     print(row("import gearrattle (process)", imp, TARGETS["import"]))
     print(row("warm simulate paper_idle (process)", warm, TARGETS["warm"], f"solver's own wall {solve:.3f} s"))
     print(row("  warm: process minus solver", overhead, TARGETS["warm_overhead"]))

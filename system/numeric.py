@@ -213,6 +213,10 @@ class NumericSystem(SystemBase):
 
     content_hash = property(lambda self: self.structure_key)
 
+    def __getstate__(self):
+        # for a worker process: the compiled evaluator (ctypes) and the symbolic form are rebuilt there
+        return {**self.__dict__, "_evaluator": None, "_symbolic": None}
+
     @classmethod
     def from_system(cls, system, loader=None) -> "NumericSystem":
         """The numeric form of ``system`` (which stays at hand as its symbolic form)."""

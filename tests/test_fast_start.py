@@ -159,3 +159,35 @@ def test_an_argument_error_does_not_import_numpy_or_sympy():
     *message, modules = r.stderr.strip().splitlines()
     assert modules.split() == ["2", "False", "False", "False"], r.stderr
     assert len(message) == 1 and "--t-end" in message[0] and "Traceback" not in r.stderr
+
+
+def _on_a_terminal(cache: Path) -> str:
+    """stderr of `gearrattle simulate single_pair` when stderr is a terminal."""
+    import pty
+    import select
+    master, slave = pty.openpty()
+    try:
+        r = subprocess.run([sys.executable, "-m", "gearrattle.cli", "simulate", "single_pair", "--t-end", "0.01"],
+                           stdout=subprocess.PIPE, stderr=slave, timeout=900,
+                           env={**os.environ, "GEARRATTLE_CACHE": str(cache)})
+        assert r.returncode == 0
+        out = b""
+        while select.select([master], [], [], 0.5)[0]:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:
+                break
+            if not chunk:
+                break
+            out += chunk
+        return out.decode(errors="replace")
+    finally:
+        os.close(slave)
+        os.close(master)
+
+
+@needs_cc
+def test_a_cold_start_says_what_it_does_on_a_terminal_and_a_warm_one_is_quiet(cache):
+    cold = _on_a_terminal(cache)
+    assert "gearrattle: assembling single_pair" in cold and "compiling the model (first run, cached)" in cold
+    assert _on_a_terminal(cache).strip() == ""
