@@ -191,3 +191,14 @@ def test_a_cold_start_says_what_it_does_on_a_terminal_and_a_warm_one_is_quiet(ca
     cold = _on_a_terminal(cache)
     assert "gearrattle: assembling single_pair" in cold and "compiling the model (first run, cached)" in cold
     assert _on_a_terminal(cache).strip() == ""
+
+
+@needs_cc
+def test_a_numeric_system_travels_to_a_worker_process_by_pickle():
+    import pickle
+    sim = Simulation("single_pair", parameters={"mesh.mu": 0.01})
+    assert isinstance(sim.system, NumericSystem)
+    copy = pickle.loads(pickle.dumps(sim.system))
+    assert np.array_equal(copy.parameter_vector({"mesh.mu": 0.01}), sim.p)
+    assert np.array_equal(copy.start_state(sim.p), sim.system.start_state(sim.p))
+    assert copy.rhs_exprs == sim.system.rhs_exprs          # its symbolic form assembles there too
