@@ -271,12 +271,13 @@ def _errors(res, ref):
 #: how far the reference and its cross-check may differ: (states / range, accelerations / peak).
 #: What they should differ by: the check (RODAS4) holds each step's local error to
 #: tau = atol_scale * atol + rtol * |x|, ~1.3e-9 of the smallest state range (shaft.phi_rel,
-#: shaft.w_rel); over its N ~ 3e3-1e4 steps that adds up to ~sqrt(N) tau ~ 1.4e-7 (at most
-#: N tau ~ 1e-5), and the reference (DOPRI5, 100x tighter atol) is 50-100x closer (DOPRI5 at rtol
-#: 1e-13 agrees with it to 2e-9).  Observed in 13 windows: 3e-10 - 1.3e-8, and 1.34e-7 (states) /
-#: 9.5e-8 (accelerations) in the one window that two machines (glibc 2.36) pick by default.  The
-#: bounds are 15x / 200x that and 5x below the floors (1e-5, 1e-4) of the convergence test below,
-#: so that the reference's own error moves no asserted error there by more than 20 %.
+#: shaft.w_rel); over its N ~ 3e3-1e4 steps that adds up to ~sqrt(N) tau ~ 1.4e-7, at worst
+#: ~200 sqrt(N) tau ~ 3e-5 (an early error grows ~200x over 5 ms); the reference (DOPRI5, 100x
+#: tighter atol) is far closer (DOPRI5 at rtol 1e-13 agrees with it to 2e-9).  Observed in 15
+#: windows: states 3e-10 - 1.3e-7 (1.34e-7 in the window that two machines with glibc 2.36 pick
+#: by default), accelerations 7e-10 - 2.1e-7.  The bounds are 15x / 100x the largest and 5x below
+#: the floors (1e-5, 1e-4) of the convergence test below, so that the reference's own error moves
+#: no asserted error there by more than 20 %.
 REFERENCE_AGREEMENT = (2e-6, 2e-5)
 
 
@@ -295,26 +296,38 @@ def test_short_horizon_reference_is_consistent_and_eventful(short_reference, for
         assert np.any(ref.mode[:, 0] == 0) and np.any(ref.mode[:, 0] != 0)   # stick and slip
 
 
+#: at rtol 1e-9 (atol_scale 1e-3): (states / range, accelerations / peak) against the reference
+CONVERGED = (3e-4, 1e-3)
+
+
 @pytest.mark.parametrize("form,method", [(f, m) for f, ms in SHORT_METHODS.items() for m in ms])
 def test_short_horizon_trajectories_converge_to_the_reference(short_reference, form, method):
-    """At rtol 1e-8 (atol_scale 1e-2) every method reproduces the reference states to 1e-4 of
-    their range and the G.I. accelerations to 1e-2 of their peak over 5 ms; the errors at rtol
-    1e-8 are at least 3x smaller than at 1e-6 (observed: 5-500x)."""
+    """At rtol 1e-9 (atol_scale 1e-3) every method reproduces the reference states to 3e-4 of their
+    range and the G.I. accelerations to 1e-3 of their peak over 5 ms, and its errors are at least
+    3x smaller than at rtol 1e-6 (1000x the tolerance).
+
+    Over 5 ms an error grows ~200x (the start's sensitivity), so what a method leaves at a
+    tolerance scatters by ~10x from window to window, and the window differs by machine (the
+    trajectory to 0.5 s does).  Observed over 6 windows x 12 methods: at 1e-9 states <= 1.3e-5,
+    accelerations <= 4.3e-5 (bounds 23x that; ~sqrt(N) tau x 200 ~ 3e-4 is what the per-step
+    tolerance allows), errors 49-24000x smaller than at 1e-6.  (Compared at 1e-8, 100x the
+    tolerance, the ratio fell to 2.9 and the states reached 9.4e-5 of their range.)"""
     sim, x0, t_out, ref, _ = short_reference[form]
     errs = {}
-    for rtol in (1e-6, 1e-8):
+    for rtol in (1e-6, 1e-9):
         res = solve(sim.system, t_out=t_out, p=sim.p, x0=x0, method=method, rtol=rtol, atol_scale=rtol / 1e-6,
                     max_wall=120)
         assert np.array_equal(res.t, t_out)
         errs[rtol] = _errors(res, ref)
-    (ex6, ea6), (ex8, ea8) = errs[1e-6], errs[1e-8]
-    for what, value, bound in (("states at 1e-8", ex8, 1e-4), ("accelerations at 1e-8", ea8, 1e-2),
-                               ("states 1e-8 vs 1e-6/3", ex8, max(ex6 / 3, 1e-5)),
-                               ("accelerations 1e-8 vs 1e-6/3", ea8, max(ea6 / 3, 1e-4))):
+    (ex6, ea6), (ex9, ea9) = errs[1e-6], errs[1e-9]
+    for what, value, bound in (("states at 1e-9", ex9, CONVERGED[0]), ("accelerations at 1e-9", ea9, CONVERGED[1]),
+                               ("states 1e-9 vs 1e-6/3", ex9, max(ex6 / 3, 1e-5)),
+                               ("accelerations 1e-9 vs 1e-6/3", ea9, max(ea6 / 3, 1e-4))):
         chaos_stats.record(f"{form} {method}: {what}", value, bound)
-    assert ex8 < 1e-4 and ea8 < 1e-2, errs
-    # errors shrink with the tolerance, unless rtol 1e-6 is already at the 1e-5 / 1e-4 floor
-    assert ex8 < max(ex6 / 3, 1e-5) and ea8 < max(ea6 / 3, 1e-4), errs
+    assert ex9 < CONVERGED[0] and ea9 < CONVERGED[1], errs
+    # errors shrink with the tolerance, unless rtol 1e-6 is already at the 1e-5 / 1e-4 floor (5x
+    # the bound on the reference's own error)
+    assert ex9 < max(ex6 / 3, 1e-5) and ea9 < max(ea6 / 3, 1e-4), errs
 
 
 # ---------------------------------------------------------------------------------------------
