@@ -195,8 +195,12 @@ def _interruptible(call, cancel: ctypes.c_int) -> tuple[object, bool]:
         finally:
             done.set()
 
-    threading.Thread(target=work, name=C_CALL_THREAD, daemon=True).start()
     interrupted = False
+    try:                         # Ctrl-C may land while start() waits for the thread to run
+        threading.Thread(target=work, name=C_CALL_THREAD, daemon=True).start()
+    except KeyboardInterrupt:
+        cancel.value = 1
+        interrupted = True
     while not done.is_set():
         try:
             done.wait(0.25)

@@ -111,7 +111,8 @@ def test_nothing_points_at_an_unshipped_spec():
     """The model notes users need are docs/model_notes.md; no shipped file names a SPEC."""
     skip = {"tests", ".git", "build", "gearrattle.egg-info"}
     shipped = [p for ext in ("py", "md", "toml") for p in ROOT.rglob(f"*.{ext}")
-               if not skip & set(p.relative_to(ROOT).parts)]
+               if not skip & set(p.relative_to(ROOT).parts)
+               and not any(part.startswith(".") or part == "site-packages" for part in p.relative_to(ROOT).parts)]
     assert any(p.name == "README.md" for p in shipped)
     offending = [str(p.relative_to(ROOT)) for p in shipped if re.search(r"\bSPEC\b", p.read_text(errors="replace"))]
     assert not offending, f"refer to docs/model_notes.md instead of SPEC in {offending}"

@@ -81,4 +81,6 @@ J = 1e-3
     assert "solve failed at t =" in err and "budget" in err
     data = np.load(out)
     assert 1 <= len(data["t"]) < 50001
-    assert np.all(np.isfinite(data["x"]))
+    signals = [k for k in data.files if k not in ("t", "mode", "p", "meta")]
+    assert "rotor.w" in signals or "shaft.w_rel" in signals
+    assert all(np.all(np.isfinite(data[k])) for k in signals)
