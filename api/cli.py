@@ -24,28 +24,27 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(EXIT_USER, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
 
 
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {n}")
-    return n
-
-
-def step_budget(text: str) -> float:
-    """argparse type: a step count >= 0, or inf (no budget)."""
-    if text.strip().lower() in ("inf", "infinity"):
+def _integer(text: str, minimum: int, allow_inf: bool, what: str) -> float:
+    """argparse type body: an integer >= minimum (or inf where allowed), else one line."""
+    if allow_inf and text.strip().lower() in ("inf", "infinity"):
         return math.inf
     try:
         n = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer (or inf)") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0 (0: the default budget), got {n}")
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer{' (or inf)' if allow_inf else ''}") from None
+    if n < minimum:
+        raise argparse.ArgumentTypeError(f"must be {what}, got {n}")
     return n
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    return _integer(text, 1, False, "an integer >= 1")
+
+
+def step_budget(text: str) -> float:
+    """argparse type: a step count >= 0, or inf (no budget)."""
+    return _integer(text, 0, True, ">= 0 (0: the default budget)")
 
 
 def _error_table():
