@@ -35,6 +35,7 @@ T_SHORT = 0.01        # trajectory horizon [s]
 DT = 1e-4             # sample interval [s]
 TOL_FMU = 1e-8        # relative tolerance of the FMU runs over the short horizon
 N_ENS = 8
+N_LIN = 12            # runs per interface in the plain-vs-linearized test
 
 
 # ----------------------------------------------------------------------------------------------
@@ -83,7 +84,7 @@ def _w_build(out_dir):
     # FMU-side ensembles: other seeds than the in-process one, and without the unperturbed member 0
     pert = chaos_stats.PERTURBATION
     starts_mono = [list(map(float, x)) for x in sim.perturbed_starts(N_ENS + 1, pert, chaos_stats.seed(1))[1:]]
-    starts_cut = [cut.start_values(x) for x in sim.perturbed_starts(N_ENS + 1, pert, chaos_stats.seed(2))[1:]]
+    starts_cut = [cut.start_values(x) for x in sim.perturbed_starts(N_LIN + 1, pert, chaos_stats.seed(2))[1:]]
     assert gearrattle
     return {"engine": str(paths["engine"]), "gearbox": str(paths["gearbox"]),
             "pairing": cut.pairing_dicts(), "starts_mono": starts_mono, "starts_cut": starts_cut,
@@ -239,7 +240,7 @@ def statistics(built, sim):
     cs = _start_worker("cs_ensemble", fmu=built["mono"], names=sim.system.state_names, starts=built["starts_mono"],
                        t_end=3.0, window=[2.0, 3.0])
     co = _start_worker("cosim", engine=built["engine"], gearbox=built["gearbox"], pairing=built["pairing"],
-                       starts=built["starts_cut"], t_end=COSIM_T, step=COSIM_STEP, window=list(COSIM_WINDOW))
+                       starts=built["starts_cut"][:N_ENS], t_end=COSIM_T, step=COSIM_STEP, window=list(COSIM_WINDOW))
     # the in-process reference: 3 x N_ENS runs (cheap), so that its own sampling error is small
     runs = [sim.solve(3.0, x0=x0)
             for x0 in sim.perturbed_starts(3 * N_ENS, chaos_stats.PERTURBATION, chaos_stats.seed(0))]
@@ -530,13 +531,17 @@ def test_refinement_at_clutch_stage_changes(built, sim):
 def test_linearized_interface_stabilizes_the_explicit_coupling(built, sim):
     """The plain torque interface (no stiffness / damping handed over, the torque's slope
     extrapolated by the master) with explicit ramps doubles the gear index at 1e-4 s (the second
-    clutch stage is seen once per step); the linearized interface does not.  Windows [0.1, 0.6] s
-    of 0.6 s runs, 3 runs each against 6 monolithic ones."""
+    clutch stage is seen once per step) at the first pair and raises it by ~45 % at the second; the
+    linearized interface leaves ~1/8 and ~1/5 of that excess.  Windows [0.1, 0.6] s of 0.6 s runs,
+    12 runs each against 24 monolithic ones.  Failure by chance (normal draws with the means and
+    spreads of 16 runs each): mesh1 plain > 1.35 x and linearized within half the excess, mesh2
+    plain above and linearized closer: <= 2e-5 each.  (With 3 runs against 6 and mesh2 held to the
+    mesh1 claims, as before: ~40 %; mesh2's plain / monolithic was 1.30-1.74 over 4 seeds.)"""
     from gearrattle.fmu_export.cut import Interface, plain_pairing
     pairing = [Interface.from_dict(c) for c in built["pairing"]]
     plain = plain_pairing(pairing)
     assert len(plain) == 3 and all(c.derivative != "input_shaft.tau_rate" for c in plain)
-    starts = built["starts_cut"][:3]
+    starts = built["starts_cut"][:N_LIN]
     starts_plain = [{k: dict(v) for k, v in sv.items()} for sv in starts]
     for sv in starts_plain:
         sv["gearbox"]["clutch_torque.stiffness"] = 0.0
@@ -544,17 +549,18 @@ def test_linearized_interface_stabilizes_the_explicit_coupling(built, sim):
     jobs = {"lin": _start_worker("cosim", pairing=[c.to_dict() for c in pairing], starts=starts, **kw),
             "plain": _start_worker("cosim", pairing=[c.to_dict() for c in plain], starts=starts_plain, **kw)}
     mono = [sim.solve(0.6, x0=x).gear_indices(start=0.1, stop=0.6)
-            for x in sim.perturbed_starts(6, chaos_stats.PERTURBATION, chaos_stats.seed(9))]
+            for x in sim.perturbed_starts(2 * N_LIN, chaos_stats.PERTURBATION, chaos_stats.seed(9))]
     gi = {k: [o["gi"] for o in _finish_worker(j, 300)] for k, j in jobs.items()}
     for m in ("mesh1", "mesh2"):
         ref = np.mean([g[m] for g in mono])
         lin = np.mean([g[m] for g in gi["lin"]])
         pl = np.mean([g[m] for g in gi["plain"]])
-        chaos_stats.record(f"{m}: plain / monolithic G.I.", pl / ref, 1.35)
-        chaos_stats.record(f"{m}: |lin - mono| / |plain - mono|", abs(lin - ref) / abs(pl - ref), 0.5,
+        rise, share = (1.35, 0.5) if m == "mesh1" else (1.0, 1.0)
+        chaos_stats.record(f"{m}: plain / monolithic G.I.", pl / ref, rise)
+        chaos_stats.record(f"{m}: |lin - mono| / |plain - mono|", abs(lin - ref) / abs(pl - ref), share,
                            lin=[g[m] for g in gi["lin"]], plain=[g[m] for g in gi["plain"]], mono=[g[m] for g in mono])
-        assert pl > 1.35 * ref, (m, pl, ref)
-        assert abs(lin - ref) < 0.5 * abs(pl - ref), (m, lin, pl, ref)
+        assert pl > rise * ref, (m, pl, ref)
+        assert abs(lin - ref) < share * abs(pl - ref), (m, lin, pl, ref)
 
 
 def test_ssp_package_runs_in_fmpy_as_a_staircase_jacobi_master(built, tmp_path):
