@@ -13,7 +13,7 @@ import numpy as np
 
 from .results import Result
 from .solver import solve
-from .study.assembled import find_model_file, set_formulation  # also gearrattle.simulation.find_model_file
+from .runs.assembled import find_model_file, set_formulation  # also gearrattle.simulation.find_model_file
 from .system.numeric import NumericSystem, inside, model_entry, read_file, store_model_entry
 
 
@@ -133,13 +133,13 @@ class Simulation:
 
     def perturbed_starts(self, n: int, perturbation: float = 1e-9, seed: int = 0, p=None) -> list[np.ndarray]:
         """n start states differing by ~perturbation rad in the relative angles (member 0 unperturbed),
-        for the parameter vector ``p`` (default: this simulation's); study.assembled.perturbed_starts."""
-        from .study.assembled import perturbed_starts
+        for the parameter vector ``p`` (default: this simulation's); runs.assembled.perturbed_starts."""
+        from .runs.assembled import perturbed_starts
         return perturbed_starts(self.system, self.p if p is None else p, n, perturbation, seed)
 
     def relative_angle_states(self) -> list[int]:
         """State indices of the relative angles, as the assembler declared them (``System.state_roles``)."""
-        from .study.assembled import relative_angle_states
+        from .runs.assembled import relative_angle_states
         return relative_angle_states(self.system)
 
     def ensemble(self, n: int = 8, *, perturbation: float = 1e-9, seed: int = 0, t_end=None, **kwargs):

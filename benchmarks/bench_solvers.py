@@ -167,7 +167,7 @@ def bench_cases(cases, args, log):
 
 
 def bench_grid(args, log):
-    from gearrattle.study.parallel import run_cases
+    from gearrattle.runs.parallel import run_cases
     lubs = ("starved", "full")
     h1s, h2s = (GRID_H1, GRID_H2) if not args.quick else ((0.0, 0.2), (0.0, 1.0, 10.0))
     cases = [{"model": MODEL, "preset": lub, "parameters": {"clutch.H_1": a, "clutch.H_2": b}, "t_end": T_SIM}
@@ -189,7 +189,7 @@ def bench_grid(args, log):
 
 def bench_memory(args, log):
     """Peak RSS of a fresh worker: building the model, then one 3 s case with all outputs at 10 kHz."""
-    from gearrattle.study.parallel import run_cases
+    from gearrattle.runs.parallel import run_cases
     case = {"model": MODEL, "preset": "full", "parameters": {"clutch.H_1": 0.2, "clutch.H_2": 1.0}, "t_end": T_SIM}
     base = run_cases([{**case, "t_end": 1e-3}], workers=1, context="forkserver", progress=False)[0]
     full = run_cases([{**case, "outputs": "all"}], workers=1, context="forkserver", progress=False)[0]

@@ -191,7 +191,7 @@ def load_for_export(source, *, preset=None, parameters=None, formulation=None):
     """The AssembledModel (model, symbolic system, p, presets) of a model file/name or a Model (not
     modified)."""
     from ..assembly import Model
-    from ..study.assembled import AssembledModel
+    from ..runs.assembled import AssembledModel
     if isinstance(source, Model):
         source = copy.deepcopy(source)        # formulation=... changes the model it is given
     return AssembledModel(source, preset=preset, parameters=parameters, formulation=formulation, numeric=False)
@@ -201,7 +201,7 @@ def _precheck(source, cut, keep, side=None) -> None:
     """Cheap checks of a cut request before anything is assembled (one-line errors)."""
     from ..assembly import Model
     from ..assembly.model_file import load_model
-    from ..study.assembled import find_model_file
+    from ..runs.assembled import find_model_file
     from .cut import resolve_cut
     if side is not None and side not in ("engine", "gearbox"):
         raise ExportError(f"side {side!r}: must be engine or gearbox")
@@ -278,7 +278,7 @@ def export_cut_fmus(source, out_dir, *, cut="clutch", preset=None, parameters=No
 
     The FMUs are ``<prefix>_<part>.fmu`` (prefix default: the model name); ``cut.pairing`` says
     which output feeds which input, ``cut.start_values(x0)`` maps a monolithic start to the parts,
-    ``simulation`` is the monolithic :class:`~gearrattle.study.assembled.AssembledModel` (its
+    ``simulation`` is the monolithic :class:`~gearrattle.runs.assembled.AssembledModel` (its
     perturbed starts, for comparisons).
     """
     from .cut import cut_model

@@ -1055,7 +1055,7 @@ def write_markdown(study: Study, checks: Sequence[TrendCheck], figures: Mapping[
         o.get("impact_oversample", 1))
     L.append("Impacts are contact entries on each flank (s crossing −b: drive flanks, +b: coast flanks), found in "
              f"s and ṡ of every run sampled at {fs_imp / 1e3:g} kHz (a tooth contact lasts ~60 µs: at the paper's "
-             "10 kHz the rattle power comes out 3–6× too low, see `gearrattle.study.cases`); the approach speed is "
+             "10 kHz the rattle power comes out 3–6× too low, see `gearrattle.runs.cases`); the approach speed is "
              "interpolated at the crossing. "
              "The impact energy is ½·m_eq·v² with m_eq = J_wheel/r_S² (" +
              ", ".join(f"{m}: {v:.3g} kg" for m, v in study.m_eq.items() if v) +

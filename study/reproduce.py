@@ -3,7 +3,7 @@
     gearrattle reproduce --out results/ [--ensemble 8] [--workers 2] [--quick]
 
 Runs the cases of the paper's study as one resumable sweep (:mod:`gearrattle.study.sweep`, the case
-function :func:`gearrattle.study.cases.run_case`):
+function :func:`gearrattle.runs.cases.run_case`):
 
 * the Fig. 6 grid H_1 in {0, 0.05, 0.1, 0.15, 0.2} x H_2 in {0, 0.1, 1, 5, 10} N*m, starved and
   full lubrication (Table 4), every case an ensemble of ``--ensemble`` runs (default 8) whose
@@ -39,7 +39,7 @@ from typing import Any, Sequence
 
 __all__ = ["plan", "FULL", "QUICK", "run_study"]
 
-CASE_FN = "gearrattle.study.cases:run_case"
+CASE_FN = "gearrattle.runs.cases:run_case"
 
 #: the paper's study
 FULL = {
@@ -139,10 +139,10 @@ def write_sweep_file(path: Path, model: Path, options: dict, cases: Sequence[tup
 # ---------------------------------------------------------------------------------------------
 def _persistent_executor(workers: int):
     """Local workers that run many cases each (the Simulation is assembled once per worker)."""
-    from .executors import LocalProcessExecutor
+    from ..runs.executors import LocalProcessExecutor
 
     return LocalProcessExecutor(workers, reuse_workers=True, preload=[
-        "gearrattle.study.cases", "gearrattle.simulation", "gearrattle.analysis.rattle"])
+        "gearrattle.runs.cases", "gearrattle.simulation", "gearrattle.analysis.rattle"])
 
 
 def _cpus() -> int:
@@ -186,8 +186,8 @@ def _write_csv(path: Path, study) -> Path:
 
 def run_study(args, argv_text: str) -> int:
     from ..assembly.model_file import ModelFileError
-    from .assembled import AssembledModel, find_model_file
-    from .cases import equivalent_mass
+    from ..runs.assembled import AssembledModel, find_model_file
+    from ..runs.cases import equivalent_mass
     from .report import CaseData, Study, make_figures, run_checks, write_markdown
     from .sweep import SweepError, load_sweep, run_sweep
 
@@ -222,7 +222,7 @@ def run_study(args, argv_text: str) -> int:
         "seed": int(args.seed), "method": args.method, "rtol": float(args.rtol),
         "histories": [f"{m}.s" for m in meshes], "details": True, "psd_bands": [25.0, 50.0],
         "psd_fmax": 1000.0,
-        # impacts need ~100 kHz (a tooth contact lasts ~60 us; see gearrattle.study.cases); the G.I.
+        # impacts need ~100 kHz (a tooth contact lasts ~60 us; see gearrattle.runs.cases); the G.I.
         # keeps the paper's 10 kHz samples; no samples (no step clipping) during the transient
         "impact_oversample": IMPACT_OVERSAMPLE, "output_grid": "window",
     }

@@ -33,7 +33,7 @@ on.  Default: 600 s + 60 s x ``t_end`` x ``ensemble`` of ``[options]``.  It is
 not passed to the case function as an option and is not part of the case id.
 
 :func:`run_sweep` runs ``case_fn(case, spec) -> dict`` for every case not yet
-finished, each in its own worker process (see :mod:`gearrattle.study.executors`;
+finished, each in its own worker process (see :mod:`gearrattle.runs.executors`;
 the case function is imported by name from ``sys.path`` -- the working directory is
 not added -- or loaded from ``path/to/file.py:function``),
 and records each result as it arrives -- in one SQLite transaction, written by
@@ -90,7 +90,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .executors import CaseExecutor, ExecutorError, WorkerLost, make_executor
+from ..runs.executors import CaseExecutor, ExecutorError, WorkerLost, make_executor
 
 __all__ = [
     "DEFAULT_CASE_FN",
@@ -108,7 +108,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-DEFAULT_CASE_FN = "gearrattle.study.cases:run_case"
+DEFAULT_CASE_FN = "gearrattle.runs.cases:run_case"
 SCHEMA_VERSION = 1
 MAX_CASES = 1_000_000
 #: per-case timeout (s) without --case-timeout / [options] case_timeout: this plus

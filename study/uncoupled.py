@@ -383,7 +383,7 @@ def compare(model="paper_idle", *, preset: str | None = None, parameters: dict |
     [transient, t_end] (default: the model's experiment).
     """
     from ..assembly.model_file import ModelFileError, load_model
-    from .assembled import AssembledModel, find_model_file
+    from ..runs.assembled import AssembledModel, find_model_file
     from ..solver import solve
 
     if isinstance(model, Model):

@@ -129,7 +129,7 @@ def hangs_for(case, spec) -> dict:
 
 def engine_mean(case, spec) -> dict:
     """The indicated mean torque of the model's engine (read through the worker's checked reader)."""
-    from gearrattle.study.cases import verified_model
+    from gearrattle.runs.cases import verified_model
 
     _note_run(case, spec)
     model, _ = verified_model(spec)

@@ -20,10 +20,8 @@ RANK = {name: i for i, name in enumerate(LAYERS)}
 RANK["fmu_export"] = RANK["study"]
 #: sub-packages that are not a layer of their folder's name
 PACKAGE_LAYER = {"gearrattle": "api", "gearrattle.models": "components"}
-#: the runs layer still lives in study/ (assembled models, case schema, run_case, the process-pool
-#: case runner, executors, sweep runner and store)
-RUNS_MODULES = {"gearrattle.study.assembled", "gearrattle.study.cases", "gearrattle.study.parallel",
-                "gearrattle.study.executors", "gearrattle.study.sweep"}
+#: modules of another folder that belong to the runs layer (the sweep runner and store, until split)
+RUNS_MODULES = {"gearrattle.study.sweep"}
 
 
 def package_dirs() -> dict[str, Path]:
@@ -126,7 +124,7 @@ def test_the_checker_sees_function_local_and_relative_imports(tmp_path):
 @pytest.mark.parametrize("module, layer", [
     ("gearrattle.components.base", "components"), ("gearrattle.system.system", "system"),
     ("gearrattle.assembly.assembler", "assembly"), ("gearrattle.solver.base", "solver"),
-    ("gearrattle.analysis.rattle", "analysis"), ("gearrattle.study.cases", "runs"),
+    ("gearrattle.analysis.rattle", "analysis"), ("gearrattle.runs.cases", "runs"),
     ("gearrattle.study.report", "study"), ("gearrattle.fmu_export.fmu", "fmu_export"),
     ("gearrattle.cli", "api"), ("gearrattle", "api")])
 def test_layer_map(module, layer):

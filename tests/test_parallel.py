@@ -1,4 +1,4 @@
-"""gearrattle.study.parallel: case runner, worker cache, ensembles (short runs, a few seconds)."""
+"""gearrattle.runs.parallel: case runner, worker cache, ensembles (short runs, a few seconds)."""
 from __future__ import annotations
 
 import os
@@ -9,7 +9,7 @@ import pytest
 import gearrattle
 from gearrattle.analysis.rattle import impacts
 from gearrattle.solver.compiled import CompilerNotFoundError, find_compiler
-from gearrattle.study.parallel import CaseError, ensemble_gi, expand_ensemble, run_cases
+from gearrattle.runs.parallel import CaseError, ensemble_gi, expand_ensemble, run_cases
 
 import chaos_stats  # tests/: seeds, perturbations and statistics for chaotic runs
 

@@ -22,7 +22,7 @@ and tests/chaos_stats.py reruns them with other seeds and perturbation sizes:
   no-compiler fallback are checked directly.
 
 Cost: ~130 runs of 1.5 s and ~60 of 3.5 s, ~2.5 min on 2 quiet cores (the ensembles run on 2 workers through
-``gearrattle.study.parallel``); several times that on a loaded machine.
+``gearrattle.runs.parallel``); several times that on a loaded machine.
 """
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ import gearrattle
 from gearrattle.analysis.rattle import ensemble_stats
 from gearrattle.solver import SolveError, solve
 from gearrattle.solver.compiled import CompilerNotFoundError, find_compiler
-from gearrattle.study.parallel import ensemble_gi_many, run_cases
+from gearrattle.runs.parallel import ensemble_gi_many, run_cases
 
 import chaos_stats  # tests/: seeds, perturbations and statistics for chaotic runs
 

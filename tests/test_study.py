@@ -152,7 +152,7 @@ def _spec(tmp_path, options, *, preset="starved", outputs=(), grid=None, name="s
 def test_run_case_matches_a_direct_simulation_run(tmp_path):
     import gearrattle as g
     from gearrattle.analysis.rattle import ensemble_stats, impacts
-    from gearrattle.study.cases import run_case
+    from gearrattle.runs.cases import run_case
 
     spec = _spec(tmp_path, {"t_end": 0.5, "transient": 0.25, "ensemble": 2})
     case = spec.cases()[0]
@@ -191,7 +191,7 @@ def test_run_case_oversampled_impacts_keep_the_gi_grid(tmp_path):
     the sample_rate grid, so they are the model's 10 kHz values of the same trajectory."""
     import gearrattle as g
     from gearrattle.analysis.rattle import gear_index
-    from gearrattle.study.cases import run_case
+    from gearrattle.runs.cases import run_case
 
     opts = {"t_end": 0.4, "transient": 0.2, "ensemble": 1, "impact_oversample": 5, "output_grid": "window",
             "histories": ["mesh1.s"]}
@@ -208,7 +208,7 @@ def test_run_case_oversampled_impacts_keep_the_gi_grid(tmp_path):
 
 def test_run_case_user_errors_name_the_problem(tmp_path):
     from gearrattle.components.base import ParameterError
-    from gearrattle.study.cases import run_case
+    from gearrattle.runs.cases import run_case
 
     spec = _spec(tmp_path, {"t_end": 0.1, "transient": 0.05}, grid={"clutch.nope": [1.0]})
     with pytest.raises(ParameterError, match="clutch.nope"):
@@ -395,7 +395,7 @@ def test_interrupted_sweep_rerun_records_every_case_once(tmp_path):
     assert 1 <= len(first) < 4
     from gearrattle.study.sweep import load_sweep, run_sweep
 
-    res = run_sweep(load_sweep(sweep), "gearrattle.study.cases:run_case", db, workers=2, progress=False)
+    res = run_sweep(load_sweep(sweep), "gearrattle.runs.cases:run_case", db, workers=2, progress=False)
     assert res.ok and res.n_total == 4 and res.n_skipped == len(first) and res.n_run == 4 - len(first)
     with sqlite3.connect(db) as con:
         rows = con.execute("SELECT case_id, status, attempts, outputs FROM cases").fetchall()

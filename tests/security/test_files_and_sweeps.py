@@ -260,7 +260,7 @@ def test_the_working_directory_is_not_imported_by_a_sweep(launcher, tmp_path):
 def test_workers_never_read_the_old_shared_temp_path(tmp_path):
     """The worker reads the model from the text the spec carries (hash-checked), not from a file
     planted at the predictable path the sweep used to trust (gearrattle-models-<uid>/<sha16>-<name>)."""
-    from gearrattle.study.cases import verified_model
+    from gearrattle.runs.cases import verified_model
 
     pressure_csv(tmp_path / "trace.csv")
     model = write(tmp_path / "engine.toml", ENGINE_MODEL)
@@ -351,7 +351,7 @@ def test_the_default_case_timeout_grows_with_the_work(tmp_path):
 def test_a_case_in_process_gets_what_is_left_of_its_timeout_as_solver_budget():
     import time
 
-    from gearrattle.study.cases import OPTION_DEFAULTS, _run_budget
+    from gearrattle.runs.cases import OPTION_DEFAULTS, _run_budget
 
     spec = dataclasses.make_dataclass("S", [("case_timeout", float)])(100.0)
     opts = dict(OPTION_DEFAULTS, max_wall=1e6)
@@ -392,7 +392,7 @@ def test_a_changed_pressure_csv_makes_the_case_run_again(tmp_path):
 
 
 def test_a_file_changed_after_the_sweep_started_fails_its_case(tmp_path):
-    from gearrattle.study.cases import verified_model
+    from gearrattle.runs.cases import verified_model
 
     spec = load_sweep(engine_sweep(tmp_path))
     assert [w for w, _, _ in spec.inputs] == ["components.engine.pressure_csv"]

@@ -1,7 +1,7 @@
 """A model assembled once, below the api: what the runs, the study and the FMU export need of a model.
 
 :class:`AssembledModel` reads a model file (or takes a Model), sets the clutch formulation, assembles
-the System, applies a preset and runtime parameters (:func:`gearrattle.study.cases.configure`, the
+the System, applies a preset and runtime parameters (:func:`gearrattle.runs.cases.configure`, the
 validation of the case runner) and makes the perturbed ensemble starts.  The api's
 :class:`gearrattle.Simulation` is the user's façade over the same steps.
 :func:`find_model_file` resolves a path or the name of a shipped model.

@@ -41,7 +41,7 @@ Only ``"model"`` is required; every other key has the default shown.  Unknown ke
 Full time histories are *not* returned unless asked (``"outputs"``): a 3 s case at 10 kHz with all
 outputs is ~20 MB, the summary a few hundred bytes.
 
-Each worker process keeps the :class:`~gearrattle.study.assembled.AssembledModel` of every distinct
+Each worker process keeps the :class:`~gearrattle.runs.assembled.AssembledModel` of every distinct
 ``(model, formulation)`` it has seen in the module-level dict :data:`_SIMS` (assembly costs ~1 s of
 sympy; the compiled C is cached on disk anyway), so a worker reuses it for all later cases; the
 preset and parameters are applied per case as a parameter vector (no re-assembly).  With the
@@ -55,7 +55,7 @@ mean, std and standard error per mesh (:func:`gearrattle.analysis.rattle.ensembl
 
 Example (the Fig. 6 grid on 2 cores)::
 
-    from gearrattle.study.parallel import run_cases
+    from gearrattle.runs.parallel import run_cases
     cases = [{"model": "paper_idle", "preset": lub, "parameters": {"clutch.H_1": h1, "clutch.H_2": h2}}
              for lub in ("starved", "full") for h1 in (0, .05, .1, .15, .2) for h2 in (0, .1, 1, 5, 10)]
     rows = run_cases(cases, workers=2)
