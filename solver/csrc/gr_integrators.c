@@ -340,8 +340,32 @@ static double hinit(gr_integrator *it, int iord, double tend)
     return h;
 }
 
+/* RMS of the local error estimate delta scaled by atol + rtol*max(|x|, |xn|) over the states;  */
+/* records the state with the largest share in it->worst.  NaN if xn or the error is not finite. */
+static double error_norm(gr_integrator *it, const double *delta)
+{
+    const int n = it->nx;
+    const double *x = it->x, *xn = it->xn;
+    double err = 0.0, emax = -1.0;
+    int i, worst = -1;
+    for (i = 0; i < n; i++) {
+        const double ax = fabs(x[i]), axn = fabs(xn[i]);
+        const double sk = it->atol[i] + it->rtol * (ax > axn ? ax : axn);
+        const double e = delta[i] / sk;
+        const double e2 = e * e;
+        if (!isfinite(xn[i]) || !isfinite(e2)) {
+            it->worst = i;
+            return NAN;
+        }
+        err += e2;
+        if (e2 > emax) { emax = e2; worst = i; }
+    }
+    it->worst = worst;
+    return sqrt(err / (double)n);
+}
+
 /* ------------------------------------------------------------------------------------------ */
-/* One DOPRI5 step from (it->t, it->x) with f0 = f(t, x): writes it->xn, k[1..6] and returns   */
+/* One DOPRI5 step from (it->t, it->x) with f0 = f(t, x): writes it->xn, k[1..6], dy and returns*/
 /* the error norm (NaN if anything is not finite).                                              */
 /* ------------------------------------------------------------------------------------------ */
 static double dp5_step(gr_integrator *it, double h, double tn)
@@ -349,11 +373,10 @@ static double dp5_step(gr_integrator *it, double h, double tn)
     const int n = it->nx;
     const double t = it->t;
     const double *x = it->x, *k1 = it->f0;
-    double *y = it->ytmp, *xn = it->xn;
+    double *y = it->ytmp, *xn = it->xn, *dy = it->dy;
     double *k2 = it->k[1], *k3 = it->k[2], *k4 = it->k[3], *k5 = it->k[4], *k6 = it->k[5],
            *k7 = it->k[6];
-    double err = 0.0, emax = -1.0;
-    int i, worst = -1;
+    int i;
 
     for (i = 0; i < n; i++) y[i] = x[i] + h * (DP_A21 * k1[i]);
     f_eval(it, t + DP_C2 * h, y, k2);
@@ -372,21 +395,10 @@ static double dp5_step(gr_integrator *it, double h, double tn)
         xn[i] = x[i] + h * (DP_A71 * k1[i] + DP_A73 * k3[i] + DP_A74 * k4[i] + DP_A75 * k5[i] +
                             DP_A76 * k6[i]);
     f_eval(it, tn, xn, k7);
-    for (i = 0; i < n; i++) {
-        const double ax = fabs(x[i]), axn = fabs(xn[i]);
-        const double sk = it->atol[i] + it->rtol * (ax > axn ? ax : axn);
-        const double e = h * (DP_E1 * k1[i] + DP_E3 * k3[i] + DP_E4 * k4[i] + DP_E5 * k5[i] +
-                              DP_E6 * k6[i] + DP_E7 * k7[i]) / sk;
-        const double e2 = e * e;
-        if (!isfinite(xn[i]) || !isfinite(e2)) {
-            it->worst = i;
-            return NAN;
-        }
-        err += e2;
-        if (e2 > emax) { emax = e2; worst = i; }
-    }
-    it->worst = worst;
-    return sqrt(err / (double)n);
+    for (i = 0; i < n; i++)    /* dy is free during a DOPRI5 step */
+        dy[i] = h * (DP_E1 * k1[i] + DP_E3 * k3[i] + DP_E4 * k4[i] + DP_E5 * k5[i] +
+                     DP_E6 * k6[i] + DP_E7 * k7[i]);
+    return error_norm(it, dy);
 }
 
 static void dp5_dense_prepare(gr_integrator *it)
@@ -455,8 +467,7 @@ static double ros_step(gr_integrator *it, double h, double tn)
                  hc53 = RO_C53 / h, hc54 = RO_C54 / h, hc61 = RO_C61 / h, hc62 = RO_C62 / h,
                  hc63 = RO_C63 / h, hc64 = RO_C64 / h, hc65 = RO_C65 / h;
     const double hd1 = h * RO_D1, hd2 = h * RO_D2, hd3 = h * RO_D3, hd4 = h * RO_D4;
-    double err = 0.0, emax = -1.0;
-    int i, worst = -1;
+    int i;
 
     if (!it->jac_ok) {
         jac_eval(it);
@@ -498,21 +509,7 @@ static double ros_step(gr_integrator *it, double h, double tn)
                          hc65 * k5[i]);
     lu_solve(E, n, it->piv, k6);
     for (i = 0; i < n; i++) xn[i] = y[i] + k6[i];   /* new solution */
-
-    for (i = 0; i < n; i++) {
-        const double ax = fabs(x[i]), axn = fabs(xn[i]);
-        const double sk = it->atol[i] + it->rtol * (ax > axn ? ax : axn);
-        const double e = k6[i] / sk;
-        const double e2 = e * e;
-        if (!isfinite(xn[i]) || !isfinite(e2)) {
-            it->worst = i;
-            return NAN;
-        }
-        err += e2;
-        if (e2 > emax) { emax = e2; worst = i; }
-    }
-    it->worst = worst;
-    return sqrt(err / (double)n);
+    return error_norm(it, k6);
 }
 
 static void ros_dense_prepare(gr_integrator *it)
