@@ -6,7 +6,7 @@ solver, results, analysis, runs, study and fmu_export, api.  The common case in 
 Names are imported lazily, so ``import gearrattle`` (and every sweep worker) stays cheap until
 sympy or scipy is actually needed.
 """
-from importlib import import_module
+from gearrattle.components.lazy import lazy_getattr
 
 __version__ = "0.1.0"
 
@@ -18,10 +18,4 @@ _NAMES = {
 }
 __all__ = sorted(_NAMES)
 
-
-def __getattr__(name):
-    if name in _NAMES:
-        value = getattr(import_module(_NAMES[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'gearrattle' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _NAMES)
