@@ -31,7 +31,7 @@ from ..components.harmonic_torque import HarmonicTorque
 from ..components.ideal_gear import IdealGear
 from ..components.inertia import Inertia
 from ..system.cache import announce
-from ..system.numeric import NumericSystem, code_version
+from ..system.numeric import NumericSystem, code_version, parameter_table
 from ..system.system import FrictionElement, System
 from .model import Model, ModelError
 
@@ -428,6 +428,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
         inputs=inputs, input_symbols=[usyms[n] for n, _, _ in inputs],
         rhs=rhs, outputs=[(n, final(e), u) for n, e, u in outputs], events=[(n, final(e)) for n, e in events],
         frictions=friction_elems, balance={n: bal_speed[n] for n in balance},
+        parameter_table=parameter_table(comps.values()),
         info=dict(smooth_friction=any(getattr(c, "values", {}).get("formulation") == "smooth"
                                       for c in comps.values() if type(c).__name__ == "Clutch"),
                   bodies=[b.name for b in bodies], roots=[r.name for r in sel.roots],

@@ -44,7 +44,7 @@ STICK_SPEED = 1e-9
 class System(SystemBase):
     def __init__(self, *, structure_key=None, start_exprs=None, name, t, n_dof, state_roles=None, states, state_names,
                  state_units, x0, atol, params, param_symbols, inputs, input_symbols, rhs, outputs, events, frictions,
-                 balance, info):
+                 balance, info, parameter_table=None):
         self.name = name
         self.structure_key = structure_key
         self.n_dof = int(n_dof)              # x = [n_dof positions, n_dof velocities, quadratures]
@@ -80,6 +80,8 @@ class System(SystemBase):
         self.balance = balance               # HarmonicTorque name -> its flange speed expression
         self.balance_names = list(balance)
         self.info = info
+        #: per component its runtime parameters' ranges and its fixed ones (numeric.parameter_table)
+        self.parameter_table = dict(parameter_table or {})
         self._start_exprs = list(start_exprs or [])        # position starts in terms of the parameters
         self.n_start = len(self._start_exprs)
         if self._start_exprs:                               # one evaluation path: x0 == start_state(p0)
