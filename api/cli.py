@@ -135,20 +135,9 @@ def _parse_set(items) -> dict[str, tuple[float, str | None]]:
 
 
 def _override_error(model, key: str) -> ValueError:
-    """Why ``key`` cannot be set at run time, and where to change it instead."""
-    cname, _, par = key.partition(".")
-    comp = model.components.get(cname)
-    if comp is None:
-        return ValueError(f"--set {key}: {model.name} has no component {cname!r} "
-                          f"(components: {', '.join(model.components)})")
-    kind, table = type(comp).__name__, f"the [components.{cname}] table of {model.source or model.name}"
-    runtime = [n for n, sp in comp.PARAMS.items() if not sp.structural]
-    if par not in comp.PARAMS:
-        return ValueError(f"--set {key}: {kind} has no parameter {par!r} (runtime: {', '.join(runtime) or 'none'}); "
-                          f"a model-file key such as a from = \"gear_data\" key is changed in {table}")
-    option = " (or use --formulation)" if par == "formulation" else ""
-    return ValueError(f"--set {key}: {par} is a structural parameter of {kind} (it shapes the equations, fixed "
-                      f"at assembly; --set changes runtime parameters only): change {par} in {table}{option}")
+    """Why ``key`` of a declared Model cannot be set at run time (System.configure's message)."""
+    from .system.numeric import parameter_table, refusal
+    return ValueError(refusal(parameter_table(model.components.values()), key, model.source or model.name))
 
 
 def _runtime_units(model) -> dict[str, str]:
@@ -180,29 +169,22 @@ def _si_overrides(model, raw: dict) -> dict[str, float]:
 
 
 def _configured_simulation(args, **kwargs):
-    """The Simulation of args.model with --preset, --set and --formulation.  --set values without a
-    unit go straight to Simulation; with a unit, the parameters' units come from the assembled
-    system (a warm start: no sympy).  The model file is read for the message only when a name is
-    not a runtime parameter."""
+    """The Simulation of args.model with --preset, --set and --formulation (checked by
+    System.configure).  --set values without a unit go straight to Simulation; with a unit, the
+    parameters' units come from the assembled system (a warm start: no sympy)."""
     from .simulation import Simulation
     raw = _parse_set(getattr(args, "set", None))
-
-    def refuse(key):                   # the error path only: reads the model file for the message
-        return _override_error(_load_model(args.model), key)
 
     def simulation(parameters=None):
         return Simulation(args.model, preset=args.preset, parameters=parameters, formulation=args.formulation,
                           **kwargs)
     si = {k: v for k, (v, _) in raw.items()}
     if any(unit for _, unit in raw.values()):
-        system = simulation().system
-        si = _si_values(raw, dict(zip(system.param_names, system.param_units)), refuse)
-    try:
-        return simulation(si)
-    except (ValueError, KeyError):
-        if raw:
-            _si_overrides(_load_model(args.model), raw)      # raises why a name cannot be set, if that is it
-        raise
+        sim = simulation()
+        system = sim.system
+        si = _si_values(raw, dict(zip(system.param_names, system.param_units)),
+                        lambda key: ValueError(system.refusal(key, sim.source)))
+    return simulation(si)
 
 
 def _load_model(ref):

@@ -14,7 +14,7 @@ import numpy as np
 from .results import Result
 from .solver import solve
 from .runs.assembled import find_model_file, set_formulation  # also gearrattle.simulation.find_model_file
-from .system.numeric import NumericSystem, inside, model_entry, read_file, store_model_entry
+from .system.numeric import NumericSystem, model_entry, read_file, store_model_entry
 
 
 class Simulation:
@@ -52,29 +52,41 @@ class Simulation:
     def model(self, value):
         self._model = value
 
+    @property
+    def source(self) -> str:
+        """What messages name: the model file, else the Model's source or name."""
+        if self._path is not None:
+            return str(self._path)
+        return self._model.source or self._model.name
+
+    def configure(self, preset: str | None = None, parameters: dict | None = None) -> np.ndarray:
+        """The parameter vector of a preset of this model with ``parameters`` (SI) on top, checked
+        (:meth:`gearrattle.system.SystemBase.configure`: one line naming file, component, parameter)."""
+        return self.system.configure(preset, parameters, presets=self.presets, source=self.source)
+
+    def _set_parameters(self, preset, parameters) -> None:
+        self.overrides = self.system.checked_overrides(preset, parameters, presets=self.presets, source=self.source)
+        self.p = self.system.parameter_vector(self.overrides)
+
     # --- warm: the cached numeric form, no sympy --------------------------------------------------
     def _warm_start(self, preset, parameters) -> bool:
-        """Start from the cache when it holds this model file and every value is plainly valid
-        (anything in doubt takes the cold path, whose checks give the messages)."""
+        """Start from the cache when it holds this model file (the checks are the cold start's: the
+        same parameter table, the same messages)."""
         entry = model_entry(self._path, self._formulation, self._energy)
         if entry is None:
-            return False
-        overrides = _plainly_valid(entry, preset, parameters)
-        if overrides is None:
             return False
         system = NumericSystem.load(entry["structure_key"], self._assemble_symbolic)
         if system is None:
             return False
-        self.presets = entry["presets"]
-        self.system, self.overrides = system, overrides
-        self.p = system.parameter_vector(overrides)
+        self.presets, self.system = entry["presets"], system
+        self._set_parameters(preset, parameters)
         return True
 
     def _assemble_symbolic(self):
         from .assembly import assemble
         return assemble(self.model, energy=self._energy)
 
-    # --- cold: read, check, assemble (or take the numeric form by structure key) ------------------
+    # --- cold: read, assemble (or take the numeric form by structure key) ------------------------
     def _load(self):
         from .assembly.model_file import load_model
         from .components.files import recording_reads
@@ -90,28 +102,10 @@ class Simulation:
 
     def _cold_start(self, preset, parameters) -> None:
         from .assembly.assembler import assemble_numeric
-        from .assembly.model_file import ModelFileError
-        from .components.base import ParameterError
-        model = self._model
-        overrides = {}
-        if preset is not None:
-            if preset not in self.presets:
-                raise ModelFileError(f"{model.source or model.name}: no preset {preset!r} "
-                                     f"(available: {', '.join(self.presets) or 'none'})")
-            overrides.update(self.presets[preset])
-        for k, v in parameters.items():
-            cname, _, par = k.partition(".")
-            comp = model.components.get(cname)
-            if k != "w0" and (comp is None or par not in comp.PARAMS):
-                raise ParameterError(f"{model.name}: no parameter {k!r}")
-            if comp is not None:
-                comp.PARAMS[par].check(cname, par, v)
-            overrides[k] = v
-        self.system = assemble_numeric(model, energy=self._energy)
-        self.overrides = overrides
-        self.p = self.system.parameter_vector(overrides)
+        self.system = assemble_numeric(self._model, energy=self._energy)
         if self._path is not None and isinstance(self.system, NumericSystem):
-            self._remember()
+            self._remember()            # first: a later start with a mistyped value is warm too
+        self._set_parameters(preset, parameters)
 
     def _remember(self) -> None:
         """Index this model file's numeric form for the next start (if the file is unchanged since
@@ -119,13 +113,9 @@ class Simulation:
         data = read_file(self._path)
         if data is None or self._reads.get(os.path.realpath(self._path)) != hashlib.sha256(data).hexdigest():
             return
-        runtime = set(self.system.param_names)
-        ranges = {f"{c.name}.{k}": [s.lo, s.hi] for c in self._model.components.values()
-                  for k, s in c.PARAMS.items()
-                  if f"{c.name}.{k}" in runtime and s.kind is float and s.choices is None and not s.structural}
         store_model_entry(self._path, self._formulation, self._energy, data=data,
                           structure_key=self.system.structure_key, model_name=self._model.name,
-                          presets=self.presets, ranges=ranges, reads=self._reads)
+                          presets=self.presets, reads=self._reads)
 
     def solve(self, t_end=None, *, x0=None, **kwargs) -> Result:
         return Result.of(solve(self.system, t_end, p=self.p,
@@ -154,18 +144,3 @@ class Simulation:
         from .analysis.rattle import ensemble_stats
         return {m: ensemble_stats(v) for m, v in gis.items()}, results
 
-
-def _plainly_valid(entry: dict, preset, parameters: dict) -> dict | None:
-    """The overrides of ``preset`` and ``parameters`` if the cached entry shows them valid (a
-    known preset; runtime parameters strictly inside their ranges; w0 finite), else None."""
-    overrides = {}
-    if preset is not None:
-        if preset not in entry["presets"]:
-            return None
-        overrides.update(entry["presets"][preset])
-    for k, v in parameters.items():
-        bounds = [None, None] if k == "w0" else entry["ranges"].get(k)
-        if bounds is None or not inside(v, bounds):
-            return None
-        overrides[k] = v
-    return overrides

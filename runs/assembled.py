@@ -1,8 +1,8 @@
 """A model assembled once, below the api: what the runs, the study and the FMU export need of a model.
 
 :class:`AssembledModel` reads a model file (or takes a Model), sets the clutch formulation, assembles
-the System, applies a preset and runtime parameters (:func:`gearrattle.runs.cases.configure`, the
-validation of the case runner) and makes the perturbed ensemble starts.  The api's
+the System, applies a preset and runtime parameters (``System.configure``, the one check of
+presets and overrides) and makes the perturbed ensemble starts.  The api's
 :class:`gearrattle.Simulation` is the user's façade over the same steps.
 :func:`find_model_file` resolves a path or the name of a shipped model.
 """
@@ -87,7 +87,6 @@ class AssembledModel:
         from ..assembly import Model
         from ..assembly.assembler import assemble, assemble_numeric
         from ..assembly.model_file import load_model
-        from .cases import configure
         self.presets = dict(presets or {})
         if isinstance(model, Model):
             self.model = model
@@ -97,7 +96,17 @@ class AssembledModel:
             set_formulation(self.model, formulation)
         self.system = (assemble_numeric if numeric else assemble)(self.model, energy=energy)
         self.preset = preset
-        self.p, self.overrides = configure(self, preset, dict(parameters or {}))
+        self.overrides = self.system.checked_overrides(preset, parameters, presets=self.presets, source=self.source)
+        self.p = self.system.parameter_vector(self.overrides)
+
+    @property
+    def source(self) -> str:
+        """What messages name: the model file, else the model's name."""
+        return self.model.source or self.model.name
+
+    def configure(self, preset: str | None = None, parameters: dict | None = None) -> np.ndarray:
+        """The parameter vector of a preset with ``parameters`` (SI) on top, checked by ``System.configure``."""
+        return self.system.configure(preset, parameters, presets=self.presets, source=self.source)
 
     def relative_angle_states(self) -> list[int]:
         return relative_angle_states(self.system)

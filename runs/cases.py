@@ -99,7 +99,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["run_case", "OPTION_DEFAULTS", "equivalent_mass", "wheel_of", "simulation_for", "verified_model", "configure"]
+__all__ = ["run_case", "OPTION_DEFAULTS", "equivalent_mass", "wheel_of", "simulation_for", "verified_model"]
 
 #: The options ``run_case`` understands and their defaults (None: the model's own value).
 OPTION_DEFAULTS: dict[str, Any] = {
@@ -179,34 +179,6 @@ def _check_inputs(spec, reads: dict) -> None:
         if sha != expected[path]:
             raise ModelFileError(f"{path}: changed since the sweep started (content hash differs); "
                                  f"rerun the sweep")
-
-
-def configure(sim, preset: str | None, params: dict) -> tuple[np.ndarray, dict]:
-    """Parameter vector (and the overrides) of ``Simulation(model, preset=..., parameters=...)``,
-    computed on an already assembled Simulation.  Raises ParameterError / ModelFileError naming
-    the preset or parameter."""
-    from ..assembly.model_file import ModelFileError
-    from ..components.base import ParameterError
-
-    name = sim.model.source or sim.model.name
-    overrides: dict[str, float] = {}
-    if preset is not None:
-        if preset not in sim.presets:
-            raise ModelFileError(f"{name}: no preset {preset!r} (available: {', '.join(sim.presets) or 'none'})")
-        overrides.update(sim.presets[preset])
-    for k, v in params.items():
-        cname, _, par = k.partition(".")
-        comp = sim.model.components.get(cname)
-        if k != "w0":
-            if comp is None or par not in comp.PARAMS:
-                raise ParameterError(f"{name}: no parameter {k!r}")
-            pspec = comp.PARAMS[par]
-            if pspec.structural or pspec.kind is not float:
-                raise ParameterError(f"{name}: parameter {k!r} is structural (it changes the equations) "
-                                     f"and cannot be varied in a sweep")
-            pspec.check(cname, par, v)
-        overrides[k] = float(v)
-    return sim.system.parameter_vector(overrides), overrides
 
 
 def wheel_of(model, mesh: str) -> str | None:
@@ -297,7 +269,7 @@ def run_case(case: dict, spec) -> dict:
     _check_wanted(spec, opts)
     sim, build_time = simulation_for(spec, opts["formulation"])
     system = sim.system
-    p, _ = configure(sim, spec.preset, dict(case.get("params") or {}))
+    p = sim.configure(spec.preset, case.get("params"))
     meshes = list(system.info.get("analysis", {}).get("meshes", []))
     if not meshes:
         raise ValueError(f"{sim.model.source or sim.model.name}: no [analysis] meshes: nothing to measure")

@@ -206,7 +206,6 @@ def run_case(case: dict) -> dict:
     """Run one case in this process (cached Simulation) and return its result dict (never raises
     for a problem of the case itself: ``ok``/``status``/``error`` say what went wrong)."""
     from ..solver.base import SolveError, solve
-    from .cases import configure
     c = normalise_case(case)
     out: dict[str, Any] = {"index": None, "id": c["id"], "case": c, "ok": False, "status": "error",
                            "error": "", "gi": {}, "impacts": {}, "stick_fraction": math.nan, "stats": {},
@@ -214,7 +213,7 @@ def run_case(case: dict) -> dict:
     res = None
     try:
         sim, out["build_wall"] = _simulation(_sim_key(c))
-        p, _ = configure(sim, c["preset"], c["parameters"])
+        p = sim.configure(c["preset"], c["parameters"])
         x0 = _start_state(sim, c, p)
         cpu0 = time.process_time()
         try:

@@ -3,9 +3,11 @@
 A warm start reads it from the cache instead of assembling (sympy takes seconds; this takes
 milliseconds).  Two verified entries (system/cache.py), JSON only (never pickle or eval):
 
-    numeric/<structure key>.json   the layout: names, units, roles, x0, atol, p0, u0, info, ...
-    models/<file key>.json         a model file's structure key, model name, presets, the
-                                   runtime parameters' ranges and every file it read (sha256)
+    numeric/<structure key>.json   the layout: names, units, roles, x0, atol, p0, u0, info, and the
+                                   parameter table (every component's runtime parameters with
+                                   their ranges, and its parameters fixed at assembly)
+    models/<file key>.json         a model file's structure key, model name, presets and every
+                                   file it read (sha256)
 
 The file key covers the code version, the model file's path and bytes, the formulation and the
 energy flag; the files a model read (pressure CSVs) are re-hashed on load, so an edited file
@@ -13,6 +15,9 @@ misses.  Evaluation (start state, outputs, modes, balance speeds) goes through a
 registered by the compiled solver (:meth:`NumericSystem.register_evaluator`), else through the
 symbolic System, assembled on first use (:attr:`NumericSystem.symbolic`); anything the numeric
 form does not hold (rhs, jac, expressions) is taken from the symbolic one as well.
+
+:meth:`SystemBase.configure` is the one place a preset and runtime overrides are checked and turned
+into a parameter vector, from the parameter table (the same data warm or cold, so the same message).
 """
 from __future__ import annotations
 
@@ -20,13 +25,15 @@ import hashlib
 import importlib.util
 import json
 import math
+import numbers
 from pathlib import Path
 
 import numpy as np
 
+from ..components.files import shown, shown_key
 from .cache import _read_regular, read_verified, store_verified, writable_cache_dir
 
-FORMAT = 1
+FORMAT = 2          # 2: the parameter table in the numeric form, no ranges in the model index
 #: Largest model file or referenced file the warm start reads [bytes]; a larger one takes the slow
 #: path, whose own limits (components/files.py) give the message.
 READ_BOUND = 64 << 20
@@ -133,6 +140,46 @@ class SystemBase:
             p[self.index("param", f"{name}.mean")] = loss / w / len(self.balance_names)
         return p
 
+    # --- configure: the one check of presets and runtime overrides --------------------------------
+    parameter_table: dict = {}
+
+    def configure(self, preset: str | None = None, overrides: dict | None = None, *, presets: dict | None = None,
+                  source: str | None = None) -> np.ndarray:
+        """The parameter vector of ``preset`` (one of ``presets``, {name: {parameter: SI value}}) with
+        ``overrides`` on top, every name and value checked (:meth:`checked_overrides`)."""
+        return self.parameter_vector(self.checked_overrides(preset, overrides, presets=presets, source=source))
+
+    def checked_overrides(self, preset: str | None = None, overrides: dict | None = None, *,
+                          presets: dict | None = None, source: str | None = None) -> dict[str, float]:
+        """{parameter: SI value} of ``preset`` then ``overrides``.  An unknown preset or parameter, a
+        parameter fixed at assembly (structural) and a value that is not a finite number inside the
+        component's range each raise ParameterError: one line naming ``source`` (the model file;
+        default the model's name), the component and the parameter."""
+        where = source or self.name
+        presets = presets or {}
+        out: dict[str, float] = {}
+        if preset is not None:
+            if preset not in presets:
+                _refuse(f"{where}: no preset {shown_key(preset)!r} (available: {', '.join(sorted(presets)) or 'none'})")
+            out.update({k: self._checked(k, v, where) for k, v in presets[preset].items()})
+        out.update({k: self._checked(k, v, where) for k, v in (overrides or {}).items()})
+        return out
+
+    def refusal(self, key, source: str | None = None) -> str | None:
+        """Why ``key`` cannot be set at run time (one line), or None if it is a runtime parameter."""
+        if key in self.param_names:
+            return None
+        return refusal(self.parameter_table, key, source or self.name)
+
+    def _checked(self, key, value, where: str) -> float:
+        why = self.refusal(key, where)
+        if why is not None:
+            _refuse(why)
+        cname, _, par = key.partition(".")
+        bounds = self.parameter_table.get(cname, {}).get("runtime", {}).get(par)
+        unit = self.param_units[self.param_names.index(key)]
+        return checked_value(key, value, where, unit, bounds)
+
     # --- the generated C, cached by structure key -----------------------------------------------
     @property
     def _c_cache_name(self) -> str:
@@ -157,6 +204,86 @@ class SystemBase:
 
 
 # ---------------------------------------------------------------------------------------------
+# The parameter table: what configure knows of each component (JSON, cached with the numeric form)
+# ---------------------------------------------------------------------------------------------
+def parameter_table(components) -> dict:
+    """{component: {"type": class name, "runtime": {parameter: [lo, hi, lo_open, hi_open]},
+    "fixed": [parameters fixed at assembly]}} of a model's components (None: unbounded).  The
+    runtime ones are those of the parameter vector (``Component.runtime_parameters``)."""
+    table = {}
+    for c in components:
+        runtime, fixed = {}, []
+        for name, spec in c.PARAMS.items():
+            if spec.structural or spec.kind is not float:
+                fixed.append(name)
+            else:
+                runtime[name] = [_bound(spec.lo), _bound(spec.hi), bool(spec.lo_open), bool(spec.hi_open)]
+        table[c.name] = {"type": type(c).__name__, "runtime": runtime, "fixed": fixed}
+    return table
+
+
+def _bound(v):
+    return float(v) if v is not None and math.isfinite(v) else None
+
+
+def refusal(table: dict, key, where: str) -> str | None:
+    """Why ``key`` is not a runtime parameter of the components in ``table`` (one line naming
+    ``where``, the component and the parameter), None if it is one."""
+    text = shown_key(key)
+    cname, _, par = key.partition(".") if isinstance(key, str) else ("", "", "")
+    entry = table.get(cname)
+    if entry is None:
+        return f"{where}: no parameter {text!r}: no component {shown_key(cname)!r} (components: {', '.join(sorted(table))})"
+    if par in entry["runtime"]:
+        return None
+    if par in entry["fixed"]:
+        hint = " (or choose the clutch law with the formulation option)" if par == "formulation" else ""
+        return (f"{where}: {text} is a structural parameter of {entry['type']} (it changes the equations, fixed at "
+                f"assembly; only runtime parameters can be set per run): change {par} in the "
+                f"[components.{cname}] table of the model file{hint}")
+    return (f"{where}: {text}: {entry['type']} has no parameter {shown_key(par)!r} (runtime: "
+            f"{', '.join(sorted(entry['runtime'])) or 'none'}); a model-file key such as a from = \"gear_data\" key is "
+            f"changed in the [components.{cname}] table of the model file")
+
+
+def checked_value(key: str, value, where: str, unit: str, bounds=None) -> float:
+    """``value`` as a float if it is a finite number inside ``bounds`` ([lo, hi, lo_open, hi_open],
+    None unbounded); else ParameterError (one line naming ``where`` and ``key``)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        _refuse(f"{where}: {key} = {shown(value)}: must be a number [{unit}]")
+    v = float(value)
+    if not math.isfinite(v):
+        _refuse(f"{where}: {key} = {v!r}: must be finite")
+    if bounds is not None:
+        lo, hi, lo_open, hi_open = bounds
+        if (lo is not None and (v < lo or (lo_open and v == lo))) or (hi is not None and (v > hi or (hi_open and v == hi))):
+            _refuse(f"{where}: {key} = {v!r} {unit}: out of range, allowed {_range_text(bounds)}")
+    return v
+
+
+def _range_text(bounds) -> str:
+    lo, hi, lo_open, hi_open = bounds
+    return (f"{'(' if lo_open or lo is None else '['}{'-inf' if lo is None else repr(lo)}, "
+            f"{'inf' if hi is None else repr(hi)}{')' if hi_open or hi is None else ']'}")
+
+
+def _refuse(message: str):
+    from ..components.base import ParameterError       # on the error path only: it loads sympy
+    raise ParameterError(message)
+
+
+def _valid_table(table) -> bool:
+    """A parameter table of the shape :func:`parameter_table` makes."""
+    def bounds(b):
+        return (isinstance(b, list) and len(b) == 4 and all(v is None or isinstance(v, (int, float)) for v in b[:2])
+                and all(isinstance(v, bool) for v in b[2:]))
+    return isinstance(table, dict) and all(
+        isinstance(e, dict) and isinstance(e.get("type"), str) and isinstance(e.get("runtime"), dict)
+        and all(isinstance(k, str) and bounds(b) for k, b in e["runtime"].items())
+        and isinstance(e.get("fixed"), list) and all(isinstance(k, str) for k in e["fixed"]) for e in table.values())
+
+
+# ---------------------------------------------------------------------------------------------
 # The numeric form
 # ---------------------------------------------------------------------------------------------
 _LISTS = ("state_names", "state_units", "param_names", "param_units", "param_docs", "input_names", "input_units",
@@ -168,7 +295,8 @@ def numeric_record(system) -> dict:
     """The JSON-able numeric form of an assembled System."""
     rec = {"format": FORMAT, "name": system.name, "structure_key": system.structure_key,
            "n_dof": int(system.n_dof), "n_start": int(system.n_start),
-           "state_roles": [list(r) for r in system.state_roles], "info": system.info}
+           "state_roles": [list(r) for r in system.state_roles], "info": system.info,
+           "parameter_table": system.parameter_table}
     rec.update({k: [str(v) for v in getattr(system, k)] for k in _LISTS})
     rec.update({k: [float(v) for v in getattr(system, k)] for k in _ARRAYS})
     return rec
@@ -185,6 +313,7 @@ def _valid(rec, key: str) -> bool:
                         and all(isinstance(v, (int, float)) and math.isfinite(v) for v in rec[k])
                         for k, n in sizes.items())
                 and len(rec["state_roles"]) == sizes["x0"] and isinstance(rec["info"], dict)
+                and _valid_table(rec.get("parameter_table"))
                 and 0 <= 2 * rec["n_dof"] <= sizes["x0"] and 0 <= rec["n_start"] <= sizes["x0"])
     except (KeyError, TypeError):
         return False
@@ -207,6 +336,7 @@ class NumericSystem(SystemBase):
         for k in _ARRAYS:
             setattr(self, k, np.array(record[k], dtype=float))
         self.info = record["info"]
+        self.parameter_table = record["parameter_table"]
         self._loader = loader
         self._symbolic = symbolic
         self._evaluator = None
@@ -343,7 +473,7 @@ def model_entry(path, formulation, energy: bool) -> dict | None:
             if content is None or hashlib.sha256(content).hexdigest() != digest:
                 return None
         if not (isinstance(entry["structure_key"], str) and isinstance(entry["presets"], dict)
-                and isinstance(entry["ranges"], dict)):
+                and all(isinstance(v, dict) for v in entry["presets"].values())):
             return None
     except (KeyError, TypeError, AttributeError):
         return None
@@ -351,20 +481,9 @@ def model_entry(path, formulation, energy: bool) -> dict | None:
 
 
 def store_model_entry(path, formulation, energy: bool, *, data: bytes, structure_key: str, model_name: str,
-                      presets: dict, ranges: dict, reads: dict) -> None:
-    """Record what the model file at ``path`` (with ``data``, as read) assembled to.  ``ranges``:
-    {parameter: [lo, hi]} of the runtime parameters (None: unbounded), ``reads``: {path: sha256}."""
+                      presets: dict, reads: dict) -> None:
+    """Record what the model file at ``path`` (with ``data``, as read) assembled to; ``reads``:
+    {path: sha256} of every file it read."""
     key = file_key(path, data, formulation, energy)
     _store_json(f"models/{key}.json", {"format": FORMAT, "file_key": key, "structure_key": structure_key,
-                                        "model_name": model_name, "presets": presets, "ranges": ranges,
-                                        "reads": reads}, key)
-
-
-def inside(value, bounds) -> bool:
-    """Whether ``value`` is a finite number strictly inside ``bounds`` ([lo, hi], None unbounded):
-    the warm start accepts it without the component's check; anything else (a bound itself, a
-    string, ...) takes the slow path, whose check gives the message."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        return False
-    lo, hi = bounds
-    return (lo is None or value > lo) and (hi is None or value < hi)
+                                        "model_name": model_name, "presets": presets, "reads": reads}, key)
