@@ -7,9 +7,10 @@
   rates, impact energies and the rattle power.
 * :func:`ensemble_stats` -- mean, standard deviation and standard error of a set of runs (the
   motion is chaotic: compare ensemble means, not single runs).
-* :func:`plot_time_history`, :func:`plot_psd`, :func:`plot_impact_histogram` -- figures (Agg).
 
-Only numpy and scipy (matplotlib for the plots).  SI units: s, m, m/s, rad/s^2, J, W.
+Their figures are in :mod:`gearrattle.analysis.plots`.
+
+Only numpy and scipy.  SI units: s, m, m/s, rad/s^2, J, W.
 """
 from __future__ import annotations
 
@@ -30,9 +31,6 @@ __all__ = [
     "impacts",
     "EnsembleStats",
     "ensemble_stats",
-    "plot_time_history",
-    "plot_psd",
-    "plot_impact_histogram",
 ]
 
 
@@ -180,73 +178,3 @@ def ensemble_stats(values) -> EnsembleStats:
         return EnsembleStats(mean, math.nan, math.nan, n)
     std = float(np.std(a, ddof=1))
     return EnsembleStats(mean, std, std / math.sqrt(n), n)
-
-
-# --------------------------------------------------------------------------------------------
-# Figures
-# --------------------------------------------------------------------------------------------
-def _figure(figsize):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=figsize)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def plot_time_history(t, s, b: float, path, title: str = "") -> None:
-    """Save s(t) in micrometres with the flank positions -b (drive) and +b (coast)."""
-    t = _as_1d(t, "t")
-    s = _as_1d(s, "s")
-    fig = _figure((9.0, 3.6))
-    ax = fig.subplots()
-    ax.plot(t, s * 1e6, lw=0.7, color="C0")
-    ax.axhline(-b * 1e6, color="C3", ls="--", lw=0.9, label="drive flank (s = -b)")
-    ax.axhline(+b * 1e6, color="C2", ls="--", lw=0.9, label="coast flank (s = +b)")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("s [µm]")
-    ax.set_xlim(t[0], t[-1])
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
-    ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-
-
-def plot_psd(f, P, path, title: str = "", mark=(25.0, 50.0), *, fmax: float | None = 500.0) -> None:
-    """Save a semilog PSD with dotted markers at the frequencies in ``mark`` (Hz)."""
-    f = _as_1d(f, "f")
-    P = _as_1d(P, "P")
-    fig = _figure((8.0, 4.0))
-    ax = fig.subplots()
-    pos = P > 0.0
-    ax.semilogy(f[pos], P[pos], lw=0.8, color="C0")
-    for fm in mark or ():
-        ax.axvline(fm, color="C3", ls=":", lw=0.9)
-        ax.text(fm, 1.0, f" {fm:g} Hz", color="C3", fontsize=8, va="top",
-                transform=ax.get_xaxis_transform())
-    ax.set_xlim(0.0, fmax if fmax is not None else f[-1])
-    ax.set_xlabel("frequency [Hz]")
-    ax.set_ylabel("PSD [unit²/Hz]")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-
-
-def plot_impact_histogram(stats: ImpactStats, path, title: str = "", *, bins: int = 30) -> None:
-    """Save histograms of the approach speeds on the drive and coast flanks (mm/s)."""
-    fig = _figure((8.0, 4.0))
-    ax = fig.subplots()
-    both = np.concatenate([stats.drive.velocities, stats.coast.velocities]) * 1e3
-    edges = np.histogram_bin_edges(both if both.size else np.array([0.0, 1.0]), bins=bins)
-    for fl, name, col in ((stats.drive, "drive", "C3"), (stats.coast, "coast", "C2")):
-        ax.hist(fl.velocities * 1e3, bins=edges, alpha=0.6, color=col,
-                label=f"{name}: {fl.count} impacts, {fl.rate:.0f}/s")
-    ax.set_xlabel("approach speed [mm/s]")
-    ax.set_ylabel("impacts")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)

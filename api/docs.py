@@ -69,7 +69,7 @@ def constructors() -> str:
 
     from .assembly.model_file import GEAR_DATA_UNITS
     from .components import GearMesh, HarmonicTorque
-    from .components.engine_cycle import CrankGeometry, DieselCycle
+    from .components.source_engine_cycle import CrankGeometry, DieselCycle
 
     lines = ["## Model-file constructors", "",
              "### GearMesh, `from = \"gear_data\"`", "", _summary(GearMesh.from_gear_data), "",

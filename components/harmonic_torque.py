@@ -35,14 +35,14 @@ class HarmonicTorque(PartialOneFlange):
     @classmethod
     def from_engine_cycle(cls, name, *, n_orders: float = 16, pressure_csv=None, pressure_unit=None,
                           firing_tdc_deg: float = 0.0, speed_rpm: float = 750.0, mean="balance", **fields):
-        """Orders of the engine torque of an :class:`~gearrattle.components.engine_cycle.EngineCycle`.
+        """Orders of the engine torque of an :class:`~gearrattle.components.source_engine_cycle.EngineCycle`.
 
         ``fields`` are CrankGeometry / DieselCycle fields (bore_m, stroke_m, fuel_mass_kg, ...).
         The mean is 'balance' by default (the driveline's losses), not the indicated torque.
         """
         import dataclasses
 
-        from .engine_cycle import CrankGeometry, DieselCycle, EngineCycle
+        from .source_engine_cycle import CrankGeometry, DieselCycle, EngineCycle
         geo_keys = {f.name for f in dataclasses.fields(CrankGeometry)}
         comb_keys = {f.name for f in dataclasses.fields(DieselCycle)}
         unknown = set(fields) - geo_keys - comb_keys - {"include_inertia", "crankcase_pressure_Pa"}

@@ -65,12 +65,10 @@ def main(argv=None) -> int:
     ap.add_argument("--out-dir", default="cosim_gearbox_out", help="folder for the FMUs, the SSP and the plot")
     args = ap.parse_args(argv)
 
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
     from tqdm import tqdm
 
+    from gearrattle.analysis.plots import plot_time_history_comparison
     from gearrattle.analysis.rattle import ensemble_stats
     from gearrattle.fmu_export.cosim import cosim, cosim_info
     from gearrattle.fmu_export.cut import plain_pairing
@@ -126,17 +124,10 @@ def main(argv=None) -> int:
     ref = sim.solve(T, sample_rate=1e5)
     r = cosim(fmus["engine"], fmus["gearbox"], pairing, T, args.step, start_values=cut.start_values(linearized=lin),
               sample_interval=args.step, info=info)
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    ax.plot(ref.t * 1e3, ref["mesh1.s"] * 1e6, label="monolithic (in-process)")
-    ax.plot(r.t * 1e3, r["gearbox.mesh1.s"] * 1e6, "--", label=f"two FMUs, co-simulation at {args.step:g} s")
-    b = sim.system.p0[sim.system.index("param", "mesh1.b")] * 1e6
-    for y in (-b, b):
-        ax.axhline(y, color="0.6", lw=0.8)
-    ax.set_xlabel("t [ms]")
-    ax.set_ylabel("mesh 1 line-of-action displacement s [µm]")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "cosim_gearbox.png", dpi=120)
+    b = sim.system.p0[sim.system.index("param", "mesh1.b")]
+    plot_time_history_comparison([(ref.t, ref["mesh1.s"], "monolithic (in-process)"),
+                                  (r.t, r["gearbox.mesh1.s"], f"two FMUs, co-simulation at {args.step:g} s", "--")],
+                                 b, out / "cosim_gearbox.png", mesh="mesh 1")
     print(f"plot: {out / 'cosim_gearbox.png'}")
     return 0
 

@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from gearrattle.components.engine_cycle import (
+from gearrattle.analysis.plots import plot_harmonics
+from gearrattle.components.source_engine_cycle import (
     CrankGeometry,
     DieselCycle,
     EngineCycle,
@@ -12,7 +13,6 @@ from gearrattle.components.engine_cycle import (
     PressureTraceError,
     fourier_torque,
     load_pressure_csv,
-    plot_harmonics,
     write_pressure_csv,
 )
 

@@ -4,13 +4,11 @@ import math
 import numpy as np
 import pytest
 
+from gearrattle.analysis.plots import plot_impact_histogram, plot_psd, plot_time_history
 from gearrattle.analysis.rattle import (
     ensemble_stats,
     gear_index,
     impacts,
-    plot_impact_histogram,
-    plot_psd,
-    plot_time_history,
     psd,
     rms,
 )

@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gearrattle.study import report as R
-from gearrattle.study.report import CONTRADICTED, HOLDS, UNDETERMINED, WITHIN, classify
+from gearrattle.analysis import statistics as R
+from gearrattle.analysis.statistics import CONTRADICTED, HOLDS, UNDETERMINED, WITHIN, classify
 
 ROOT = Path(__file__).resolve().parent.parent
 MODEL = ROOT / "models" / "paper_idle.toml"
@@ -296,7 +296,7 @@ def test_report_statements_are_computed_from_the_data(quick):
             n_within += abs(d) <= 2 * se
     assert _report_tally(text, "(4) oil lowers the G.I.") == (n_hold, n_hold + n_within + n_contra, n_within, n_contra)
     # reversing the data reverses the report's statements
-    from gearrattle.study.report import CaseData, run_checks
+    from gearrattle.study.study_data import CaseData, run_checks
 
     cases = []
     for (lub, h1, h2), r in by.items():

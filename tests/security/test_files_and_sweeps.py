@@ -134,12 +134,12 @@ def test_a_fifo_as_pressure_csv_is_refused(launcher, tmp_path):
 
 
 def test_a_pressure_csv_larger_than_the_limit_is_refused(tmp_path, monkeypatch):
-    from gearrattle.components import engine_cycle
+    from gearrattle.components import source_pressure_trace
 
     pressure_csv(tmp_path / "trace.csv")
     model = write(tmp_path / "engine.toml", ENGINE_MODEL)
     load_model(model)  # the real file is fine ...
-    monkeypatch.setattr(engine_cycle, "CSV_LIMIT", 100)
+    monkeypatch.setattr(source_pressure_trace, "CSV_LIMIT", 100)
     with pytest.raises(ModelFileError, match=r"trace\.csv: pressure CSV is \d+ bytes, more than the limit of 100"):
         load_model(model)  # ... and refused by size, not read
 

@@ -1,4 +1,7 @@
-"""Engine excitation: slider-crank torque of a four-stroke, four-cylinder engine.
+"""Engine excitation: slider-crank torque of a four-stroke, four-cylinder engine (a source model).
+
+Not a component: :meth:`gearrattle.components.HarmonicTorque.from_engine_cycle` (``from =
+"engine_cycle"`` in a model file) turns an :class:`EngineCycle` into the orders of a torque source.
 
 The seed paper drove the flywheel with a torque derived from a measured pressure cycle of a
 1.9 L four-cylinder diesel at 750 rev/min idle.  That trace is not available, so this module
@@ -10,7 +13,8 @@ builds the standard substitute and also accepts a measured trace in its place:
 * :class:`DieselCycle` -- a synthetic in-cylinder pressure: polytropic compression and expansion
   with a Wiebe heat release, smooth blow-down and gas exchange.
 * :class:`PressureTrace` -- absolute pressure over the 720 deg cycle of one cylinder, either
-  synthesised or loaded from CSV with :func:`load_pressure_csv`.
+  synthesised or loaded from CSV with :func:`load_pressure_csv`
+  (:mod:`gearrattle.components.source_pressure_trace`, re-exported here).
 * :class:`EngineCycle` -- four cylinders, firing order 1-3-4-2, total torque over crank angle,
   its order spectrum and the coefficient dict for a Fourier-series torque source.
 
@@ -26,20 +30,20 @@ Fourier convention (used by :meth:`EngineCycle.harmonic_coefficients`)
     speed ``theta = omega * t`` (omega = 2*pi*rpm/60), so order ``k`` is at ``k * rpm / 60`` Hz:
     order 2 at 750 rev/min is the 25 Hz firing frequency.
 
-Only numpy and scipy are needed (matplotlib for :func:`plot_harmonics`).  SI units inside.
+Only numpy and scipy are needed; the figure is :func:`gearrattle.analysis.plots.plot_harmonics`.
+SI units inside.
 """
 from __future__ import annotations
 
 import math
 import os
-import re
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.integrate import cumulative_simpson
-from scipy.interpolate import CubicSpline
 
-from .files import CSV_LIMIT, FileReadError, read_bounded, shown
+from .source_pressure_trace import (CYCLE_DEG, PressureTrace, PressureTraceError, load_pressure_csv,
+                                    write_pressure_csv)
 
 __all__ = [
     "CrankGeometry",
@@ -51,11 +55,9 @@ __all__ = [
     "OrderSpectrum",
     "EngineCycle",
     "fourier_torque",
-    "plot_harmonics",
     "FIRING_ORDER",
 ]
 
-CYCLE_DEG = 720.0
 CYCLE_RAD = 4.0 * math.pi
 #: Firing order of the four-cylinder engine; cylinder ``FIRING_ORDER[j]`` fires at ``j*180`` deg.
 FIRING_ORDER = (1, 3, 4, 2)
@@ -179,168 +181,6 @@ class CrankGeometry:
         """
         return -self.reciprocating_mass_kg * omega ** 2 * self.d2x_dtheta2(theta) * self.dx_dtheta(theta)
 
-
-# --------------------------------------------------------------------------------------------
-# Pressure traces
-# --------------------------------------------------------------------------------------------
-class PressureTraceError(ValueError):
-    """A malformed pressure trace; the message is one line naming the file and the row."""
-
-
-@dataclass(frozen=True, eq=False)
-class PressureTrace:
-    """Absolute cylinder pressure over one 720 deg cycle.
-
-    ``angle_deg`` is the cylinder's local crank angle (0 = its firing TDC), strictly increasing
-    over less than one cycle; the trace is periodic with period 720 deg and is evaluated with a
-    periodic cubic spline, so any angle (rad, any range) is accepted by :meth:`__call__`.
-    """
-
-    angle_deg: np.ndarray
-    pressure_Pa: np.ndarray
-    source: str = "<array>"
-
-    def __post_init__(self):
-        a = np.asarray(self.angle_deg, dtype=float)
-        p = np.asarray(self.pressure_Pa, dtype=float)
-        if a.ndim != 1 or a.shape != p.shape or a.size < 8:
-            raise PressureTraceError(f"{self.source}: need matching 1-D angle/pressure arrays of >= 8 points")
-        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(p))):
-            raise PressureTraceError(f"{self.source}: non-finite angle or pressure")
-        if np.any(np.diff(a) <= 0.0):
-            raise PressureTraceError(f"{self.source}: angles must be strictly increasing")
-        if a[-1] - a[0] >= CYCLE_DEG:
-            raise PressureTraceError(f"{self.source}: angles span {a[-1] - a[0]:g} deg >= one 720 deg cycle")
-        if np.any(p <= 0.0):
-            raise PressureTraceError(f"{self.source}: absolute pressure must be > 0")
-        object.__setattr__(self, "angle_deg", a)
-        object.__setattr__(self, "pressure_Pa", p)
-        x = np.append(a, a[0] + CYCLE_DEG)
-        y = np.append(p, p[0])
-        object.__setattr__(self, "_spline", CubicSpline(x, y, bc_type="periodic"))
-
-    def __call__(self, theta_local):
-        """Absolute pressure, Pa, at local crank angle(s) in rad (periodic in 4*pi)."""
-        deg = np.degrees(np.asarray(theta_local, dtype=float))
-        a0 = self.angle_deg[0]
-        return self._spline(np.mod(deg - a0, CYCLE_DEG) + a0)
-
-    def shifted(self, firing_tdc_deg: float) -> "PressureTrace":
-        """Re-reference a trace whose firing TDC sits at ``firing_tdc_deg`` to local angles."""
-        a = np.mod(self.angle_deg - firing_tdc_deg, CYCLE_DEG)
-        order = np.argsort(a, kind="stable")
-        return PressureTrace(a[order], self.pressure_Pa[order], self.source)
-
-
-_UNIT_RE = re.compile(r"(?<![a-z])(bara|bar|kpa|mpa|pa)(?![a-z])")
-_UNIT_FACTOR = {"bar": 1e5, "bara": 1e5, "pa": 1.0, "kpa": 1e3, "mpa": 1e6}
-_SPLIT_RE = re.compile(r"[,;\s]+")
-
-
-def load_pressure_csv(path, *, unit: str | None = None, column: int = 1,
-                      firing_tdc_deg: float = 0.0) -> PressureTrace:
-    """Load one cylinder's pressure cycle from a CSV file.
-
-    Format: one sample per line, columns separated by commas, semicolons or white space; column
-    0 is the crank angle in deg (strictly increasing, covering one 720 deg cycle: the span must
-    be 720 deg -- the last row then repeats the first and is dropped -- or fall short of it by at
-    most 1.5 sampling steps); column ``column`` is the *absolute* cylinder pressure.
-    Blank lines and lines starting with ``#`` are skipped.  An optional first line is a header.
-
-    The pressure unit comes from the header (``bar``, ``bara``, ``Pa``, ``kPa``, ``MPa``, e.g.
-    ``crank_angle_deg,pressure_bar`` or ``angle [deg]; p [Pa]``) or from ``unit`` (same names);
-    if both are given they must agree, if neither the load fails.  ``firing_tdc_deg`` is the
-    file angle at which the cylinder is at its firing TDC (0 for 0..720 files with firing at 0,
-    360 for the common 0..720 files with firing in the middle).
-
-    Every problem raises :class:`PressureTraceError` with a one-line message
-    ``"<path>: line <n>: <problem>"``.
-    """
-    src = os.fspath(path)
-
-    def fail(msg, lineno=None):
-        where = f"{src}: line {lineno}: " if lineno is not None else f"{src}: "
-        raise PressureTraceError(where + msg)
-
-    if unit is not None and unit.strip().lower() not in _UNIT_FACTOR:
-        fail(f"unknown pressure unit {shown(unit)}; use 'bar', 'Pa', 'kPa' or 'MPa'")
-    try:
-        lines = read_bounded(src, CSV_LIMIT, "pressure CSV").decode("utf-8-sig").splitlines()
-    except FileReadError as exc:
-        raise PressureTraceError(str(exc)) from None
-    except OSError as exc:
-        fail(f"cannot read file ({exc.strerror or exc})")
-    except UnicodeDecodeError as exc:
-        fail(f"not UTF-8 text ({exc.reason} at byte {exc.start})")
-
-    header_unit = None
-    angles, pressures, linenos = [], [], []
-    for lineno, raw in enumerate(lines, start=1):
-        text = raw.strip()
-        if not text or text.startswith("#"):
-            continue
-        fields = [f for f in _SPLIT_RE.split(text) if f != ""]
-        if len(fields) <= column:
-            fail(f"expected at least {column + 1} columns, found {len(fields)}", lineno)
-        try:
-            a = float(fields[0])
-            p = float(fields[column])
-        except ValueError:
-            if not angles and header_unit is None and not linenos:
-                # the first data-like line may be a header
-                parts = re.split(r"[,;\t]", text) if re.search(r"[,;\t]", text) else text.split()
-                hdr = [f.strip().strip('"').lower() for f in parts]
-                if len(hdr) <= column:
-                    fail(f"header has {len(hdr)} columns, pressure column {column} missing", lineno)
-                if re.search(r"(?<![a-z])rad(?![a-z])", hdr[0]):
-                    fail("angle column is in rad; crank angle in deg is required", lineno)
-                m = _UNIT_RE.search(hdr[column])
-                header_unit = m.group(1) if m else ""
-                linenos.append(lineno)  # mark header consumed
-                continue
-            fail(f"cannot read {shown(fields[0])}, {shown(fields[column])} as numbers", lineno)
-        if not (math.isfinite(a) and math.isfinite(p)):
-            fail(f"non-finite value (angle {a!r}, pressure {p!r})", lineno)
-        if p <= 0.0:
-            fail(f"pressure {p:g} is not positive (absolute pressure required)", lineno)
-        if angles and a <= angles[-1]:
-            fail(f"angle {a:g} deg is not greater than the previous {angles[-1]:g} deg", lineno)
-        angles.append(a)
-        pressures.append(p)
-        linenos.append(lineno)
-
-    if len(angles) < 8:
-        fail(f"only {len(angles)} data rows; at least 8 are needed for one 720 deg cycle")
-    last_line = linenos[-1]
-    u = unit.strip().lower() if unit is not None else None
-    if header_unit:
-        if u is not None and _UNIT_FACTOR[u] != _UNIT_FACTOR[header_unit]:
-            fail(f"header says pressure in {header_unit!r} but unit={shown(unit)} was passed")
-        u = header_unit
-    if u is None:
-        fail("pressure unit unknown: name it in the header (e.g. 'pressure_bar') or pass unit='bar'/'Pa'")
-    a = np.asarray(angles)
-    p = np.asarray(pressures) * _UNIT_FACTOR[u]
-    span = a[-1] - a[0]
-    step = float(np.median(np.diff(a)))
-    if span > CYCLE_DEG + 1e-9 * CYCLE_DEG:
-        fail(f"angles span {span:g} deg, more than one 720 deg cycle", last_line)
-    if span >= CYCLE_DEG - 1e-9 * CYCLE_DEG:
-        a, p = a[:-1], p[:-1]  # last row is the first one again
-    elif CYCLE_DEG - span > 1.5 * step:
-        fail(f"angles {a[0]:g}..{a[-1]:g} deg do not cover the 720 deg cycle", last_line)
-    if p.max() > 5e7 or p.max() < 1e4:
-        fail(f"peak pressure {p.max():.4g} Pa is implausible for a cylinder; check the unit ({u!r})")
-    return PressureTrace(a, p, src).shifted(firing_tdc_deg)
-
-
-def write_pressure_csv(trace: PressureTrace, path, *, unit: str = "bar") -> None:
-    """Write a trace as ``crank_angle_deg,pressure_<unit>`` (full double precision)."""
-    fac = _UNIT_FACTOR[unit.lower()]
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write(f"crank_angle_deg,pressure_{unit}\n")
-        for a, p in zip(trace.angle_deg, trace.pressure_Pa):
-            fh.write(f"{float(a)!r},{float(p) / fac!r}\n")
 
 
 # --------------------------------------------------------------------------------------------
@@ -672,41 +512,3 @@ def fourier_torque(coeffs: dict, theta):
     for k, a, p in zip(coeffs["orders"], coeffs["amplitudes"], coeffs["phases"]):
         out = out + a * np.cos(k * th + p)
     return out
-
-
-def plot_harmonics(cycle: EngineCycle, path, *, n_orders: float = 24, title: str | None = None) -> None:
-    """Save a two-panel figure: torque over the 720 deg cycle (cylinders and total) and the
-    order-amplitude bar chart up to ``n_orders``.  Uses the Agg canvas (no display needed)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    th = cycle.cycle_grid(2880)
-    deg = np.degrees(th)
-    fig = Figure(figsize=(9.0, 7.0))
-    FigureCanvasAgg(fig)
-    ax1, ax2 = fig.subplots(2, 1)
-    for c, tc in zip((1, 2, 3, 4), cycle.cylinder_torques(th)):
-        ax1.plot(deg, tc, lw=0.8, alpha=0.8, label=f"cyl {c}")
-    total = cycle.torque(th)
-    ax1.plot(deg, total, "k", lw=1.6, label="total")
-    ax1.axhline(float(np.mean(total)), color="k", ls=":", lw=0.8, label="mean")
-    ax1.set_xlim(0.0, CYCLE_DEG)
-    lo, hi = float(np.min(cycle.cylinder_torques(th))), float(np.max(total))
-    ax1.set_ylim(lo - 0.05 * (hi - lo), hi + 0.25 * (hi - lo))  # room for the legend
-    ax1.set_xticks(np.arange(0, 721, 90))
-    ax1.set_xlabel("crank angle from cylinder-1 firing TDC [deg]")
-    ax1.set_ylabel("torque [N·m]")
-    ax1.grid(True, alpha=0.3)
-    ax1.legend(fontsize=8, ncol=6, loc="upper right")
-    spec = cycle.orders(n_orders)
-    ax2.bar(spec.order, spec.amplitude, width=0.35, color="C0")
-    ax2.set_xlabel("order [-] (multiples of crank speed)")
-    ax2.set_ylabel("amplitude [N·m]")
-    ax2.set_xticks(np.arange(0, n_orders + 1, 2))
-    ax2.grid(True, axis="y", alpha=0.3)
-    if title is None:
-        title = (f"engine torque at {cycle.speed_rpm:g} rev/min, indicated mean "
-                 f"{cycle.indicated_mean_torque():.1f} N·m")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)

@@ -1,0 +1,396 @@
+"""Every figure of gearrattle, on sampled arrays and plain records.
+
+SI in (s, m, m/s, m^2/Hz, N*m), display units on the axes (µm, mm/s, ms).  Figures are
+:class:`matplotlib.figure.Figure` objects on the Agg canvas: no display, no pyplot state; every
+``plot_*`` function writes its file through :func:`save_figure` and returns the figure.
+
+Single runs
+    :func:`plot_time_history` (s(t) with the flanks at ±b), :func:`plot_psd`,
+    :func:`plot_impact_histogram`, :func:`plot_time_history_comparison` (several traces of one mesh).
+Several meshes of one case
+    :func:`plot_mesh_histories`, :func:`plot_mesh_psds`, :func:`plot_impact_speed_histograms`.
+A grid of cases ``(lubrication, H_1, H_2)``
+    :func:`plot_gi_vs_h1` (the seed paper's Fig. 6), :func:`plot_heatmaps`.
+The engine excitation
+    :func:`plot_engine_torque` (arrays), :func:`plot_harmonics` (samples an ``EngineCycle``).
+
+matplotlib is imported on first use, so importing this module costs nothing.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+__all__ = [
+    "DPI", "FLANK_COLOUR", "MARK_COLOUR", "SERIES_STYLE", "new_figure", "save_figure",
+    "plot_time_history", "plot_psd", "plot_impact_histogram", "plot_time_history_comparison",
+    "plot_mesh_histories", "plot_mesh_psds", "plot_impact_speed_histograms",
+    "plot_gi_vs_h1", "plot_heatmaps", "plot_engine_torque", "plot_harmonics",
+]
+
+# --------------------------------------------------------------------------------------------
+# Style, written once
+# --------------------------------------------------------------------------------------------
+#: resolution of every saved figure, dots per inch
+DPI = 100
+#: the flank a tooth hits: drive (s = -b) and coast (s = +b)
+FLANK_COLOUR = {"drive": "C3", "coast": "C2"}
+#: marker lines (excitation frequencies)
+MARK_COLOUR = "C3"
+#: (lubrication, pair index) -> (marker, colour, legend): the seed paper's Fig. 6 series
+SERIES_STYLE = {
+    ("starved", 0): ("D", "C0", "1st pair, starved"),
+    ("starved", 1): ("s", "C1", "2nd pair, starved"),
+    ("full", 0): ("^", "C2", "1st pair, full"),
+    ("full", 1): ("x", "C3", "2nd pair, full"),
+}
+GRID_ALPHA = 0.3
+LEGEND_FONT = 7
+LETTERS = "abcdefghijklmnop"
+UM = 1e6   # m -> µm
+MM = 1e3   # m -> mm, s -> ms
+
+
+def new_figure(figsize: tuple[float, float]):
+    """A Figure on its own Agg canvas (no pyplot: nothing global to close)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save_figure(fig, path, *, dpi: float = DPI):
+    """Lay out and write ``fig`` to ``path`` (format from the suffix, PNG without one), through a
+    temporary file beside it so that an interrupted save leaves no half-written figure."""
+    path = Path(path)
+    fmt = path.suffix[1:].lower() or "png"
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    fig.tight_layout()
+    try:
+        fig.savefig(tmp, dpi=dpi, format=fmt)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return fig
+
+
+def _arr(x) -> np.ndarray:
+    return np.asarray(x if x is not None else [], dtype=float).ravel()
+
+
+def _flank_lines(ax, b: float) -> None:
+    """The flanks of a backlash gap at s = -b (drive) and +b (coast), in µm."""
+    ax.axhline(-b * UM, color=FLANK_COLOUR["drive"], ls="--", lw=0.9, label="drive flanks (s = -b)")
+    ax.axhline(+b * UM, color=FLANK_COLOUR["coast"], ls="--", lw=0.9, label="coast flanks (s = +b)")
+
+
+def _marks(ax, mark, y: float = 0.97) -> None:
+    for fm in mark or ():
+        ax.axvline(fm, color=MARK_COLOUR, ls=":", lw=1.0)
+        ax.text(fm, y, f" {fm:g} Hz", color=MARK_COLOUR, fontsize=8, va="top", transform=ax.get_xaxis_transform())
+
+
+def _speed_histogram(ax, drive, coast, bins: int, labels: tuple[str, str]) -> None:
+    """Approach speeds (m/s, shown in mm/s) of the drive and coast flanks on common bin edges."""
+    vd, vc = _arr(drive) * MM, _arr(coast) * MM
+    both = np.concatenate([vd, vc])
+    edges = np.histogram_bin_edges(both if both.size else np.array([0.0, 1.0]), bins=bins)
+    ax.hist(vd, bins=edges, alpha=0.6, color=FLANK_COLOUR["drive"], label=labels[0])
+    ax.hist(vc, bins=edges, alpha=0.6, color=FLANK_COLOUR["coast"], label=labels[1])
+
+
+# --------------------------------------------------------------------------------------------
+# Single runs
+# --------------------------------------------------------------------------------------------
+def plot_time_history(t, s, b: float, path, title: str = ""):
+    """s(t) (m, shown in µm) with the flanks at -b (drive) and +b (coast)."""
+    t, s = _arr(t), _arr(s)
+    fig = new_figure((9.0, 3.6))
+    ax = fig.subplots()
+    ax.plot(t, s * UM, lw=0.7, color="C0")
+    _flank_lines(ax, b)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("s [µm]")
+    ax.set_xlim(t[0], t[-1])
+    ax.grid(True, alpha=GRID_ALPHA)
+    ax.legend(fontsize=8, loc="upper right")
+    ax.set_title(title)
+    return save_figure(fig, path)
+
+
+def plot_psd(f, P, path, title: str = "", mark=(25.0, 50.0), *, fmax: float | None = 500.0):
+    """A semilog PSD (unit²/Hz of the signal) with dotted markers at the frequencies in ``mark`` (Hz)."""
+    f, P = _arr(f), _arr(P)
+    fig = new_figure((8.0, 4.0))
+    ax = fig.subplots()
+    pos = P > 0.0
+    ax.semilogy(f[pos], P[pos], lw=0.8, color="C0")
+    _marks(ax, mark, y=1.0)
+    ax.set_xlim(0.0, fmax if fmax is not None else f[-1])
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel("PSD [unit²/Hz]")
+    ax.grid(True, which="both", alpha=GRID_ALPHA)
+    ax.set_title(title)
+    return save_figure(fig, path)
+
+
+def plot_impact_histogram(stats, path, title: str = "", *, bins: int = 30):
+    """Approach speeds on the drive and coast flanks of an ``ImpactStats`` (m/s, shown in mm/s)."""
+    fig = new_figure((8.0, 4.0))
+    ax = fig.subplots()
+    d, c = stats.drive, stats.coast
+    _speed_histogram(ax, d.velocities, c.velocities, bins,
+                     (f"drive: {d.count} impacts, {d.rate:.0f}/s", f"coast: {c.count} impacts, {c.rate:.0f}/s"))
+    ax.set_xlabel("approach speed [mm/s]")
+    ax.set_ylabel("impacts")
+    ax.grid(True, alpha=GRID_ALPHA)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    return save_figure(fig, path)
+
+
+def plot_time_history_comparison(series: Sequence[tuple], b: float, path, *, mesh: str = "", title: str = ""):
+    """Several traces of one mesh's s over time: ``series`` is ``(t, s, label)`` or ``(t, s, label,
+    line style)`` per trace (s, m); time shown in ms, s in µm, flanks at ±b."""
+    fig = new_figure((7.0, 3.5))
+    ax = fig.subplots()
+    for tr in series:
+        t, s, label = tr[:3]
+        ax.plot(_arr(t) * MM, _arr(s) * UM, tr[3] if len(tr) > 3 else "-", label=label)
+    _flank_lines(ax, b)
+    ax.set_xlabel("time [ms]")
+    ax.set_ylabel(f"{mesh + ' ' if mesh else ''}line-of-action displacement s [µm]")
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    return save_figure(fig, path)
+
+
+# --------------------------------------------------------------------------------------------
+# Several meshes of one case
+# --------------------------------------------------------------------------------------------
+def _mesh_panels(fig, meshes):
+    return zip(fig.subplots(len(meshes), 1, squeeze=False)[:, 0], meshes, LETTERS)
+
+
+def plot_mesh_histories(t, s_by_mesh: Mapping[str, object], b_by_mesh: Mapping[str, float], path, *,
+                        panel_titles: Mapping[str, str] | None = None, title: str = ""):
+    """One panel per mesh (in the order of ``s_by_mesh``): s (m, shown in µm) over ``t`` (s) with the
+    flanks at ±b.  A mesh whose s does not match ``t`` gets its flanks only."""
+    t = _arr(t)
+    meshes = list(s_by_mesh)
+    fig = new_figure((10.0, 2.8 * len(meshes) + 0.6))
+    axes = []
+    for ax, m, letter in _mesh_panels(fig, meshes):
+        s = _arr(s_by_mesh[m])
+        if t.size and s.size == t.size:
+            ax.plot(t, s * UM, lw=0.6, color="C0")
+            ax.set_xlim(t[0], t[-1])
+        _flank_lines(ax, b_by_mesh[m])
+        ax.set_title(f"({letter}) {(panel_titles or {}).get(m, m)}", fontsize=10)
+        ax.set_ylabel("s = r_S Δθ [µm]")
+        ax.grid(True, alpha=GRID_ALPHA)
+        ax.legend(fontsize=LEGEND_FONT, loc="upper right")
+        axes.append(ax)
+    axes[-1].set_xlabel("time [s]")
+    fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def plot_mesh_psds(f, P_by_mesh: Mapping[str, object], path, *, panel_titles: Mapping[str, str] | None = None,
+                   title: str = "", mark=(25.0, 50.0), fmax: float = 500.0):
+    """One semilog panel per mesh of the PSD of s (m²/Hz, shown in µm²/Hz), markers at ``mark`` Hz."""
+    f = _arr(f)
+    meshes = list(P_by_mesh)
+    fig = new_figure((10.0, 2.9 * len(meshes) + 0.6))
+    axes = []
+    for ax, m, letter in _mesh_panels(fig, meshes):
+        P = _arr(P_by_mesh[m])
+        if f.size and P.size == f.size:
+            pos = P > 0
+            ax.semilogy(f[pos], P[pos] * UM ** 2, lw=0.8, color="C0")
+        _marks(ax, mark)
+        ax.set_title(f"({letter}) {(panel_titles or {}).get(m, m)}", fontsize=10)
+        ax.set_xlim(0.0, fmax)
+        ax.set_ylabel("PSD of s [µm²/Hz]")
+        ax.grid(True, which="both", alpha=GRID_ALPHA)
+        axes.append(ax)
+    axes[-1].set_xlabel("frequency [Hz]")
+    fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def plot_impact_speed_histograms(columns: Sequence[tuple[str, Mapping]], meshes: Sequence[str], path, *,
+                                 bins: int = 30, title: str = ""):
+    """Impact-speed distributions: one row per mesh, one column per ``(label, flanks)`` of
+    ``columns``, where ``flanks[mesh] = {"drive": (speeds m/s, rate 1/s), "coast": (...)}``."""
+    fig = new_figure((3.6 * len(columns) + 0.5, 2.9 * len(meshes) + 0.6))
+    axes = fig.subplots(len(meshes), len(columns), squeeze=False)
+    for j, (label, flanks) in enumerate(columns):
+        for i, m in enumerate(meshes):
+            ax = axes[i, j]
+            (vd, rd), (vc, rc) = flanks[m]["drive"], flanks[m]["coast"]
+            _speed_histogram(ax, vd, vc, bins, (f"drive {rd:.0f}/s", f"coast {rc:.0f}/s"))
+            ax.set_yscale("log")
+            ax.set_title(f"{m}, {label}", fontsize=8)
+            ax.grid(True, alpha=GRID_ALPHA)
+            ax.legend(fontsize=LEGEND_FONT)
+            if i == len(meshes) - 1:
+                ax.set_xlabel("impact speed [mm/s]")
+            if j == 0:
+                ax.set_ylabel("impacts (all runs)")
+    fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+# --------------------------------------------------------------------------------------------
+# A grid of cases (lubrication, H_1, H_2)
+# --------------------------------------------------------------------------------------------
+def _grid_values(table, lubs) -> tuple[list, list]:
+    keys = [k for k in table if k[0] in lubs]
+    return sorted({k[1] for k in keys}), sorted({k[2] for k in keys})
+
+
+def plot_gi_vs_h1(gi: Mapping[tuple, Mapping[str, tuple]], meshes: Sequence[str], path, *, n_runs: int,
+                  title: str = "Fig. 6 reproduced: gear index vs H_1 (ensemble mean ± s.e.)"):
+    """G.I. over H_1 (N·m), one panel per H_2 (at most five), error bars = standard errors; the last
+    panel shows which cases of the grid are there.  ``gi[(lub, H_1, H_2)][mesh] = (mean, sem)`` holds
+    the finished cases of lubrications "starved" and "full"."""
+    h1s, h2s = _grid_values(gi, ("starved", "full"))
+    fig = new_figure((13.0, 8.0))
+    axes = fig.subplots(2, 3).ravel()
+    for i, h2 in enumerate(h2s[:5]):
+        ax = axes[i]
+        for (lub, mi), (mk, col, label) in SERIES_STYLE.items():
+            if mi >= len(meshes):
+                continue
+            pts = [(h1, *gi[(lub, h1, h2)][meshes[mi]]) for h1 in h1s
+                   if (lub, h1, h2) in gi and meshes[mi] in gi[(lub, h1, h2)]]
+            if not pts:
+                continue
+            x, y, e = (np.array(v, dtype=float) for v in zip(*pts))
+            ax.errorbar(x, y, yerr=np.where(np.isfinite(e), e, 0.0), marker=mk, color=col, ms=5, lw=1.0,
+                        capsize=3, label=label, mfc="none" if mk == "s" else col)
+        ax.set_title(f"({LETTERS[i]}) H_2 = {h2:g} N·m")
+        ax.set_xlabel("H_1 [N·m]")
+        ax.set_ylabel("G.I. [-]")
+        ax.set_ylim(bottom=0.0)
+        ax.grid(True, alpha=GRID_ALPHA)
+        if i == 0:
+            ax.legend(fontsize=LEGEND_FONT)
+    _grid_panel(axes[5], gi, h1s, h2s, n_runs, LETTERS[min(len(h2s), 5)])
+    for j in range(len(h2s[:5]), 5):
+        axes[j].axis("off")
+    fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def _grid_panel(ax, gi, h1s, h2s, n_runs: int, letter: str) -> None:
+    """The cases of the grid as a table: S / F where the starved / full case is there."""
+    ax.axis("off")
+    ax.set_title(f"({letter}) prospect of the numerical experimentation", fontsize=10)
+    if not (h1s and h2s):
+        return
+    cell = [["".join(tag if (lub, h1, h2) in gi else "–" for lub, tag in (("starved", "S"), ("full", "F")))
+             for h1 in h1s] for h2 in h2s]
+    tab = ax.table(cellText=cell, rowLabels=[f"H_2 = {h:g}" for h in h2s],
+                   colLabels=[f"H_1 = {h:g}" for h in h1s], loc="center", cellLoc="center")
+    tab.auto_set_font_size(False)
+    tab.set_fontsize(8)
+    tab.scale(1.0, 1.4)
+    ax.text(0.5, 0.02, f"S = starved, F = full; {n_runs} perturbed runs per case", ha="center",
+            transform=ax.transAxes, fontsize=8)
+
+
+def plot_heatmaps(table: Mapping[tuple, Mapping[str, tuple]], meshes: Sequence[str], path, *, label: str,
+                  log: bool = False, lubs: Sequence[str] = ("starved", "full")):
+    """One heat map over (H_1, H_2) per mesh (rows) and lubrication (columns) of
+    ``table[(lub, H_1, H_2)][mesh] = (value, sem)`` in the units of ``label``; each cell is
+    annotated with value ± sem, ``log`` colours by log10 of the value."""
+    lubs = list(lubs)
+    h1s, h2s = _grid_values(table, lubs)
+    fig = new_figure((4.2 * len(lubs) + 1.0, 3.4 * len(meshes) + 0.6))
+    axes = np.atleast_2d(fig.subplots(len(meshes), len(lubs), squeeze=False))
+    for i, m in enumerate(meshes):
+        for j, lub in enumerate(lubs):
+            vals = np.full((len(h2s), len(h1s)), np.nan)
+            sems = np.full_like(vals, np.nan)
+            for a, h2 in enumerate(h2s):
+                for b_, h1 in enumerate(h1s):
+                    cell = table.get((lub, h1, h2), {}).get(m)
+                    if cell is not None:
+                        vals[a, b_], sems[a, b_] = cell
+            _heatmap(fig, axes[i, j], vals, sems, h1s, h2s, f"log10 {label}" if log else label, log)
+            axes[i, j].set_title(f"{m}, {lub}", fontsize=10)
+    return save_figure(fig, path)
+
+
+def _heatmap(fig, ax, vals, sems, h1s, h2s, label: str, log: bool) -> None:
+    show = np.log10(vals) if log else vals
+    im = ax.imshow(show, origin="lower", aspect="auto", cmap="viridis")
+    ax.set_xticks(range(len(h1s)), [f"{h:g}" for h in h1s])
+    ax.set_yticks(range(len(h2s)), [f"{h:g}" for h in h2s])
+    ax.set_xlabel("H_1 [N·m]")
+    ax.set_ylabel("H_2 [N·m]")
+    finite = show[np.isfinite(show)]
+    mid = float(np.mean([finite.min(), finite.max()])) if finite.size else 0.0
+    for a in range(len(h2s)):
+        for b_ in range(len(h1s)):
+            if np.isfinite(vals[a, b_]):
+                txt = f"{vals[a, b_]:.3g}"
+                if np.isfinite(sems[a, b_]):
+                    txt += f"\n±{sems[a, b_]:.2g}"
+                ax.text(b_, a, txt, ha="center", va="center", fontsize=6.5, color="w" if show[a, b_] < mid else "k")
+    cb = fig.colorbar(im, ax=ax, shrink=0.85)
+    cb.set_label(label, fontsize=8)
+
+
+# --------------------------------------------------------------------------------------------
+# The engine excitation
+# --------------------------------------------------------------------------------------------
+def plot_engine_torque(angle_deg, cylinder_torques, total, order, amplitude, path, *, n_orders: float,
+                       title: str = ""):
+    """Two panels: the torque (N·m) of each cylinder (rows of ``cylinder_torques``, cylinders 1..n)
+    and their total over the crank angle (deg, one 720 deg cycle), and the order amplitudes (N·m)."""
+    deg = _arr(angle_deg)
+    cyl = np.atleast_2d(np.asarray(cylinder_torques, dtype=float))
+    total = _arr(total)
+    fig = new_figure((9.0, 7.0))
+    ax1, ax2 = fig.subplots(2, 1)
+    for c, tc in enumerate(cyl, start=1):
+        ax1.plot(deg, tc, lw=0.8, alpha=0.8, label=f"cyl {c}")
+    ax1.plot(deg, total, "k", lw=1.6, label="total")
+    ax1.axhline(float(np.mean(total)), color="k", ls=":", lw=0.8, label="mean")
+    ax1.set_xlim(0.0, 720.0)
+    lo, hi = float(np.min(cyl)), float(np.max(total))
+    ax1.set_ylim(lo - 0.05 * (hi - lo), hi + 0.25 * (hi - lo))  # room for the legend
+    ax1.set_xticks(np.arange(0, 721, 90))
+    ax1.set_xlabel("crank angle from cylinder-1 firing TDC [deg]")
+    ax1.set_ylabel("torque [N·m]")
+    ax1.grid(True, alpha=GRID_ALPHA)
+    ax1.legend(fontsize=8, ncol=6, loc="upper right")
+    ax2.bar(_arr(order), _arr(amplitude), width=0.35, color="C0")
+    ax2.set_xlabel("order [-] (multiples of crank speed)")
+    ax2.set_ylabel("amplitude [N·m]")
+    ax2.set_xticks(np.arange(0, n_orders + 1, 2))
+    ax2.grid(True, axis="y", alpha=GRID_ALPHA)
+    fig.suptitle(title)
+    return save_figure(fig, path, dpi=110)
+
+
+def plot_harmonics(cycle, path, *, n_orders: float = 24, title: str | None = None):
+    """:func:`plot_engine_torque` of an engine cycle (``gearrattle.components.crank_engine.EngineCycle``):
+    sampled at 2880 crank angles over its 720 deg cycle, orders up to ``n_orders``."""
+    th = cycle.cycle_grid(2880)
+    spec = cycle.orders(n_orders)
+    if title is None:
+        title = (f"engine torque at {cycle.speed_rpm:g} rev/min, indicated mean "
+                 f"{cycle.indicated_mean_torque():.1f} N·m")
+    return plot_engine_torque(np.degrees(th), cycle.cylinder_torques(th), cycle.torque(th), spec.order,
+                              spec.amplitude, path, n_orders=n_orders, title=title)
+
