@@ -42,6 +42,11 @@ def positive_int(text: str) -> int:
     return _integer(text, 1, False, "an integer >= 1")
 
 
+def workers_count(text: str) -> int:
+    """argparse type: a worker count >= 0 (0 or 1: in this process)."""
+    return _integer(text, 0, False, "an integer >= 0 (0 or 1: in this process)")
+
+
 def step_budget(text: str) -> float:
     """argparse type: a step count >= 0, or inf (no budget)."""
     return _integer(text, 0, True, ">= 0 (0: the default budget)")
@@ -216,18 +221,13 @@ def _check_transient(transient, t_end, system) -> None:
         raise ValueError(f"--transient {transient:g}: must be >= 0 and below the simulated time ({t_end:g} s)")
 
 
-def _ensemble_gi(results, start):
-    """{mesh: EnsembleStats} of the G.I. over ensemble members, window from ``start``."""
-    from .analysis.rattle import ensemble_stats
-    per_run = [r.gear_indices(start=start) for r in results]
-    return {m: ensemble_stats([g[m] for g in per_run]) for m in per_run[0]}
-
-
 def _solve(sim, args, opts):
-    """One run, or an ensemble (every member under the same budgets): (first result, all results)."""
+    """One run, or an ensemble (every member under the same budgets, in parallel on --workers):
+    (the first member's result, {mesh: EnsembleStats} or None)."""
     if args.ensemble > 1:
-        _, results = sim.ensemble(args.ensemble, t_end=args.t_end, **opts)
-        return results[0], results
+        stats, (first,) = sim.ensemble(args.ensemble, t_end=args.t_end, transient=args.transient,
+                                       workers=args.workers, results="first", **opts)
+        return first, stats
     return sim.solve(args.t_end, **opts), None
 
 
@@ -237,12 +237,11 @@ def _stats_json(s) -> dict:
             for k, v in (("mean", s.mean), ("sem", s.sem), ("std", s.std), ("n", s.n))}
 
 
-def _simulate_json(res, results, transient) -> str:
+def _simulate_json(res, ens, transient) -> str:
     st = res.stats
     out = {"gear_index": res.gear_indices(start=transient),
            "stats": {k: v for k, v in st.items() if isinstance(v, (int, float, str))}}
-    if results is not None:
-        ens = _ensemble_gi(results, transient)
+    if ens is not None:
         out["gear_index"] = {m: s.mean for m, s in ens.items()}
         out["ensemble"] = {m: _stats_json(s) for m, s in ens.items()}
     if transient is not None:
@@ -259,7 +258,7 @@ def cmd_simulate(args):
     t0 = time.perf_counter()
     try:
         opts = dict(method=args.method, rtol=args.rtol, max_wall=args.max_wall, max_steps=args.max_steps)
-        res, results = _solve(sim, args, opts)
+        res, ens = _solve(sim, args, opts)
     except SolveError as e:
         if args.out and e.result is not None:
             Result.of(e.result).to_npz(args.out)
@@ -269,8 +268,8 @@ def cmd_simulate(args):
     st = res.stats
     print(f"{sim.system.name}: {res.t[-1]:g} s simulated by {res.method} in {wall:.2f} s "
           f"({st.get('steps', 0)} steps, {st.get('events', 0)} events)")
-    if results is not None:
-        for m, s in _ensemble_gi(results, args.transient).items():
+    if ens is not None:
+        for m, s in ens.items():
             print(f"  G.I. {m}: {s.mean:.3f} ± {s.sem:.3f} (mean ± s.e., n = {s.n})")
     else:
         for m, g in res.gear_indices(start=args.transient).items():
@@ -279,7 +278,7 @@ def cmd_simulate(args):
         Result.of(res).to_npz(args.out)
         print(f"  time histories written to {args.out}")
     if args.json:
-        print(_simulate_json(res, results, args.transient))
+        print(_simulate_json(res, ens, args.transient))
     return 0
 
 
@@ -362,6 +361,8 @@ def build_parser():
     _add_case_options(s)
     s.add_argument("--formulation", choices=("smooth", "stickslip"), default=None, help="clutch friction law")
     s.add_argument("--ensemble", type=positive_int, default=1, help="runs with 1e-9 rad start perturbations (G.I. mean ± s.e.)")
+    s.add_argument("--workers", type=workers_count, default=None,
+                   help="processes for --ensemble (default: the usable cores, at most one per run; 0 or 1: this process)")
     s.add_argument("--max-wall", type=float, default=0.0,
                    help="wall-time budget [s] of each run (default 0: the solver's default, derived from the simulated time; inf: none)")
     s.add_argument("--max-steps", type=step_budget, default=0,

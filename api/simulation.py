@@ -132,15 +132,21 @@ class Simulation:
         from .runs.assembled import relative_angle_states
         return relative_angle_states(self.system)
 
-    def ensemble(self, n: int = 8, *, perturbation: float = 1e-9, seed: int = 0, t_end=None, **kwargs):
-        """G.I. mean and standard error over n runs whose starts differ by ~perturbation (docs/model_notes.md, Numerics)."""
-        gis = {}
-        results = []
-        for x0 in self.perturbed_starts(n, perturbation, seed):
-            res = self.solve(t_end, x0=x0, **kwargs)
-            results.append(res)
-            for m, g in res.gear_indices().items():
-                gis.setdefault(m, []).append(g)
-        from .analysis.rattle import ensemble_stats
-        return {m: ensemble_stats(v) for m, v in gis.items()}, results
+    def ensemble(self, n: int = 8, *, perturbation: float = 1e-9, seed: int = 0, t_end=None, transient=None,
+                 workers: int | None = None, results: str = "all", progress: bool = True, **solve_options):
+        """G.I. mean and standard error over n runs whose starts differ by ~perturbation rad
+        (member 0 unperturbed; docs/model_notes.md, Numerics), in parallel by default.
 
+        ``workers``: processes (None: the cores this process may use, at most n; 0 or 1: in this
+        process).  ``transient``: start of the G.I. window (default the model's).  ``solve_options``
+        (method, rtol, atol_scale, sample_rate, max_steps, max_wall) apply to every member; the first
+        failing member raises its SolveError.  ``results``: "all" (every member's Result) or "first"
+        (member 0's only: the others' histories are not shipped back).  Returns ({mesh:
+        EnsembleStats}, [Result]).  Runs through gearrattle.runs.runner.run_ensemble."""
+        from .runs.runner import run_ensemble
+        if results not in ("all", "first"):
+            raise ValueError(f"results = {results!r}: must be 'all' or 'first'")
+        stats, rows = run_ensemble(self.system, self.p, n, workers=workers, keep=results, progress=progress,
+                                   perturbation=perturbation, seed=seed, t_end=t_end,
+                                   window=None if transient is None else (transient, None), **solve_options)
+        return stats, [Result.of(r["result"]) for r in rows if "result" in r]

@@ -167,12 +167,12 @@ def bench_cases(cases, args, log):
 
 
 def bench_grid(args, log):
-    from gearrattle.runs.parallel import run_cases
+    from gearrattle.runs.runner import run_cases
     lubs = ("starved", "full")
     h1s, h2s = (GRID_H1, GRID_H2) if not args.quick else ((0.0, 0.2), (0.0, 1.0, 10.0))
     cases = [{"model": MODEL, "preset": lub, "parameters": {"clutch.H_1": a, "clutch.H_2": b}, "t_end": T_SIM}
              for lub in lubs for a in h1s for b in h2s]
-    run_cases([{**cases[0], "t_end": 1e-3}], workers=0, progress=False)   # build here; fork workers inherit it
+    run_cases([{**cases[0], "t_end": 1e-3}], workers=0, progress=False)   # fills the disk cache the workers read
     t = time.perf_counter()
     rows = run_cases(cases, workers=args.workers, progress=not args.no_progress, desc="Fig. 6 grid")
     wall = time.perf_counter() - t
@@ -189,10 +189,11 @@ def bench_grid(args, log):
 
 def bench_memory(args, log):
     """Peak RSS of a fresh worker: building the model, then one 3 s case with all outputs at 10 kHz."""
-    from gearrattle.runs.parallel import run_cases
+    from gearrattle.runs.executors import LocalProcessExecutor
+    from gearrattle.runs.runner import run_case
     case = {"model": MODEL, "preset": "full", "parameters": {"clutch.H_1": 0.2, "clutch.H_2": 1.0}, "t_end": T_SIM}
-    base = run_cases([{**case, "t_end": 1e-3}], workers=1, context="forkserver", progress=False)[0]
-    full = run_cases([{**case, "outputs": "all"}], workers=1, context="forkserver", progress=False)[0]
+    with LocalProcessExecutor(1) as ex:          # a fresh worker process per case
+        base, full = (ex.outcome(ex.submit(run_case, c)) for c in ({**case, "t_end": 1e-3}, {**case, "outputs": "all"}))
     nbytes = sum(np.asarray(v).nbytes for v in full["signals"].values())
     log(f"-- memory: baseline {base['maxrss_mb']:.0f} MB, one case with all outputs {full['maxrss_mb']:.0f} MB")
     return {"baseline_mb": base["maxrss_mb"], "case_mb": full["maxrss_mb"], "signals_mb": nbytes / 2**20,

@@ -99,6 +99,8 @@ from typing import Any
 
 import numpy as np
 
+from .runner import FLANKS, cached, equivalent_mass, load_library, run_member, wheel_of
+
 __all__ = ["run_case", "OPTION_DEFAULTS", "equivalent_mass", "wheel_of", "simulation_for", "verified_model"]
 
 #: The options ``run_case`` understands and their defaults (None: the model's own value).
@@ -123,32 +125,22 @@ OPTION_DEFAULTS: dict[str, Any] = {
     "psd_band_width": 2.0,
 }
 
-FLANKS = ("drive", "coast")
-
-#: (model file sha256, its inputs, formulation) -> Simulation, per process.
-_SIMS: dict[tuple, Any] = {}
-_MAX_CACHED = 4
 
 
 # ---------------------------------------------------------------------------------------------
 # Simulation cache and parameters
 # ---------------------------------------------------------------------------------------------
 def simulation_for(spec, formulation: str | None = None):
-    """The cached AssembledModel of the sweep's model (no preset, no overrides) and the seconds spent
-    assembling it now (0 on a cache hit); the model is read by :func:`verified_model`."""
-    key = (spec.model_sha256, tuple(getattr(spec, "inputs", ())), formulation)
-    sim = _SIMS.get(key)
-    if sim is not None:
-        return sim, 0.0
-    from .assembled import AssembledModel
-
-    t0 = time.perf_counter()
-    model, presets = verified_model(spec)
-    sim = AssembledModel(model, presets=presets, formulation=formulation)
-    while len(_SIMS) >= _MAX_CACHED:
-        _SIMS.pop(next(iter(_SIMS)))
-    _SIMS[key] = sim
-    return sim, time.perf_counter() - t0
+    """The AssembledModel of the sweep's model (no preset, no overrides) from this process's cache
+    (:func:`gearrattle.runs.runner.cached`, keyed by the model text's hash, its inputs and the
+    formulation) and the seconds spent assembling it now (0 on a hit); read by :func:`verified_model`."""
+    def build():
+        from .assembled import AssembledModel
+        model, presets = verified_model(spec)
+        sim = AssembledModel(model, presets=presets, formulation=formulation)
+        load_library(sim.system)
+        return sim
+    return cached(("sweep model", spec.model_sha256, tuple(getattr(spec, "inputs", ())), formulation), build)
 
 
 def verified_model(spec):
@@ -179,32 +171,6 @@ def _check_inputs(spec, reads: dict) -> None:
         if sha != expected[path]:
             raise ModelFileError(f"{path}: changed since the sweep started (content hash differs); "
                                  f"rerun the sweep")
-
-
-def wheel_of(model, mesh: str) -> str | None:
-    """The inertia on the wheel side (``flange_b``) of a gear mesh, or None."""
-    for a, b in model.connections():
-        for mine, other in ((a, b), (b, a)):
-            if mine == f"{mesh}.flange_b":
-                cname = other.split(".")[0]
-                comp = model.components.get(cname)
-                if comp is not None and "J" in comp.PARAMS:
-                    return cname
-    return None
-
-
-def equivalent_mass(sim, p: np.ndarray, mesh: str) -> float | None:
-    """m_eq = J_wheel / r_S^2 of a mesh for the parameter vector p (kg), or None (see module doc)."""
-    system = sim.system
-    wheel = wheel_of(sim.model, mesh)
-    if wheel is None:
-        return None
-    try:
-        J = float(p[system.index("param", f"{wheel}.J")])
-        r_S = float(p[system.index("param", f"{mesh}.r_S")])
-    except KeyError:
-        return None
-    return J / (r_S * r_S)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -259,10 +225,8 @@ def _check_wanted(spec, opts) -> None:
 
 
 def run_case(case: dict, spec) -> dict:
-    """Run one sweep case (see the module docstring for the options and outputs)."""
-    from ..analysis.rattle import ensemble_stats, gear_index, impacts, psd
-    from ..solver import solve
-
+    """Run one sweep case (see the module docstring for the options and outputs): its members go
+    through the one member runner, :func:`gearrattle.runs.runner.run_member`."""
     t_start = time.perf_counter()
     cpu_start = time.process_time()
     opts = _options(spec)
@@ -270,9 +234,32 @@ def run_case(case: dict, spec) -> dict:
     sim, build_time = simulation_for(spec, opts["formulation"])
     system = sim.system
     p = sim.configure(spec.preset, case.get("params"))
+    member, meshes = _member_options(sim, opts)
+    m_eq = {m: equivalent_mass(sim, p, m) for m in meshes}
+    n_samples = _n_samples(member)
+    n = opts["ensemble"]
+    runs = []
+    for k in range(n):
+        budget = _run_budget(spec, opts, t_start, member["t_end"], n_samples)
+        runs.append(run_member(system, p, {**member, "member": k, "max_wall": budget,
+                                           "histories": opts["histories"] if k == 0 else []}, m_eq=m_eq))
+    out = _outputs(runs, meshes, m_eq, opts, member["t_end"])
+    out["build_time"] = build_time
+    out["wall_time"] = time.perf_counter() - t_start
+    out["cpu_time"] = time.process_time() - cpu_start
+    return out
+
+
+def _member_options(sim, opts) -> tuple[dict, list]:
+    """The case keys of every member (gearrattle.runs.runner.CASE_DEFAULTS) and the meshes, with
+    the options checked (one line naming the option)."""
+    system = sim.system
+    where = sim.source
     meshes = list(system.info.get("analysis", {}).get("meshes", []))
     if not meshes:
-        raise ValueError(f"{sim.model.source or sim.model.name}: no [analysis] meshes: nothing to measure")
+        raise ValueError(f"{where}: no [analysis] meshes: nothing to measure")
+    if system.info.get("analysis", {}).get("reference") is None:
+        raise ValueError(f"{where}: no [analysis] reference inertia for the G.I.")
     exp = system.info.get("experiment", {})
     t_end = float(opts["t_end"] if opts["t_end"] is not None else exp.get("t_end", 1.0))
     transient = float(opts["transient"] if opts["transient"] is not None else exp.get("transient", 0.0))
@@ -281,97 +268,34 @@ def run_case(case: dict, spec) -> dict:
     over = opts["impact_oversample"]
     if isinstance(over, bool) or not isinstance(over, (int, float)) or over != int(over) or int(over) < 1:
         raise ValueError(f"options.impact_oversample = {over!r}: must be a positive integer")
-    over = int(over)
     if opts["output_grid"] not in ("full", "window"):
         raise ValueError(f"options.output_grid = {opts['output_grid']!r}: must be 'full' or 'window'")
     fs = float(opts["sample_rate"] if opts["sample_rate"] is not None else exp.get("sample_rate", 1e4))
     if not (math.isfinite(fs) and fs > 0):
         raise ValueError(f"options.sample_rate = {fs!r}: must be positive")
-    t_out = None
-    if over > 1 or opts["output_grid"] == "window":
-        n_win = int(round((t_end - transient) * fs))
-        if n_win < 1:
-            raise ValueError(f"analysis window [{transient:g}, {t_end:g}] s holds fewer than two samples")
-        fine = transient + np.arange(n_win * over + 1) / (fs * over)
-        if opts["output_grid"] == "window":
-            pre = np.array([0.0]) if transient > 0 else np.zeros(0)
-        else:
-            pre = np.arange(int(math.ceil(transient * fs - 1e-9))) / fs
-        t_out = np.concatenate([pre, fine])
-    reference = system.info.get("analysis", {}).get("reference")
-    if reference is None:
-        raise ValueError(f"{sim.model.source or sim.model.name}: no [analysis] reference inertia for the G.I.")
     for name in opts["histories"]:
         if name not in system.state_names and name not in system.output_names:
             raise ValueError(f"options.histories: no signal {name!r} in model {system.name}")
-    m_eq = {m: equivalent_mass(sim, p, m) for m in meshes}
-    half_b = {m: float(p[system.index("param", f"{m}.b")]) for m in meshes}
+    member = {"method": opts["method"], "rtol": float(opts["rtol"]), "atol_scale": float(opts["atol_scale"]),
+              "t_end": t_end, "sample_rate": fs, "window": (transient, t_end), "output_grid": opts["output_grid"],
+              "oversample": int(over), "perturbation": float(opts["perturbation"]), "seed": int(opts["seed"]),
+              "psd_bands": [float(f) for f in opts["psd_bands"]], "psd_band_width": float(opts["psd_band_width"]),
+              "psd_fmax": float(opts["psd_fmax"]), "details": bool(opts["details"])}
+    return member, meshes
 
-    n_samples = len(t_out) if t_out is not None else int(t_end * fs) + 1
-    n = opts["ensemble"]
-    gis: dict[str, list] = {m: [] for m in meshes}
-    rates = {(m, f): [] for m in meshes for f in FLANKS}
-    powers = {(m, f): [] for m in meshes for f in FLANKS}
-    counts = {(m, f): 0 for m in meshes for f in FLANKS}
-    energies = {(m, f): 0.0 for m in meshes for f in FLANKS}
-    speeds: dict[tuple, list] = {(m, f): [] for m in meshes for f in FLANKS}
-    psd_sum: dict[str, np.ndarray] = {}
-    shares: dict[tuple, list] = {(m, float(fb)): [] for m in meshes for fb in opts["psd_bands"]}
-    psd_f = None
-    stats_sum: dict[str, float] = {}
-    solve_time = 0.0
-    arrays: dict[str, np.ndarray] = {}
-    window_len = math.nan
 
-    for k, x0 in enumerate(sim.perturbed_starts(n, opts["perturbation"], int(opts["seed"]), p=p)):
-        res = solve(system, None if t_out is not None else t_end, t_out=t_out, x0=x0, p=p,
-                    method=opts["method"], rtol=float(opts["rtol"]), atol_scale=float(opts["atol_scale"]),
-                    sample_rate=fs, max_wall=_run_budget(spec, opts, t_start, t_end, n_samples))
-        solve_time += float(res.stats.get("wall", 0.0))
-        for key in ("steps", "rejected", "n_rhs", "events", "mode_switches"):
-            v = res.stats.get(key)
-            if isinstance(v, (int, float)):
-                stats_sum[key] = stats_sum.get(key, 0.0) + float(v)
-        fine_idx = np.flatnonzero(res.window(transient, t_end))
-        if fine_idx.size < 2:
-            raise ValueError(f"analysis window [{transient:g}, {t_end:g}] s holds fewer than two samples")
-        idx = fine_idx[::over]          # the sample_rate grid: G.I., histories, PSD
-        tf = res.t[fine_idx]
-        fs_fine = (len(tf) - 1) / (tf[-1] - tf[0])
-        tw = res.t[idx]
-        window_len = float(tf[-1] - tf[0])
-        a_ref = res[f"{reference}.a"][idx]
-        for m in meshes:
-            gis[m].append(float(gear_index(res[f"{m}.a_rel"][idx], a_ref)))
-        for m in meshes:
-            st = impacts(res[f"{m}.s"][fine_idx], res[f"{m}.s_dot"][fine_idx], half_b[m], fs=fs_fine,
-                         m_eq=m_eq[m], t0=float(tf[0]))
-            s = res[f"{m}.s"][idx]
-            for f in FLANKS:
-                fl = getattr(st, f)
-                rates[(m, f)].append(fl.rate)
-                counts[(m, f)] += fl.count
-                if fl.power is not None:
-                    powers[(m, f)].append(fl.power)
-                    energies[(m, f)] += float(np.sum(fl.energies))
-                if opts["details"]:
-                    speeds[(m, f)].append(fl.velocities)
-            if opts["details"] or shares:
-                f_, P = psd(s, fs)
-                total = float(np.sum(P))
-                for fb in opts["psd_bands"]:
-                    inside = float(np.sum(P[np.abs(f_ - fb) <= float(opts["psd_band_width"])]))
-                    shares[(m, float(fb))].append(inside / total if total > 0 else 0.0)
-                if opts["details"]:
-                    keep = f_ <= float(opts["psd_fmax"]) + 1e-9
-                    psd_f = f_[keep]
-                    psd_sum[m] = psd_sum.get(m, 0.0) + P[keep]
-        if k == 0 and opts["histories"]:
-            arrays["t"] = tw.copy()
-            for name in opts["histories"]:
-                arrays[name] = np.asarray(res[name][idx], dtype=np.float32)
-        del res
+def _n_samples(member) -> int:
+    """Output samples of one run (for the default wall budget)."""
+    t_end, fs, (start, _) = member["t_end"], member["sample_rate"], member["window"]
+    if member["oversample"] == 1 and member["output_grid"] == "full":
+        return int(t_end * fs) + 1
+    n_win = int(round((t_end - start) * fs)) * member["oversample"] + 1
+    return n_win + (1 if member["output_grid"] == "window" else int(math.ceil(start * fs - 1e-9)))
 
+
+def _outputs(runs: list[dict], meshes: list, m_eq: dict, opts, t_end: float) -> dict[str, Any]:
+    """The sweep's outputs (module docstring) from the member summaries."""
+    from ..analysis.rattle import ensemble_stats
     out: dict[str, Any] = {}
 
     def put(name: str, values: list) -> None:
@@ -380,37 +304,40 @@ def run_case(case: dict, spec) -> dict:
         if st.n >= 2:
             out[f"{name}_sem"] = st.sem
 
+    def flank(m, f, key):
+        return [r["impacts"][m][f][key] for r in runs]
+
     for m in meshes:
-        put(f"gi_{m}", gis[m])
+        put(f"gi_{m}", [r["gi"][m] for r in runs])
         for f in FLANKS:
-            put(f"impact_rate_{m}_{f}", rates[(m, f)])
-        put(f"impact_rate_{m}", [a + b for a, b in zip(rates[(m, "drive")], rates[(m, "coast")])])
+            put(f"impact_rate_{m}_{f}", flank(m, f, "rate"))
+        put(f"impact_rate_{m}", [a + b for a, b in zip(flank(m, "drive", "rate"), flank(m, "coast", "rate"))])
         if m_eq[m] is not None:
             for f in FLANKS:
-                put(f"rattle_power_{m}_{f}", powers[(m, f)])
-                c = counts[(m, f)]
-                out[f"impact_energy_{m}_{f}"] = energies[(m, f)] / c if c else 0.0
-            put(f"rattle_power_{m}", [a + b for a, b in zip(powers[(m, "drive")], powers[(m, "coast")])])
+                put(f"rattle_power_{m}_{f}", flank(m, f, "power"))
+                c = sum(flank(m, f, "count"))
+                out[f"impact_energy_{m}_{f}"] = sum(flank(m, f, "energy")) / c if c else 0.0
+            put(f"rattle_power_{m}", [a + b for a, b in zip(flank(m, "drive", "power"), flank(m, "coast", "power"))])
         for fb in opts["psd_bands"]:
-            put(f"psd_share_{m}_{float(fb):g}hz", shares[(m, float(fb))])
+            put(f"psd_share_{m}_{float(fb):g}hz", [r["psd_share"][m][float(fb)] for r in runs])
+    n = len(runs)
     out["n_runs"] = n
     out["t_end"] = t_end
-    out["window"] = window_len
+    out["window"] = runs[-1]["window"]
     for key, name in (("steps", "solver_steps"), ("rejected", "solver_rejected"), ("n_rhs", "solver_rhs"),
                       ("events", "solver_events"), ("mode_switches", "solver_mode_switches")):
-        if key in stats_sum:
-            out[name] = stats_sum[key] / n
-    out["solve_time"] = solve_time
-    out["build_time"] = build_time
+        values = [float(r["stats"][key]) for r in runs if isinstance(r["stats"].get(key), (int, float))]
+        if values:
+            out[name] = sum(values) / n
+    out["solve_time"] = sum(float(r["stats"].get("wall", 0.0)) for r in runs)
+    if opts["histories"]:
+        out.update(runs[0]["histories"])
     if opts["details"]:
         for m in meshes:
-            arrays[f"gi_runs.{m}"] = np.asarray(gis[m], dtype=float)
+            out[f"gi_runs.{m}"] = np.asarray([r["gi"][m] for r in runs], dtype=float)
             for f in FLANKS:
-                v = speeds[(m, f)]
-                arrays[f"impact_v.{m}.{f}"] = np.concatenate(v) if v else np.zeros(0)
-            arrays[f"psd.{m}"] = psd_sum[m] / n
-        arrays["psd.f"] = psd_f
-    out.update(arrays)
-    out["wall_time"] = time.perf_counter() - t_start
-    out["cpu_time"] = time.process_time() - cpu_start
+                v = flank(m, f, "velocities")
+                out[f"impact_v.{m}.{f}"] = np.concatenate(v) if v else np.zeros(0)
+            out[f"psd.{m}"] = sum(r["psd"][m] for r in runs) / n
+        out["psd.f"] = runs[-1]["psd"]["f"]
     return out

@@ -38,7 +38,7 @@ def start(sim, p=None, base: int = 0):
 
 
 def case_start(base: int = 0) -> dict:
-    """The same as :func:`start` for a case of ``gearrattle.runs.parallel.run_cases``."""
+    """The same as :func:`start` for a case of ``gearrattle.runs.runner.run_cases``."""
     if TEST_SEED == 0:
         return {}
     return {"member": 1, "seed": seed(base), "perturbation": PERTURBATION}

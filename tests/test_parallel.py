@@ -1,4 +1,4 @@
-"""gearrattle.runs.parallel: case runner, worker cache, ensembles (short runs, a few seconds)."""
+"""gearrattle.runs.runner over a pool: lists of cases, worker cache, ensembles (short runs, a few seconds)."""
 from __future__ import annotations
 
 import os
@@ -9,7 +9,7 @@ import pytest
 import gearrattle
 from gearrattle.analysis.rattle import impacts
 from gearrattle.solver.compiled import CompilerNotFoundError, find_compiler
-from gearrattle.runs.parallel import CaseError, ensemble_gi, expand_ensemble, run_cases
+from gearrattle.runs.runner import CaseError, ensemble_cases, run_cases
 
 import chaos_stats  # tests/: seeds, perturbations and statistics for chaotic runs
 
@@ -28,7 +28,7 @@ def test_results_come_back_in_order_with_ids_and_per_case_errors():
              for h in (0.0, 1.0, 10.0)]
     cases.insert(1, {**BASE, "parameters": {"clutch.H_9": 1.0}, "id": "bad"})
     cases.append({**BASE, "max_steps": 500, "id": "budget"})
-    rows = run_cases(cases, workers=2, progress=False, chunksize=1)
+    rows = run_cases(cases, workers=2, progress=False)
     assert [r["id"] for r in rows] == [c["id"] for c in cases]
     assert [r["index"] for r in rows] == list(range(len(cases)))
     good = [rows[0], rows[2], rows[3]]
@@ -48,16 +48,17 @@ def test_malformed_cases_are_rejected_before_anything_runs():
     with pytest.raises(ValueError, match="model"):
         run_cases([{"preset": "full"}], progress=False)
     with pytest.raises(ValueError, match="member"):
-        expand_ensemble({**BASE, "member": 2}, 4)
+        ensemble_cases([{**BASE, "member": 2}], 4, progress=False)
 
 
 def test_a_worker_builds_each_simulation_once_and_reuses_it():
-    cases = [{**BASE, "t_end": 0.05, "parameters": {"clutch.H_1": h}} for h in (0.0, 0.1, 0.2)]
-    rows = run_cases(cases, workers=1, context="forkserver", progress=False, chunksize=1)
-    assert len({r["pid"] for r in rows}) == 1 and rows[0]["pid"] != os.getpid()
-    assert rows[0]["build_wall"] > 0.0
-    assert rows[1]["build_wall"] == rows[2]["build_wall"] == 0.0
-    # another formulation is another Simulation
+    cases = [{**BASE, "t_end": 0.05, "parameters": {"clutch.H_1": h}} for h in (0.0, 0.05, 0.1, 0.15, 0.2)]
+    rows = run_cases(cases, workers=2, progress=False)
+    pids = {r["pid"] for r in rows}
+    assert os.getpid() not in pids and all(r["ok"] for r in rows)
+    for pid in pids:                       # one build per worker process, reused for its later cases
+        assert sum(r["build_wall"] > 0.0 for r in rows if r["pid"] == pid) == 1
+    # another formulation is another model
     rows = run_cases(cases[:1] + [{**cases[1], "formulation": "smooth"}], workers=0, progress=False)
     assert rows[1]["stats"]["method"] == "rodas4" and rows[0]["stats"]["method"] == "dopri5"
 
@@ -82,11 +83,11 @@ def test_summaries_match_the_returned_time_histories():
     assert np.array_equal(res["mesh1.a_rel"], sig["mesh1.a_rel"])
 
 
-def test_ensemble_gi_reproduces_simulation_ensemble():
+def test_ensemble_cases_reproduce_simulation_ensemble():
     spec = {**BASE, "t_end": 0.3, "parameters": {"clutch.H_1": 0.2, "clutch.H_2": 1.0}}
-    st, members = ensemble_gi(spec, n=3, workers=2, progress=False, return_results=True)
+    (st,), (members,) = ensemble_cases([spec], n=3, workers=2, progress=False)
     sim = gearrattle.Simulation("paper_idle", preset="full", parameters=spec["parameters"])
-    ref, results = sim.ensemble(n=3, t_end=0.3)
+    ref, results = sim.ensemble(n=3, t_end=0.3, workers=0)
     for m in ("mesh1", "mesh2"):
         assert [r["gi"][m] for r in members] == [res.gear_indices()[m] for res in results]
         assert st[m] == ref[m] and st[m].n == 3 and st[m].sem > 0
@@ -95,5 +96,5 @@ def test_ensemble_gi_reproduces_simulation_ensemble():
 
 def test_an_ensemble_with_a_failed_member_raises_case_error():
     with pytest.raises(CaseError, match="step budget") as e:
-        ensemble_gi({**BASE, "max_steps": 300}, n=2, workers=0, progress=False)
+        ensemble_cases([{**BASE, "max_steps": 300}], n=2, workers=0, progress=False)
     assert len(e.value.results[0]) == 2

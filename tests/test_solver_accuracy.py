@@ -22,7 +22,7 @@ and tests/chaos_stats.py reruns them with other seeds and perturbation sizes:
   no-compiler fallback are checked directly.
 
 Cost: ~130 runs of 1.5 s and ~60 of 3.5 s, ~2.5 min on 2 quiet cores (the ensembles run on 2 workers through
-``gearrattle.runs.parallel``); several times that on a loaded machine.
+``gearrattle.runs.runner``); several times that on a loaded machine.
 """
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ import gearrattle
 from gearrattle.analysis.rattle import ensemble_stats
 from gearrattle.solver import SolveError, solve
 from gearrattle.solver.compiled import CompilerNotFoundError, find_compiler
-from gearrattle.runs.parallel import ensemble_gi_many, run_cases
+from gearrattle.runs.runner import ensemble_cases, run_cases
 
 import chaos_stats  # tests/: seeds, perturbations and statistics for chaotic runs
 
@@ -87,9 +87,8 @@ def _spec(lub, h, formulation, scale):
 def ensembles():
     """{(lub, H, formulation, tol_scale): {mesh: G.I. of the N members}} for every combination, one pool."""
     keys = [(lub, h, f, s) for lub in LUBS for h in H_CASES for f in FORMULATIONS for s in (1.0, TIGHT)]
-    _, members = ensemble_gi_many([_spec(*k) for k in keys], n=N, workers=2, progress=False,
-                                  seed=chaos_stats.seed(), perturbation=chaos_stats.PERTURBATION,
-                                  return_results=True)
+    _, members = ensemble_cases([_spec(*k) for k in keys], n=N, workers=2, progress=False,
+                                seed=chaos_stats.seed(), perturbation=chaos_stats.PERTURBATION)
     return {k: {m: np.array([r["gi"][m] for r in rows]) for m in MESHES} for k, rows in zip(keys, members)}
 
 
@@ -468,7 +467,7 @@ def test_identical_inputs_give_bitwise_identical_results_in_and_across_processes
     case = {"model": MODEL, "preset": "full", "parameters": {"clutch.H_1": 0.2, "clutch.H_2": 1.0},
             "t_end": 0.3, "member": 3, "outputs": _SIGNALS}
     here = run_cases([case, case], workers=0, progress=False)
-    there = run_cases([case], workers=1, context="spawn", progress=False)   # a fresh interpreter
+    there = run_cases([case, case], workers=2, progress=False)[:1]      # a fresh worker process
     assert there[0]["pid"] != os.getpid() == here[0]["pid"]
     for r in here + there:
         assert r["ok"], r["error"]
