@@ -49,6 +49,8 @@ SERIES_STYLE = {
 }
 GRID_ALPHA = 0.3
 LEGEND_FONT = 7
+#: height kept free at the bottom of a figure for a legend below the panels, inches
+LEGEND_ROOM_IN = 0.35
 LETTERS = "abcdefghijklmnop"
 UM = 1e6   # m -> µm
 MM = 1e3   # m -> mm, s -> ms
@@ -64,13 +66,15 @@ def new_figure(figsize: tuple[float, float]):
     return fig
 
 
-def save_figure(fig, path, *, dpi: float = DPI):
+def save_figure(fig, path, *, dpi: float = DPI, legend_below: bool = False):
     """Lay out and write ``fig`` to ``path`` (format from the suffix, PNG without one), through a
-    temporary file beside it so that an interrupted save leaves no half-written figure."""
+    temporary file beside it so that an interrupted save leaves no half-written figure.
+    ``legend_below``: keep the strip of :func:`legend_below` free."""
     path = Path(path)
     fmt = path.suffix[1:].lower() or "png"
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    fig.tight_layout()
+    bottom = LEGEND_ROOM_IN / fig.get_figheight() if legend_below else 0.0
+    fig.tight_layout(rect=(0.0, bottom, 1.0, 1.0))
     try:
         fig.savefig(tmp, dpi=dpi, format=fmt)
         os.replace(tmp, path)
@@ -78,6 +82,18 @@ def save_figure(fig, path, *, dpi: float = DPI):
         if tmp.exists():
             tmp.unlink()
     return fig
+
+
+def legend_right(ax, **kwargs):
+    """The axes' legend beside its right edge, off the data (the layout makes room for it)."""
+    return ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=LEGEND_FONT,
+                     **kwargs)
+
+
+def legend_below(fig, handles, labels):
+    """One legend for the whole figure in a strip below the panels (save with ``legend_below=True``)."""
+    return fig.legend(handles, labels, loc="lower center", ncol=max(1, len(labels)), fontsize=LEGEND_FONT,
+                      frameon=False, bbox_to_anchor=(0.5, 0.0))
 
 
 def _arr(x) -> np.ndarray:
@@ -96,13 +112,15 @@ def _marks(ax, mark, y: float = 0.97) -> None:
         ax.text(fm, y, f" {fm:g} Hz", color=MARK_COLOUR, fontsize=8, va="top", transform=ax.get_xaxis_transform())
 
 
-def _speed_histogram(ax, drive, coast, bins: int, labels: tuple[str, str]) -> None:
-    """Approach speeds (m/s, shown in mm/s) of the drive and coast flanks on common bin edges."""
+def _speed_histogram(ax, drive, coast, bins: int, labels: tuple[str, str]) -> int:
+    """Approach speeds (m/s, shown in mm/s) of the drive and coast flanks on common bin edges;
+    returns the number of impacts drawn."""
     vd, vc = _arr(drive) * MM, _arr(coast) * MM
     both = np.concatenate([vd, vc])
     edges = np.histogram_bin_edges(both if both.size else np.array([0.0, 1.0]), bins=bins)
     ax.hist(vd, bins=edges, alpha=0.6, color=FLANK_COLOUR["drive"], label=labels[0])
     ax.hist(vc, bins=edges, alpha=0.6, color=FLANK_COLOUR["coast"], label=labels[1])
+    return int(both.size)
 
 
 # --------------------------------------------------------------------------------------------
@@ -119,13 +137,14 @@ def plot_time_history(t, s, b: float, path, title: str = ""):
     ax.set_ylabel("s [µm]")
     ax.set_xlim(t[0], t[-1])
     ax.grid(True, alpha=GRID_ALPHA)
-    ax.legend(fontsize=8, loc="upper right")
+    legend_right(ax)
     ax.set_title(title)
     return save_figure(fig, path)
 
 
-def plot_psd(f, P, path, title: str = "", mark=(25.0, 50.0), *, fmax: float | None = 500.0):
-    """A semilog PSD (unit²/Hz of the signal) with dotted markers at the frequencies in ``mark`` (Hz)."""
+def plot_psd(f, P, path, title: str = "", mark=(25.0, 50.0), *, fmax: float | None = 500.0, unit: str = "m"):
+    """A semilog PSD (``unit``²/Hz, ``unit`` that of the signal) with dotted markers at the frequencies
+    in ``mark`` (Hz)."""
     f, P = _arr(f), _arr(P)
     fig = new_figure((8.0, 4.0))
     ax = fig.subplots()
@@ -134,7 +153,7 @@ def plot_psd(f, P, path, title: str = "", mark=(25.0, 50.0), *, fmax: float | No
     _marks(ax, mark, y=1.0)
     ax.set_xlim(0.0, fmax if fmax is not None else f[-1])
     ax.set_xlabel("frequency [Hz]")
-    ax.set_ylabel("PSD [unit²/Hz]")
+    ax.set_ylabel(f"PSD [{unit}²/Hz]")
     ax.grid(True, which="both", alpha=GRID_ALPHA)
     ax.set_title(title)
     return save_figure(fig, path)
@@ -148,9 +167,9 @@ def plot_impact_histogram(stats, path, title: str = "", *, bins: int = 30):
     _speed_histogram(ax, d.velocities, c.velocities, bins,
                      (f"drive: {d.count} impacts, {d.rate:.0f}/s", f"coast: {c.count} impacts, {c.rate:.0f}/s"))
     ax.set_xlabel("approach speed [mm/s]")
-    ax.set_ylabel("impacts")
+    ax.set_ylabel("impacts [-]")
     ax.grid(True, alpha=GRID_ALPHA)
-    ax.legend(fontsize=8)
+    legend_right(ax)
     ax.set_title(title)
     return save_figure(fig, path)
 
@@ -158,7 +177,7 @@ def plot_impact_histogram(stats, path, title: str = "", *, bins: int = 30):
 def plot_time_history_comparison(series: Sequence[tuple], b: float, path, *, mesh: str = "", title: str = ""):
     """Several traces of one mesh's s over time: ``series`` is ``(t, s, label)`` or ``(t, s, label,
     line style)`` per trace (s, m); time shown in ms, s in µm, flanks at ±b."""
-    fig = new_figure((7.0, 3.5))
+    fig = new_figure((9.0, 3.5))
     ax = fig.subplots()
     for tr in series:
         t, s, label = tr[:3]
@@ -166,7 +185,8 @@ def plot_time_history_comparison(series: Sequence[tuple], b: float, path, *, mes
     _flank_lines(ax, b)
     ax.set_xlabel("time [ms]")
     ax.set_ylabel(f"{mesh + ' ' if mesh else ''}line-of-action displacement s [µm]")
-    ax.legend(fontsize=8)
+    ax.grid(True, alpha=GRID_ALPHA)
+    legend_right(ax)
     ax.set_title(title)
     return save_figure(fig, path)
 
@@ -195,8 +215,8 @@ def plot_mesh_histories(t, s_by_mesh: Mapping[str, object], b_by_mesh: Mapping[s
         ax.set_title(f"({letter}) {(panel_titles or {}).get(m, m)}", fontsize=10)
         ax.set_ylabel("s = r_S Δθ [µm]")
         ax.grid(True, alpha=GRID_ALPHA)
-        ax.legend(fontsize=LEGEND_FONT, loc="upper right")
         axes.append(ax)
+    legend_right(axes[0])
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(title)
     return save_figure(fig, path)
@@ -235,17 +255,17 @@ def plot_impact_speed_histograms(columns: Sequence[tuple[str, Mapping]], meshes:
         for i, m in enumerate(meshes):
             ax = axes[i, j]
             (vd, rd), (vc, rc) = flanks[m]["drive"], flanks[m]["coast"]
-            _speed_histogram(ax, vd, vc, bins, (f"drive {rd:.0f}/s", f"coast {rc:.0f}/s"))
-            ax.set_yscale("log")
-            ax.set_title(f"{m}, {label}", fontsize=8)
+            if _speed_histogram(ax, vd, vc, bins, ("drive flanks", "coast flanks")):
+                ax.set_yscale("log")  # counts fall over decades; an empty panel stays linear
+            ax.set_title(f"{m}, {label}\ndrive {rd:.0f}/s, coast {rc:.0f}/s", fontsize=8)
             ax.grid(True, alpha=GRID_ALPHA)
-            ax.legend(fontsize=LEGEND_FONT)
             if i == len(meshes) - 1:
                 ax.set_xlabel("impact speed [mm/s]")
             if j == 0:
-                ax.set_ylabel("impacts (all runs)")
+                ax.set_ylabel("impacts (all runs) [-]")
+    legend_below(fig, *axes[0, 0].get_legend_handles_labels())
     fig.suptitle(title)
-    return save_figure(fig, path)
+    return save_figure(fig, path, legend_below=True)
 
 
 # --------------------------------------------------------------------------------------------
@@ -281,13 +301,16 @@ def plot_gi_vs_h1(gi: Mapping[tuple, Mapping[str, tuple]], meshes: Sequence[str]
         ax.set_ylabel("G.I. [-]")
         ax.set_ylim(bottom=0.0)
         ax.grid(True, alpha=GRID_ALPHA)
-        if i == 0:
-            ax.legend(fontsize=LEGEND_FONT)
     _grid_panel(axes[5], gi, h1s, h2s, n_runs, LETTERS[min(len(h2s), 5)])
     for j in range(len(h2s[:5]), 5):
         axes[j].axis("off")
+    handles = {}
+    for ax in axes[:5]:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, h)
+    legend_below(fig, list(handles.values()), list(handles))
     fig.suptitle(title)
-    return save_figure(fig, path)
+    return save_figure(fig, path, legend_below=True)
 
 
 def _grid_panel(ax, gi, h1s, h2s, n_runs: int, letter: str) -> None:
@@ -367,20 +390,18 @@ def plot_engine_torque(angle_deg, cylinder_torques, total, order, amplitude, pat
     ax1.plot(deg, total, "k", lw=1.6, label="total")
     ax1.axhline(float(np.mean(total)), color="k", ls=":", lw=0.8, label="mean")
     ax1.set_xlim(0.0, 720.0)
-    lo, hi = float(np.min(cyl)), float(np.max(total))
-    ax1.set_ylim(lo - 0.05 * (hi - lo), hi + 0.25 * (hi - lo))  # room for the legend
     ax1.set_xticks(np.arange(0, 721, 90))
     ax1.set_xlabel("crank angle from cylinder-1 firing TDC [deg]")
     ax1.set_ylabel("torque [N·m]")
     ax1.grid(True, alpha=GRID_ALPHA)
-    ax1.legend(fontsize=8, ncol=6, loc="upper right")
+    legend_right(ax1)
     ax2.bar(_arr(order), _arr(amplitude), width=0.35, color="C0")
     ax2.set_xlabel("order [-] (multiples of crank speed)")
     ax2.set_ylabel("amplitude [N·m]")
     ax2.set_xticks(np.arange(0, n_orders + 1, 2))
     ax2.grid(True, axis="y", alpha=GRID_ALPHA)
     fig.suptitle(title)
-    return save_figure(fig, path, dpi=110)
+    return save_figure(fig, path)
 
 
 def plot_harmonics(cycle, path, *, n_orders: float = 24, title: str | None = None):

@@ -84,7 +84,7 @@ def figure_jobs(study: Study) -> list[tuple[str, str, object]]:
                                                    label="rattle power [mW]")))
     jobs.append(("heat_rate", "impact_rate_heatmaps.png",
                  lambda p: plots.plot_heatmaps(_grid_table(cases, meshes, "impact_rate"), meshes, p,
-                                               label="impacts per second")))
+                                               label="impact rate [1/s]")))
     return jobs
 
 
