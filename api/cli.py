@@ -52,21 +52,30 @@ def step_budget(text: str) -> float:
     return _integer(text, 0, True, ">= 0 (0: the default budget)")
 
 
+#: (exception classes as "module:Class", exit code, label, first line only) in match order: the one
+#: mapping of exceptions to exit codes of every subcommand.  Compiler problems are the user's
+#: environment; their messages' first line says what failed, the rest is compiler output.
+ERROR_TABLE = (
+    (("gearrattle.solver.base:SolveError",), EXIT_SOLVE, "solve failed", False),
+    (("gearrattle.fmu_export.errors:CosimError",), EXIT_SOLVE, "co-simulation failed", False),
+    (("gearrattle.fmu_export.errors:FmuBuildError",), EXIT_USER, "building the FMU failed", True),
+    (("gearrattle.solver.build:BuildError", "gearrattle.solver.build:CompilerNotFoundError"), EXIT_USER, "error",
+     True),
+    (("builtins:ValueError", "builtins:KeyError", "builtins:OSError"), EXIT_USER, "error", False),
+)
+
+
+def _loaded_class(ref: str):
+    """The class "module:Class" if its module is loaded, else None: an exception of a module that
+    was never imported cannot have been raised, so the table imports nothing (fast usage errors)."""
+    module, _, name = ref.partition(":")
+    return getattr(sys.modules.get(module), name, None)
+
+
 def _error_table():
-    """(exception classes, exit code, label, first line only) in match order: the one mapping of
-    exceptions to exit codes of every subcommand.  Compiler problems are the user's environment;
-    their messages' first line says what failed, the rest is compiler output."""
-    from .fmu_export.cosim import CosimError
-    from .fmu_export.fmu import FmuBuildError
-    from .solver import SolveError
-    from .solver.compiled import BuildError, CompilerNotFoundError
-    return (
-        ((SolveError,), EXIT_SOLVE, "solve failed", False),
-        ((CosimError,), EXIT_SOLVE, "co-simulation failed", False),
-        ((FmuBuildError,), EXIT_USER, "building the FMU failed", True),
-        ((BuildError, CompilerNotFoundError), EXIT_USER, "error", True),
-        ((ValueError, KeyError, OSError), EXIT_USER, "error", False),
-    )
+    """ERROR_TABLE with the classes of the loaded modules: (classes, exit code, label, first line only)."""
+    return tuple((tuple(c for c in map(_loaded_class, refs) if c is not None), code, label, first)
+                 for refs, code, label, first in ERROR_TABLE)
 
 
 def error_message(e: BaseException, first_line: bool = False) -> str:

@@ -72,7 +72,7 @@ def export_main(argv=None) -> int:
 
 
 def _export_command(args) -> int:
-    from .fmu_export.export import ExportError, export_fmu
+    from .fmu_export.errors import ExportError
     if args.cut is None and args.side != "gearbox":
         raise ExportError("--side needs --cut")
     if args.pairing and args.cut is None:
@@ -80,10 +80,11 @@ def _export_command(args) -> int:
     if not args.out.endswith(".fmu"):
         raise ExportError(f"--out {args.out!r}: the file name must end in .fmu")
     check_output(args.pairing, "--pairing")
+    from .fmu_export.export import export_fmu         # after the checks: a usage error answers at once
     path, cut = export_fmu(args.model, args.out, preset=args.preset, parameters=set_values(args.model, args.set),
                            cut=args.cut, side=args.side, keep=args.keep,
                            model_identifier=args.model_identifier, cs_method=args.cs_method,
-                           formulation=args.formulation, return_cut=True)
+                           formulation=args.formulation, return_cut=True, progress=True)
     print(f"wrote {path}")
     if cut is not None:
         print(cut.describe())
@@ -158,7 +159,7 @@ def _cosim_command(args) -> int:
     _check_cosim_arguments(args)
     check_output(args.out, "--out")
     from .fmu_export.cosim import cosim_fmus, cosim_info, load_pairing
-    from .fmu_export.cut import plain_pairing
+    from .fmu_export.pairing import plain_pairing
     tmp = None
     try:
         params = set_values(args.model, args.set) if args.model is not None else {}
@@ -176,7 +177,7 @@ def _cosim_command(args) -> int:
             if not args.fmu_dir:
                 tmp = d
             fmus, cut, sim = export_cut_fmus(args.model, d, cut=args.cut, keep=args.keep, preset=args.preset,
-                                             parameters=params)
+                                             parameters=params, progress=True)
             pairing = plain_pairing(cut.pairing) if plain else cut.pairing
             exp = cut.mono.info.get("experiment", {})
             t_end = float(exp.get("t_end", 3.0)) if args.t_end is None else args.t_end
@@ -197,8 +198,8 @@ def _cosim_command(args) -> int:
             first = first or res
             g = res.gear_indices()
             gis.append(g)
-            refined = res.info.get("refined_steps", 0)
-            print(f"run {i}: {t_end:g} s in {res.wall:.2f} s ({res.time_per_simulated_second:.2f} s per simulated s"
+            wall, refined = res.stats["wall"], res.stats["refined_steps"]
+            print(f"run {i}: {t_end:g} s in {wall:.2f} s ({wall / t_end:.2f} s per simulated s"
                   + (f", {refined} steps refined" if refined else "") + "): "
                   + ", ".join(f"G.I. {m} {v:.3f}" for m, v in g.items()))
         from .analysis.rattle import ensemble_stats

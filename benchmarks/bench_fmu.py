@@ -160,7 +160,7 @@ class Bench:
             msg = str(e)
             t_fail = float(msg.split("t = ")[1].split(" s")[0]) if "t = " in msg else math.nan
             return None, time.perf_counter() - t0, t_fail
-        return r.gear_indices(start=WINDOW[0], stop=WINDOW[1]), r.wall, None
+        return r.gear_indices(start=WINDOW[0], stop=WINDOW[1]), r.stats["wall"], None
 
     # --- sections ---------------------------------------------------------------------------------
     def ensemble(self, label, fn, starts, bar):
@@ -338,7 +338,7 @@ def main(argv=None):
     if bad:
         print(f"bench_fmu: error: unknown section(s) {', '.join(sorted(bad))}", file=sys.stderr)
         return 2
-    from tqdm import tqdm
+    from gearrattle.runs.progress import Progress
     b = Bench(args)
     b.out(f"# gearrattle FMU benchmark ({time.strftime('%Y-%m-%d %H:%M')}, load average "
           f"{', '.join(f'{x:.1f}' for x in os.getloadavg())} on {os.cpu_count()} cores)")
@@ -356,7 +356,7 @@ def main(argv=None):
         total += 12
     if "alt" in sections:
         total += len(ALT_CASES) * 4 * n + 1
-    with tqdm(total=total, desc="bench_fmu", unit="run") as bar:
+    with Progress(total, "bench_fmu", unit="run") as bar:
         if "gi" in sections:
             b.section_gi(bar)
         if "conv" in sections:

@@ -30,11 +30,12 @@ class UnitError(ValueError):
     """A unit string that cannot be parsed or does not match the expected dimension."""
 
 
-_TOKEN = re.compile(r"\s*([A-Za-zµ]+|1|\(|\)|\*|/|\^-?\d+|\*\*-?\d+|·)\s*")
+# "N.m", "kg.m2", "s-1": the Modelica/FMI spelling ("." multiplies, a bare integer is a power)
+_TOKEN = re.compile(r"\s*([A-Za-zµ]+|-?\d+|\(|\)|\*|/|\.|\^-?\d+|\*\*-?\d+|·)\s*")
 
 
-def _parse(unit: str):
-    """Return (factor, dims) of a unit string."""
+def _parse(unit: str, table=_BASE):
+    """Return (factor, dims) of a unit string (dims as in ``table``)."""
     tokens = []
     pos = 0
     u = unit.strip()
@@ -47,7 +48,7 @@ def _parse(unit: str):
 
     def expr(i):
         f, d, i = term(i)
-        while i < len(tokens) and tokens[i] in ("*", "/", "·"):
+        while i < len(tokens) and tokens[i] in ("*", "/", "·", "."):
             op = tokens[i]
             f2, d2, i = term(i + 1)
             if op == "/":
@@ -65,12 +66,12 @@ def _parse(unit: str):
             if i >= len(tokens) or tokens[i] != ")":
                 raise UnitError(f"unbalanced parenthesis in unit {shown(unit)}")
             i += 1
-        elif t in _BASE:
-            f, d = _BASE[t]
+        elif t in table:
+            f, d = table[t]
             i += 1
         else:
-            raise UnitError(f"unknown unit {shown(t)} in {shown(unit)} (known: {', '.join(sorted(_BASE))})")
-        if i < len(tokens) and (tokens[i].startswith("^") or tokens[i].startswith("**")):
+            raise UnitError(f"unknown unit {shown(t)} in {shown(unit)} (known: {', '.join(sorted(table))})")
+        if i < len(tokens) and (tokens[i].startswith(("^", "**")) or tokens[i].lstrip("-").isdigit()):
             n = int(tokens[i].lstrip("*^"))
             f, d = f ** n, tuple(a * n for a in d)
             i += 1
@@ -80,6 +81,19 @@ def _parse(unit: str):
     if i != len(tokens):
         raise UnitError(f"cannot read unit {shown(unit)}")
     return f, d
+
+
+#: the plane angle's power in each symbol: FMI's BaseUnit counts rad as a base unit (here it is 1)
+_ANGLE = {"rad": 1, "deg": 1, "rev": 1, "rpm": 1}
+_WITH_ANGLE = {k: (f, d + (_ANGLE.get(k, 0),)) for k, (f, d) in _BASE.items()}
+SI_BASE = ("kg", "m", "s", "rad")
+
+
+def si_base(unit: str) -> tuple[float, dict[str, int]]:
+    """(factor, {base unit: power}) of ``unit`` over SI_BASE, rad counted (FMI's BaseUnit):
+    a value in ``unit`` is ``factor`` times the value in the base units.  UnitError if unreadable."""
+    f, d = _parse(unit, _WITH_ANGLE)
+    return f, {b: e for b, e in zip(SI_BASE, d) if e}
 
 
 def dimension(unit: str):

@@ -66,7 +66,6 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     import numpy as np
-    from tqdm import tqdm
 
     from gearrattle.analysis.plots import plot_time_history_comparison
     from gearrattle.analysis.rattle import ensemble_stats
@@ -75,6 +74,7 @@ def main(argv=None) -> int:
     from gearrattle.cli_fmu import set_values
     from gearrattle.fmu_export.export import export_cut_fmus
     from gearrattle.fmu_export.ssp import write_ssp
+    from gearrattle.runs.progress import Progress
 
     out = Path(args.out_dir)
     params = set_values(args.model, args.set)
@@ -96,14 +96,18 @@ def main(argv=None) -> int:
     info = cosim_info(cut)
     co, mono, walls = [], [], []
     first = None
-    for x0 in tqdm(sim.perturbed_starts(args.n + 1, seed=1)[1:], desc="co-simulation", unit="run"):
-        r = cosim(fmus["engine"], fmus["gearbox"], pairing, args.t_end, args.step,
-                  start_values=cut.start_values(x0, linearized=lin), info=info)
-        co.append(r.gear_indices())
-        walls.append(r.time_per_simulated_second)
-        first = first or r
-    for x0 in tqdm(sim.perturbed_starts(args.n, seed=0), desc="monolithic", unit="run"):
-        mono.append(sim.solve(args.t_end, x0=x0).gear_indices())
+    with Progress(args.n, "co-simulation", unit="run") as bar:
+        for x0 in sim.perturbed_starts(args.n + 1, seed=1)[1:]:
+            r = cosim(fmus["engine"], fmus["gearbox"], pairing, args.t_end, args.step,
+                      start_values=cut.start_values(x0, linearized=lin), info=info)
+            co.append(r.gear_indices())
+            walls.append(r.stats["wall"] / args.t_end)
+            first = first or r
+            bar.update()
+    with Progress(args.n, "monolithic", unit="run") as bar:
+        for x0 in sim.perturbed_starts(args.n, seed=0):
+            mono.append(sim.solve(args.t_end, x0=x0).gear_indices())
+            bar.update()
 
     start = info["transient"] if info["transient"] < args.t_end else args.t_end / 2   # as Result.window
     print(f"\nG.I. over [{start:g}, {args.t_end:g}] s, {args.n} runs each (mean ± standard error):")

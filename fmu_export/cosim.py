@@ -3,7 +3,8 @@
     from gearrattle.fmu_export.cosim import cosim
     res = cosim("Engine.fmu", "Gearbox.fmu", pairing, t_end=3.0, step=1e-4)
     res.gear_indices()                  # {'mesh1': ..., 'mesh2': ...} over [transient, t_end]
-    res["gearbox.mesh1.s"], res.t
+    res["gearbox.mesh1.s"], res.t, res.stats["wall"]
+    res.to_npz("cosim.npz"); Result.load("cosim.npz")     # a gearrattle.results.Result
 
     gearrattle cosim models/paper_idle.toml --cut clutch --t-end 3 --step 1e-4 [--ensemble 8 --compare]
     gearrattle cosim --fmus Engine.fmu Gearbox.fmu --pairing pairing.json --t-end 3 --step 1e-4
@@ -74,27 +75,30 @@ RODAS4 crawls with hysteresis (~100 s per simulated s).
 (no re-evaluation), held constant over the step.  Signals are recorded at each communication
 point after the inputs of that point are set (so recorded inputs are the values handed over).
 
-Recorded signals: at every sample instant (default the model's 1e-4 s) all outputs of every FMU,
-addressable as ``res["<fmu>.<variable>"]`` (or ``res["<variable>"]`` if unique).  Each FMU runs
+The result is a :class:`~gearrattle.results.Result` (the type of every run: saved with ``to_npz`` /
+``to_csv``, read back with ``Result.load``): recorded signals at every sample instant (default the
+model's 1e-4 s), all outputs of every FMU, named ``"<fmu>.<variable>"`` (``res["<variable>"]`` works
+when one FMU has it: ``info["parts"]``), with the FMUs' units; ``stats`` holds ``wall`` [s],
+``n_steps`` and ``refined_steps``; ``info["cosim"]`` the settings (step, scheme, tolerance, passes);
+``info["analysis"]`` / ``info["experiment"]["transient"]`` what ``gear_indices`` uses.  Each FMU runs
 its own integrator (the FMU's CS method: RODAS4 in the engine with the smooth clutch, DOPRI5 in
 the gearbox) at the tolerance given (default: the FMUs' default experiment, 1e-6).
 """
 from __future__ import annotations
 
 import ctypes
-import json
 import math
-import shutil
-import sys
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from .cut import Interface, plain_pairing
+from ..results.result import Result
+from ..solver.solution import Layout
+from .errors import CosimError, CosimUserError
+from .pairing import load_pairing
+from .slave import Batch, Slave
 
-__all__ = ["cosim", "cosim_fmus", "CosimResult", "CosimError", "cosim_info", "load_pairing"]
+__all__ = ["cosim", "cosim_fmus", "CosimError", "CosimUserError", "cosim_info", "load_pairing"]
 
 
 #: most communication steps of one run (~3.6 h at the default 1e-4 s step): checked before anything
@@ -102,177 +106,10 @@ __all__ = ["cosim", "cosim_fmus", "CosimResult", "CosimError", "cosim_info", "lo
 MAX_STEPS = 10**8
 
 
-class CosimError(RuntimeError):
-    """A co-simulation failed (an FMU step failed, the master was given inconsistent data)."""
-
-
-class CosimUserError(ValueError):
-    """A user mistake in a co-simulation request (bad pairing, unknown variable, bad step)."""
-
-
-def load_pairing(pairing) -> list[Interface]:
-    """A list of :class:`Interface` from Interfaces, dicts, (source, output, target, input) tuples or a JSON file."""
-    if isinstance(pairing, (str, Path)):
-        try:
-            data = json.loads(Path(pairing).read_text())
-        except OSError as e:
-            raise CosimUserError(f"{pairing}: cannot read the pairing file ({e.strerror or e})") from None
-        except json.JSONDecodeError as e:
-            raise CosimUserError(f"{pairing}: not a JSON pairing table ({e})") from None
-        pairing = data
-    out = []
-    if not isinstance(pairing, (list, tuple)) or not pairing:
-        raise CosimUserError("pairing: must be a non-empty list of connections")
-    for i, c in enumerate(pairing):
-        if isinstance(c, Interface):
-            out.append(c)
-        elif isinstance(c, dict):
-            try:
-                out.append(Interface(**{"unit": "", **c}))
-            except TypeError as e:
-                raise CosimUserError(f"pairing[{i}]: {e}") from None
-        elif isinstance(c, (list, tuple)) and len(c) in (4, 5, 6, 7):
-            src, o, tgt, inp, *rest = c
-            out.append(Interface(src, o, tgt, inp, "", *rest))
-        else:
-            raise CosimUserError(f"pairing[{i}]: {c!r} is not a connection (source, output, target, input)")
-    return out
-
-
-# ----------------------------------------------------------------------------------------------
-# one slave
-
-class _Slave:
-    def __init__(self, name, path, *, tolerance, start_values, t_end, record):
-        from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave
-        self.name = name
-        self.path = str(path)
-        if not Path(self.path).is_file():
-            raise CosimUserError(f"{self.path}: no such FMU")
-        try:
-            self.md = read_model_description(self.path, validate=False)
-        except Exception as e:        # fmpy raises plain Exceptions for broken archives
-            raise CosimUserError(f"{self.path}: not a readable FMU ({e})") from None
-        if self.md.coSimulation is None:
-            raise CosimUserError(f"{self.path}: the FMU has no Co-Simulation interface")
-        self.vars = {v.name: v for v in self.md.modelVariables}
-        self.unzip = extract(self.path)
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate()
-        self.live = True
-        exp = self.md.defaultExperiment
-        tol = tolerance if tolerance is not None else (float(exp.tolerance) if exp and exp.tolerance else None)
-        self.fmu.setupExperiment(tolerance=tol, startTime=0.0, stopTime=t_end * (1 + 1e-12) + 1e-12)
-        self.tolerance = tol
-        sv = dict(start_values or {})
-        if sv:
-            vrs = [self.vr(k) for k in sv]
-            self.fmu.setReal(vrs, [float(v) for v in sv.values()])
-        self.fmu.enterInitializationMode()
-        self.fmu.exitInitializationMode()
-        outs = [v.name for v in self.md.modelVariables if v.causality == "output" and v.type == "Real"]
-        if record is not None:
-            unknown = [n for n in record if n not in self.vars or self.vars[n].type != "Real"]
-            if unknown:
-                raise CosimUserError(f"{self.path}: cannot record {', '.join(unknown)} (no Real variable of that "
-                                     f"name in FMU {name})")
-        self.record_names = outs if record is None else list(record)
-        self._rec_vr = (ctypes.c_uint * max(1, len(self.record_names)))(*[self.vr(n) for n in self.record_names])
-        self._rec_val = (ctypes.c_double * max(1, len(self.record_names)))()
-
-    def vr(self, name):
-        v = self.vars.get(name)
-        if v is None:
-            raise CosimUserError(f"{self.path}: no variable {name!r} in FMU {self.name}")
-        return v.valueReference
-
-    def record(self):
-        n = len(self.record_names)
-        if n:
-            self.fmu.fmi2GetReal(self.fmu.component, self._rec_vr, n, self._rec_val)
-        return self._rec_val[:n]
-
-    def free(self):
-        if self.live:
-            try:
-                self.fmu.terminate()
-            except Exception:
-                pass
-            self.fmu.freeInstance()
-            self.live = False
-        shutil.rmtree(self.unzip, ignore_errors=True)
-
-
-class _Batch:
-    """Preallocated ctypes arrays for one getReal / setReal / setRealInputDerivatives call."""
-
-    def __init__(self, vrs):
-        n = len(vrs)
-        self.n = n
-        self.vr = (ctypes.c_uint * max(1, n))(*vrs)
-        self.val = (ctypes.c_double * max(1, n))()
-        self.order = (ctypes.c_int * max(1, n))(*([1] * n))
-
-
-# ----------------------------------------------------------------------------------------------
-# result
-
-@dataclass
-class CosimResult:
-    t: np.ndarray
-    data: dict                                  # "<fmu>.<variable>" -> samples
-    step: float
-    scheme: str
-    wall: float
-    n_steps: int
-    info: dict = field(default_factory=dict)    # transient, reference, meshes, tolerance, ...
-
-    def __getitem__(self, name) -> np.ndarray:
-        if name in self.data:
-            return self.data[name]
-        hits = [k for k in self.data if k.split(".", 1)[1] == name]
-        if len(hits) == 1:
-            return self.data[hits[0]]
-        if hits:
-            raise KeyError(f"{name!r} is ambiguous: {', '.join(hits)}")
-        raise KeyError(f"no recorded signal {name!r}")
-
-    @property
-    def names(self) -> list[str]:
-        return list(self.data)
-
-    def window(self, start=None, stop=None):
-        start = self.info.get("transient", self.t[-1] / 2) if start is None else start
-        if start >= self.t[-1]:
-            start = self.t[0] + (self.t[-1] - self.t[0]) / 2
-        stop = self.t[-1] if stop is None else stop
-        return (self.t >= start - 1e-12) & (self.t <= stop + 1e-12)
-
-    def gear_indices(self, meshes=None, reference=None, start=None, stop=None) -> dict[str, float]:
-        """G.I. of each mesh, rms(<mesh>.a_rel)/rms(<reference>.a) over [transient, t_end]."""
-        from ..analysis.rattle import gear_index
-        meshes = meshes or self.info.get("meshes") or sorted(
-            {k.split(".")[1] for k in self.data if k.endswith(".a_rel") and ".mesh" in k})
-        reference = reference or self.info.get("reference", "flywheel")
-        w = self.window(start, stop)
-        ref = self[f"{reference}.a"][w]
-        return {m: float(gear_index(self[f"{m}.a_rel"][w], ref)) for m in meshes}
-
-    @property
-    def time_per_simulated_second(self) -> float:
-        return self.wall / (self.t[-1] - self.t[0]) if len(self.t) > 1 else math.nan
-
-    def to_npz(self, path):
-        np.savez_compressed(path, t=self.t, names=np.array(self.names),
-                            y=np.column_stack([self.data[n] for n in self.names]) if self.data else np.zeros((len(self.t), 0)))
-
-
 # ----------------------------------------------------------------------------------------------
 # the master
 
-def cosim(engine_fmu, gearbox_fmu, pairing, t_end: float, step: float, **kwargs) -> CosimResult:
+def cosim(engine_fmu, gearbox_fmu, pairing, t_end: float, step: float, **kwargs) -> Result:
     """Co-simulate the two parts of a cut driveline (names "engine" and "gearbox" as in the
     pairing of :func:`~gearrattle.fmu_export.cut.cut_model`); see :func:`cosim_fmus`."""
     return cosim_fmus({"engine": engine_fmu, "gearbox": gearbox_fmu}, pairing, t_end, step, **kwargs)
@@ -282,7 +119,7 @@ def cosim_fmus(fmus: dict, pairing, t_end: float, step: float, *, sample_interva
                start_values: dict | None = None, tolerance: float | None = None, input_derivatives: bool = True,
                scheme: str = "consistent", iterations: int = 2, record: dict | None = None,
                progress: bool = False, info: dict | None = None, max_wall: float = 0.0, refine: int = 1,
-               refine_tol: float = 0.5) -> CosimResult:
+               refine_tol: float = 0.5) -> Result:
     """Fixed-step co-simulation of FMUs ``{name: path}`` coupled by ``pairing`` (module docstring).
 
     step : communication step H [s]; sample_interval : recording interval (a multiple of H or H
@@ -293,7 +130,9 @@ def cosim_fmus(fmus: dict, pairing, t_end: float, step: float, *, sample_interva
         scheme : "consistent" or "jacobi" (fmpy's SSP semantics); iterations : corrector passes per
         step (0 = explicit; needs canGetAndSetFMUstate); record : {fmu: [variables]} (default all
         outputs; any Real variable may be named); max_wall : wall-time budget [s] (0 = none),
-        checked at every communication point: CosimError when exceeded.
+        checked at every communication point: CosimError when exceeded; progress : report the
+        steps on stderr (:class:`~gearrattle.runs.progress.Progress`); info : analysis metadata
+        (``transient``, ``reference``, ``meshes``: :func:`cosim_info`) for the result's gear_indices.
     """
     pairing = load_pairing(pairing)
     t_end, step = float(t_end), float(step)
@@ -336,7 +175,7 @@ def cosim_fmus(fmus: dict, pairing, t_end: float, step: float, *, sample_interva
     slaves = {}
     try:
         for name, path in fmus.items():
-            slaves[name] = _Slave(name, path, tolerance=tolerance, start_values=(start_values or {}).get(name),
+            slaves[name] = Slave(name, path, tolerance=tolerance, start_values=(start_values or {}).get(name),
                                   t_end=t_end, record=(record or {}).get(name))
         return _run(slaves, pairing, n_steps, step, sub, every, input_derivatives, scheme, iterations, progress,
                     info or {}, float(max_wall or 0.0), refine, float(refine_tol))
@@ -357,10 +196,10 @@ def _run(slaves, pairing, n_steps, H, sub, every, input_derivatives, scheme, ite
                 slaves[c.source].vr(o)
                 src_names[c.source].append(o)
         slaves[c.target].vr(c.input)
-    get = {n: _Batch([slaves[n].vr(o) for o in src_names[n]]) for n in names}
+    get = {n: Batch([slaves[n].vr(o) for o in src_names[n]]) for n in names}
     pos = {n: {o: i for i, o in enumerate(src_names[n])} for n in names}
     tgt_rows = {n: [c for c in pairing if c.target == n] for n in names}
-    put = {n: _Batch([slaves[n].vr(c.input) for c in tgt_rows[n]]) for n in names}
+    put = {n: Batch([slaves[n].vr(c.input) for c in tgt_rows[n]]) for n in names}
 
     def read(n):
         b = get[n]
@@ -493,10 +332,8 @@ def _run(slaves, pairing, n_steps, H, sub, every, input_derivatives, scheme, ite
             du = {n: (u1[n] - u0[n]) / h for n in names}
         hist.update(prev=u0, h=h, have=True)
 
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=n_steps, desc="co-simulation", unit="step", mininterval=0.5, leave=False)
+    from ..runs.progress import Progress
+    bar = Progress(n_steps, "co-simulation", unit="step", enabled=progress)
     wall = time.perf_counter()
     for _ in range(len(names)):       # consistent interface values at t_0 (every scheme)
         exchange()
@@ -511,14 +348,14 @@ def _run(slaves, pairing, n_steps, H, sub, every, input_derivatives, scheme, ite
             if sub > 1 or k % every == 0:
                 sample(tn)
             advance(tn, H, can_refine)
-            if bar is not None and (k % 200 == 0):
-                bar.update(k - bar.n)
+            if k % 200 == 0:
+                bar.update(k - bar.done)
         sweep()
         if n_steps % every == 0 or sub > 1:
             sample(n_steps * H)
+        bar.update(n_steps - bar.done)
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
         for n, st in snap.items():
             if st.value:
                 s = slaves[n]
@@ -527,22 +364,43 @@ def _run(slaves, pairing, n_steps, H, sub, every, input_derivatives, scheme, ite
                 except Exception:
                     pass
     wall = time.perf_counter() - wall
-    data = {}
-    for n in names:
+    settings = {"step": H, "scheme": scheme, "tolerance": {n: s.tolerance for n, s in slaves.items()},
+                "input_derivatives": input_derivatives, "iterations": iterations,
+                "refine": refine if can_refine else 1}
+    run_stats = {"wall": wall, "n_steps": n_steps, "refined_steps": stats["refined"]}
+    return _result(slaves, rec_t, rec, info, settings, run_stats)
+
+
+def _result(slaves, rec_t, rec, info, settings, stats) -> Result:
+    """The Result of a co-simulation: every recorded variable as ``"<fmu>.<variable>"``."""
+    names, units, cols = [], [], []
+    for n, s in slaves.items():
         arr = np.array(rec[n], dtype=float).reshape(len(rec_t), -1)
-        for i, v in enumerate(slaves[n].record_names):
-            data[f"{n}.{v}"] = arr[:, i]
-    inf = dict(info)
-    inf.setdefault("tolerance", {n: s.tolerance for n, s in slaves.items()})
-    inf.setdefault("input_derivatives", input_derivatives)
-    inf.setdefault("iterations", iterations)
-    inf.setdefault("refine", refine if can_refine else 1)
-    inf["refined_steps"] = stats["refined"]
-    return CosimResult(t=np.array(rec_t), data=data, step=H, scheme=scheme, wall=wall, n_steps=n_steps, info=inf)
+        names += [f"{n}.{v}" for v in s.record_names]
+        units += s.record_units()
+        cols.append(arr)
+    t = np.array(rec_t)
+    y = np.column_stack(cols) if names else np.zeros((len(t), 0))
+    layout = Layout("cosim(" + ", ".join(slaves) + ")", (), (), tuple(names), tuple(units), (), (),
+                    info=_layout_info(info, list(slaves), names, settings, {n: s.path for n, s in slaves.items()}))
+    empty = np.zeros((len(t), 0))
+    return Result(layout, t, empty, y, empty, p=np.zeros(0), stats=stats, method=f"cosim-{settings['scheme']}")
+
+
+def _layout_info(info: dict, parts: list[str], names: list[str], settings: dict, fmus: dict) -> dict:
+    """The Result's model info: the parts, the analysis (reference inertia, meshes), the transient and
+    the master's settings.  Without ``info["meshes"]`` the meshes are the recorded ``*.a_rel``
+    outputs of elements named ``mesh*`` (the FMUs carry no analysis metadata)."""
+    meshes = info.get("meshes") or sorted({k.split(".")[1] for k in names if k.endswith(".a_rel") and ".mesh" in k})
+    out = {"parts": parts, "analysis": {"reference": info.get("reference", "flywheel"), "meshes": list(meshes)},
+           "cosim": {**settings, "fmus": fmus}}
+    if "transient" in info:
+        out["experiment"] = {"transient": float(info["transient"])}
+    return out
 
 
 def cosim_info(cut) -> dict:
-    """Analysis metadata of a cut (transient, reference inertia, meshes) for CosimResult.gear_indices."""
+    """Analysis metadata of a cut (transient, reference inertia, meshes): cosim_fmus's ``info``."""
     exp = cut.mono.info.get("experiment", {})
     ana = cut.mono.info.get("analysis", {})
     return {"transient": float(exp.get("transient", 0.0)), "reference": ana.get("reference", "flywheel"),

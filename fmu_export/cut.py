@@ -78,7 +78,6 @@ built from copies of the components.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -92,66 +91,13 @@ from ..assembly.model import ModelError
 from ..components import Inertia, MotionInput, TorqueInput
 from ..components.base import PartialCompliant, PartialOneFlange
 from ..components.harmonic_torque import HarmonicTorque
+from .pairing import Interface, plain_pairing  # noqa: F401  (the pairing of a cut; re-exported)
 
 __all__ = ["Interface", "Cut", "CutError", "cut_model", "cut_points", "plain_pairing", "resolve_cut"]
 
 
 class CutError(ModelError):
     """The requested cut is not possible (the message names the component/connection)."""
-
-
-@dataclass(frozen=True)
-class Interface:
-    """One row of the pairing table: ``target.input := factor * source.output``.
-
-    ``derivative`` is the source output that is the time derivative of ``output`` (handed to the
-    target as a first-order input derivative); ``None``: the master extrapolates it.
-    """
-
-    source: str
-    output: str
-    target: str
-    input: str
-    unit: str
-    derivative: str | None = None
-    factor: float = 1.0
-    linearization: bool = False     # a row of the linearized interface: held over the step
-
-
-    def __str__(self):
-        f = "" if self.factor == 1.0 else f"{self.factor:.12g} * "
-        d = ("held" if self.linearization else f"{self.source}.{self.derivative}" if self.derivative
-             else "master extrapolates")
-        return f"{self.target}.{self.input} := {f}{self.source}.{self.output}  [{self.unit}]  (d/dt: {d})"
-
-    def to_dict(self) -> dict:
-        return dict(source=self.source, output=self.output, target=self.target, input=self.input,
-                    unit=self.unit, derivative=self.derivative, factor=self.factor,
-                    linearization=self.linearization)
-
-    @classmethod
-    def from_dict(cls, d) -> "Interface":
-        return cls(**d)
-
-
-def plain_pairing(pairing) -> list[Interface]:
-    """The pairing without the linearized interface: only torque and motion are exchanged.
-
-    For masters that hand over no input derivatives (fmpy's SSP runner): the linearization is
-    right only together with the torque's rate (``<motion input>.tau_rate``, the slope of the
-    torque with the other side's motion frozen) as the torque input's derivative; held constant
-    over a step it would pull the shaft back to its angle at the step's start.  Here the torque's
-    derivative is left to the master (extrapolated), and the TorqueInput's stiffness and damping
-    stay at their start values, 0: the plain torque input.
-    """
-    out = []
-    for c in pairing:
-        if c.linearization:
-            continue
-        if c.derivative and c.derivative.endswith(".tau_rate"):
-            c = dataclasses.replace(c, derivative=None)
-        out.append(c)
-    return out
 
 
 def cut_points(model: Model) -> list[str]:

@@ -47,32 +47,26 @@ from pathlib import Path
 
 import numpy as np
 
-from .fmu import MAX_IDENTIFIER, FmuMetadata, InputVar, ModeVar, OutputVar, ParameterVar, StateVar, build_fmu
+from .build import host_toolchain
+from .errors import ExportError
+from .fmu import MAX_IDENTIFIER, build_fmu
+from .metadata import FmuMetadata, InputVar, ModeVar, OutputVar, ParameterVar, StateVar, fmi_unit
+from .package import check_out_path
 
-__all__ = ["export_fmu", "export_cut_fmus", "system_metadata", "fmi_unit", "fmu_output_name", "choose_cs_method", "load_for_export"]
+__all__ = ["export_fmu", "export_cut_fmus", "system_metadata", "fmi_unit", "fmu_output_name", "choose_cs_method",
+           "load_for_export", "ExportError"]
 
 #: parameter-name suffixes exported as fixed (see the module docstring)
 FIXED_SUFFIXES = ("J", "r_P", "r_S", "b", "phase", "w_c")
 DEFAULT_TOLERANCE = 1e-6
+#: as the in-process library (solver/build.py DEFAULT_CFLAGS): no fused multiply-adds
+EXTRA_CFLAGS = ("-ffp-contract=off",)
 #: suffix of an output whose name is already a state's (see fmu_output_name)
 OUTPUT_SUFFIX = "_out"
 
 
-class ExportError(ValueError):
-    """A user error in an export request (one line, names the file/component/parameter)."""
-
-
 # ----------------------------------------------------------------------------------------------
 # metadata
-
-def fmi_unit(unit: str) -> str:
-    """gearrattle unit string ("N*m", "kg*m^2", "rad/s^2") -> Modelica/FMI style ("N.m", "kg.m2", "rad/s2")."""
-    if not unit:
-        return ""
-    u = unit.replace(" ", "").replace("·", ".").replace("*", ".")
-    u = re.sub(r"\^(-?\d+)", r"\1", u)
-    return u
-
 
 def choose_cs_method(system) -> str:
     """The Co-Simulation integrator for a system (module docstring)."""
@@ -222,7 +216,7 @@ def _describe(system, cut=None, side=None) -> str:
 def export_fmu(source, out, *, preset: str | None = None, parameters: dict | None = None, cut=None,
                side: str = "gearbox", keep: str = "a", model_identifier: str | None = None,
                cs_method: str | None = None, formulation: str | None = None, build_dir=None,
-               return_cut: bool = False):
+               return_cut: bool = False, progress: bool = False):
     """Write an FMI 2.0 FMU (ME + CS) of a model, or of one part of a cut model; return its path.
 
     source : a model file path or shipped model name, a :class:`~gearrattle.assembly.Model`
@@ -232,32 +226,13 @@ def export_fmu(source, out, *, preset: str | None = None, parameters: dict | Non
         the part ("engine" or "gearbox"), ``keep`` which side keeps the cut element.
     cs_method : Co-Simulation integrator, default :func:`choose_cs_method`.
     return_cut : also return the :class:`~gearrattle.fmu_export.cut.Cut` (path, cut).
+    progress : report the build's steps (compiling, probing, linking, packing) on stderr
+        (:class:`~gearrattle.runs.progress.Progress`; the assembly says itself that it runs).
     """
-    from ..system.system import System
-    from .cut import cut_model
     out = Path(out)
-    cut_obj = None
-    if isinstance(source, System):
-        if preset is not None or cut is not None or formulation is not None:
-            raise ExportError("preset, cut and formulation need a model (file or Model), not an assembled System")
-        system = source
-        p = system.parameter_vector(parameters or {})
-        x0, u0 = system.x0, system.u0
-        desc = _describe(system)
-    else:
-        _precheck(source, cut, keep, side if cut is not None else None)
-        sim = load_for_export(source, preset=preset, parameters=parameters, formulation=formulation)
-        if cut is None:
-            system, p, x0, u0 = sim.system, sim.p, sim.system.x0, sim.system.u0
-            desc = _describe(system)
-        else:
-            cut_obj = cut_model(sim.model, cut, keep=keep, system=sim.system, p=sim.p)
-            if side not in cut_obj.parts:
-                raise ExportError(f"--side {side!r}: the cut at {cut_obj.element} has parts "
-                                  f"{', '.join(cut_obj.parts)}")
-            system = cut_obj.system(side)
-            p, x0, u0 = system.p0, system.x0, system.u0
-            desc = _describe(system, cut_obj, side)
+    check_out_path(out)               # a wrong output path and a missing compiler are said before the assembly
+    host_toolchain()
+    system, p, x0, u0, desc, cut_obj = _export_target(source, preset, parameters, cut, side, keep, formulation)
     meta = system_metadata(system, p, x0, u0, description=desc)
     method = cs_method or choose_cs_method(system)
     if method not in ("dopri5", "rodas4"):
@@ -268,31 +243,51 @@ def export_fmu(source, out, *, preset: str | None = None, parameters: dict | Non
     ident = model_identifier or _identifier(system.name)
     path = build_fmu(system.c_source, meta, out, model_identifier=ident, description=desc,
                      default_experiment=default_experiment(system), cs_method=method,
-                     extra_cflags=["-ffp-contract=off"], build_dir=build_dir)
+                     extra_cflags=EXTRA_CFLAGS, build_dir=build_dir, progress=progress)
     return (path, cut_obj) if return_cut else path
 
 
+def _export_target(source, preset, parameters, cut, side, keep, formulation):
+    """(system, p, x0, u0, description, cut or None) of what export_fmu writes."""
+    from ..system.system import System
+    from .cut import cut_model
+    if isinstance(source, System):
+        if preset is not None or cut is not None or formulation is not None:
+            raise ExportError("preset, cut and formulation need a model (file or Model), not an assembled System")
+        return source, source.parameter_vector(parameters or {}), source.x0, source.u0, _describe(source), None
+    _precheck(source, cut, keep, side if cut is not None else None)
+    sim = load_for_export(source, preset=preset, parameters=parameters, formulation=formulation)
+    if cut is None:
+        return sim.system, sim.p, sim.system.x0, sim.system.u0, _describe(sim.system), None
+    cut_obj = cut_model(sim.model, cut, keep=keep, system=sim.system, p=sim.p)
+    if side not in cut_obj.parts:
+        raise ExportError(f"--side {side!r}: the cut at {cut_obj.element} has parts {', '.join(cut_obj.parts)}")
+    system = cut_obj.system(side)
+    return system, system.p0, system.x0, system.u0, _describe(system, cut_obj, side), cut_obj
+
+
 def export_cut_fmus(source, out_dir, *, cut="clutch", preset=None, parameters=None, keep="a", formulation=None,
-                    prefix=None, build_dir=None):
+                    prefix=None, build_dir=None, progress: bool = False):
     """Export both parts of a cut model into ``out_dir``: returns ({part: path}, cut, simulation).
 
     The FMUs are ``<prefix>_<part>.fmu`` (prefix default: the model name); ``cut.pairing`` says
     which output feeds which input, ``cut.start_values(x0)`` maps a monolithic start to the parts,
     ``simulation`` is the monolithic :class:`~gearrattle.runs.assembled.AssembledModel` (its
-    perturbed starts, for comparisons).
+    perturbed starts, for comparisons).  ``progress``: report the steps on stderr.
     """
     from .cut import cut_model
     _precheck(source, cut, keep)
-    sim = load_for_export(source, preset=preset, parameters=parameters, formulation=formulation)
-    cut_obj = cut_model(sim.model, cut, keep=keep, system=sim.system, p=sim.p)
+    host_toolchain()
     out_dir = Path(out_dir)
     paths = {}
+    sim = load_for_export(source, preset=preset, parameters=parameters, formulation=formulation)
+    cut_obj = cut_model(sim.model, cut, keep=keep, system=sim.system, p=sim.p)
     for part in cut_obj.parts:
         system = cut_obj.system(part)
         meta = system_metadata(system, description=_describe(system, cut_obj, part))
         ident = _identifier(f"{prefix or sim.system.name}_{part}")
         paths[part] = build_fmu(system.c_source, meta, out_dir / f"{ident}.fmu", model_identifier=ident,
                                 description=meta.description, default_experiment=default_experiment(system),
-                                cs_method=choose_cs_method(system), extra_cflags=["-ffp-contract=off"],
-                                build_dir=None if build_dir is None else Path(build_dir) / part)
+                                cs_method=choose_cs_method(system), extra_cflags=EXTRA_CFLAGS,
+                                build_dir=None if build_dir is None else Path(build_dir) / part, progress=progress)
     return paths, cut_obj, sim

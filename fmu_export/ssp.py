@@ -48,8 +48,6 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-from .cut import Interface
-
 __all__ = ["write_ssp", "SSD_NS", "SSC_NS"]
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -83,17 +81,17 @@ def write_ssp(path, fmus: dict, connections, *, name: str = "driveline", stop_ti
     stop_time, step_size : DefaultExperiment (stop) and an annotation of the intended step
         (ignored by fmpy: pass them to simulate_ssp).
     """
-    from .cosim import load_pairing
-    from .export import fmi_unit
-    from .fmu import _BASE, _check_name, _parse_unit, replacing, xml_text
-    from .cut import plain_pairing
+    from .metadata import check_name, fmi_unit
+    from .model_description import base_unit_attrs, xml_document
+    from .package import replacing
+    from .pairing import load_pairing, plain_pairing
     conns = plain_pairing(load_pairing(connections))
     path = Path(path)
     if not fmus:
         raise ValueError("write_ssp: no FMUs given")
     info = {}
     for comp, f in fmus.items():
-        if not _COMPONENT_RE.match(_check_name(comp, "write_ssp: component")):   # it names a file in the archive
+        if not _COMPONENT_RE.match(check_name(comp, "write_ssp: component")):   # it names a file in the archive
             raise ValueError(f"write_ssp: component name {comp!r}: use letters, digits, '_', '-' and '.'")
         if not Path(f).is_file():
             raise ValueError(f"write_ssp: {f}: no such FMU (component {comp!r})")
@@ -127,7 +125,6 @@ def write_ssp(path, fmus: dict, connections, *, name: str = "driveline", stop_ti
     ET.register_namespace("ssv", SSV_NS)
     ET.register_namespace("gr", GR_NS)
     q = lambda ns, tag: f"{{{ns}}}{tag}"      # noqa: E731
-    name = xml_text(name)
     root = ET.Element(q(SSD_NS, "SystemStructureDescription"), {"version": "1.0", "name": name,
                                                                    "generationTool": "gearrattle"})
     system = ET.SubElement(root, q(SSD_NS, "System"), {"name": name})
@@ -164,14 +161,8 @@ def write_ssp(path, fmus: dict, connections, *, name: str = "driveline", stop_ti
         ue = ET.SubElement(root, q(SSD_NS, "Units"))
         for u in units:
             un = ET.SubElement(ue, q(SSC_NS, "Unit"), {"name": u})
-            parsed = _parse_unit(u)
-            attrs = {}
-            if parsed is not None:
-                exps, factor = parsed
-                attrs = {b: str(e) for b, e in zip(_BASE, exps) if e}
-                if factor != 1.0:
-                    attrs["factor"] = repr(factor)
-            ET.SubElement(un, q(SSC_NS, "BaseUnit"), attrs)
+            # SSC requires a BaseUnit: one the unit table does not know is written empty
+            ET.SubElement(un, q(SSC_NS, "BaseUnit"), base_unit_attrs(u) or {})
     if stop_time is not None or step_size is not None:
         de = ET.SubElement(root, q(SSD_NS, "DefaultExperiment"), {"startTime": "0.0",
                                                                  **({"stopTime": repr(float(stop_time))} if stop_time else {})})
@@ -179,8 +170,7 @@ def write_ssp(path, fmus: dict, connections, *, name: str = "driveline", stop_ti
             an = ET.SubElement(de, q(SSD_NS, "Annotations"))
             a = ET.SubElement(an, q(SSC_NS, "Annotation"), {"type": "org.gearrattle.master"})
             ET.SubElement(a, q(GR_NS, "FixedStepMaster"), {"communicationStepSize": repr(float(step_size))})
-    ET.indent(root, space="  ")
-    xml = '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+    xml = xml_document(root)
     with replacing(path) as part, zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.writestr("SystemStructure.ssd", xml)
         for comp, f in fmus.items():

@@ -50,6 +50,16 @@ class Result(Solution):
         return cls(s.layout, s.t, s.x, s.y, s.mode, p=s.p, stats=s.stats, method=s.method, status=s.status,
                    message=s.message, system=s.system)
 
+    def __getitem__(self, name) -> np.ndarray:
+        """A signal by name; in a result of several parts (a co-simulation, ``info["parts"]``) also by
+        its name within its part when one part has it (``res["mesh1.s"]`` for ``"gearbox.mesh1.s"``)."""
+        if name not in self._columns:
+            hits = [f"{part}.{name}" for part in self.info.get("parts", ()) if f"{part}.{name}" in self._columns]
+            if len(hits) > 1:
+                raise KeyError(f"{name!r} is ambiguous: {', '.join(hits)}")
+            name = hits[0] if hits else name
+        return super().__getitem__(name)
+
     # ---- .npz --------------------------------------------------------------------------------
     def _meta(self) -> dict:
         lay = self.layout

@@ -81,8 +81,11 @@ class BuildError(RuntimeError):
 # ---------------------------------------------------------------------------------------------
 # Compiler
 # ---------------------------------------------------------------------------------------------
-def _compiler_command() -> list[str]:
-    cc = os.environ.get("CC", "").strip()
+def _compiler_command(cc: str | None = None) -> list[str]:
+    """The compiler command line (path, then its own flags) of ``cc`` (a command such as
+    "gcc -m64"), else of ``$CC``, else the first of cc, gcc, clang on PATH."""
+    what = "$CC" if cc is None else "cc"
+    cc = (os.environ.get("CC", "") if cc is None else cc).strip()
     if cc:
         try:
             tokens = shlex.split(cc)
@@ -90,7 +93,7 @@ def _compiler_command() -> list[str]:
             tokens = []
         path = shutil.which(tokens[0]) if tokens else None
         if path is None:
-            raise CompilerNotFoundError(f"$CC={cc!r} is not an executable C compiler: {_HOWTO}")
+            raise CompilerNotFoundError(f"{what}={cc!r} is not an executable C compiler: {_HOWTO}")
         return [path, *tokens[1:]]
     for name in ("cc", "gcc", "clang"):
         path = shutil.which(name)
@@ -154,13 +157,15 @@ def _probe_remembered(cmd: tuple[str, ...]) -> str:
     return why
 
 
-def check_compiler() -> None:
-    """Raise :class:`CompilerNotFoundError` unless the C compiler builds a shared library that
-    loads (tried once per process and compiler)."""
-    cmd = _compiler_command()
+def check_compiler(cc: str | None = None) -> list[str]:
+    """The command of the C compiler (``cc``, else as :func:`find_compiler`), checked: raise
+    :class:`CompilerNotFoundError` unless it builds a shared library that loads (tried once per
+    process and compiler, remembered in the cache)."""
+    cmd = _compiler_command(cc)
     why = _probe_remembered(tuple(cmd))
     if why:
         raise CompilerNotFoundError(f"the C compiler is not usable: {why}")
+    return cmd
 
 
 def compiler_usable() -> bool:

@@ -154,12 +154,12 @@ def _w_cosim(engine, gearbox, pairing, starts, t_end, step, window, iterations=2
         r = cosim(engine, gearbox, pairing, t_end, step, start_values=sv, iterations=iterations,
                   input_derivatives=input_derivatives, scheme=scheme, record=record, tolerance=tolerance,
                   info={"reference": "flywheel", "meshes": ["mesh1", "mesh2"]})
-        item = {"wall": r.wall}
+        item = {"wall": r.stats["wall"]}
         if window is not None:
             item["gi"] = r.gear_indices(start=window[0], stop=window[1])
         else:
             item["t"] = r.t.tolist()
-            item["data"] = {k: v.tolist() for k, v in r.data.items()}
+            item["data"] = {k: r[k].tolist() for k in r.names}
         out.append(item)
     return out
 
@@ -172,7 +172,7 @@ def _w_cosim_configs(engine, gearbox, pairing, start, t_end, configs, record, to
         r = cosim(engine, gearbox, pairing, t_end, c["step"], start_values=start, iterations=c["iterations"],
                   input_derivatives=c.get("input_derivatives", True), record=record, tolerance=tolerance,
                   refine=c.get("refine", 1))
-        out.append({**{k: v.tolist() for k, v in r.data.items()}, "refined_steps": r.info["refined_steps"]})
+        out.append({**{k: r[k].tolist() for k in r.names}, "refined_steps": r.stats["refined_steps"]})
     return out
 
 

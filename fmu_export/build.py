@@ -1,0 +1,281 @@
+"""Compiling an FMU's binary: the sources tree, the model probe (sizes checked against the
+metadata), ``fmu_layout.h`` and the shared library ``binaries/<platform>/<modelIdentifier><suffix>``.
+
+The C compiler is the project's one (solver/build.py :func:`~gearrattle.solver.build.check_compiler`:
+``cc`` if given, else ``$CC``, else cc / gcc / clang on PATH, verified by a test build), so a missing
+or broken compiler gives the same one-line message as for the compiled solver.  Every compiler run is
+bounded by solver/build.py's ``COMPILE_TIMEOUT``; the probe by :data:`PROBE_TIMEOUT`.
+
+``sources/`` holds everything needed to rebuild the binary (``<id>_model.c``, ``fmi2_wrapper.c``,
+``gr_integrators.c`` -- the translation units, :data:`SOURCE_FILES` -- and their headers);
+:class:`Toolchain` says for which platform folder and library suffix a compiler builds.
+"""
+from __future__ import annotations
+
+import json
+import platform
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+from ..solver.build import COMPILE_TIMEOUT, check_compiler
+from .errors import FmuBuildError
+from .metadata import FmuLayout, FmuMetadata
+
+__all__ = ["Toolchain", "host_toolchain", "copy_sources", "compile_objects", "probe_model", "check_sizes",
+           "write_layout_header", "link", "CS_METHODS", "PROBE_TIMEOUT"]
+
+#: Co-Simulation integrators of fmi2_wrapper.c
+CS_METHODS = {"dopri5": "GR_DOPRI5", "rodas4": "GR_RODAS4"}
+#: wall-time bound of the model probe [s]
+PROBE_TIMEOUT = 60.0
+#: flags of every object (hidden symbols: only the fmi2 functions are exported, see fmi2_wrapper.c)
+BASE_CFLAGS = ("-O2", "-fPIC", "-fvisibility=hidden")
+
+
+@dataclass(frozen=True)
+class Toolchain:
+    """A C compiler command and what it builds: the FMI platform folder and the library suffix."""
+
+    cmd: tuple[str, ...]
+    platform: str
+    suffix: str
+
+
+def host_toolchain(cc: str | None = None) -> Toolchain:
+    """The checked compiler (solver/build.py) for this machine's FMI platform (linux64, darwin64)."""
+    plat, suffix = _host_platform()
+    return Toolchain(tuple(check_compiler(cc)), plat, suffix)
+
+
+def _host_platform() -> tuple[str, str]:
+    sysname = platform.system()
+    bits64 = sys.maxsize > 2**32
+    if sysname == "Linux":
+        return ("linux64" if bits64 else "linux32"), ".so"
+    if sysname == "Darwin":
+        return "darwin64", ".dylib"
+    raise FmuBuildError(f"building the FMU binary on {sysname} is not supported (use the sources/ "
+                        "folder of an FMU built on Linux, e.g. with `fmpy compile`)")
+
+
+def csrc_dirs() -> tuple[Path, Path]:
+    """(fmu_export/csrc, solver/csrc) -- in the repository and in an installed package alike."""
+    here = Path(__file__).absolute().parent
+    fmu_csrc = here / "csrc"
+    solver_csrc = here.parent / "solver" / "csrc"
+    if not (solver_csrc / "gr_model.h").is_file():
+        try:
+            import importlib.util
+
+            spec = importlib.util.find_spec("gearrattle.solver")
+            if spec and spec.submodule_search_locations:
+                cand = Path(list(spec.submodule_search_locations)[0]) / "csrc"
+                if (cand / "gr_model.h").is_file():
+                    solver_csrc = cand
+        except Exception:
+            pass
+    return fmu_csrc, solver_csrc
+
+
+def source_files(model_identifier: str) -> list[str]:
+    """The translation units of the FMU (listed in the model description's SourceFiles)."""
+    return [f"{model_identifier}_model.c", "fmi2_wrapper.c", "gr_integrators.c"]
+
+
+def copy_sources(c_src: str, model_identifier: str, src: Path) -> None:
+    """Fill ``src`` (the FMU's sources/ folder) with the model C and the shipped C files."""
+    fmu_csrc, solver_csrc = csrc_dirs()
+    for f in (fmu_csrc / "fmi2_wrapper.c", solver_csrc / "gr_model.h", solver_csrc / "gr_integrators.h",
+              solver_csrc / "gr_integrators.c"):
+        if not f.is_file():
+            raise FmuBuildError(f"missing C source {f}")
+    src.mkdir(parents=True)
+    (src / f"{model_identifier}_model.c").write_text(c_src)
+    for f in ("gr_model.h", "gr_integrators.h", "gr_integrators.c"):
+        shutil.copy2(solver_csrc / f, src / f)
+    shutil.copy2(fmu_csrc / "fmi2_wrapper.c", src / "fmi2_wrapper.c")
+    for f in sorted(fmu_csrc.glob("fmi2*.h")):
+        shutil.copy2(f, src / f.name)
+
+
+def cflags(src: Path, extra_cflags: Sequence[str]) -> list[str]:
+    return [*BASE_CFLAGS, "-I", str(src), *extra_cflags]
+
+
+def _run(cmd: list[str], cwd: Path, what: str) -> None:
+    try:
+        r = subprocess.run(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                           timeout=COMPILE_TIMEOUT, stdin=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
+        raise FmuBuildError(f"{what} did not finish within {COMPILE_TIMEOUT:g} s ({' '.join(cmd)})") from None
+    if r.returncode != 0:
+        raise FmuBuildError(f"{what} failed ({' '.join(cmd)}):\n{r.stdout}")
+
+
+def compile_objects(tc: Toolchain, flags: list[str], jobs: dict[str, tuple[Path, Path]], cwd: Path) -> None:
+    """Compile ``{what: (source, object)}`` in parallel; none outlives a failed build."""
+    cmds = {k: [*tc.cmd, *flags, "-c", str(s), "-o", str(o)] for k, (s, o) in jobs.items()}
+    procs = {k: subprocess.Popen(v, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                 stdin=subprocess.DEVNULL)
+             for k, v in cmds.items()}
+    try:
+        for k, p in procs.items():
+            try:
+                outp, _ = p.communicate(timeout=COMPILE_TIMEOUT)
+            except subprocess.TimeoutExpired:
+                raise FmuBuildError(f"compiling the {k} did not finish within {COMPILE_TIMEOUT:g} s") from None
+            if p.returncode != 0:
+                raise FmuBuildError(f"compiling the {k} failed ({' '.join(cmds[k])}):\n{outp}")
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+
+
+_PROBE_C = r"""
+#include <math.h>
+#include <stdio.h>
+#include "gr_model.h"
+extern const gr_model GR_MODEL;
+static void jstr(const char *s) {
+    putchar('"');
+    if (s) for (; *s; s++) {
+        unsigned char c = (unsigned char)*s;
+        if (c == '"' || c == '\\') printf("\\%c", c);
+        else if (c < 32) printf("\\u%04x", c);
+        else putchar(c);
+    }
+    putchar('"');
+}
+int main(void) {
+    const gr_model *m = &GR_MODEL;
+    int i;
+    printf("{\"nx\": %d, \"np\": %d, \"nu\": %d, \"ny\": %d, \"ng\": %d, \"nm\": %d, ",
+           m->nx, m->np, m->nu, m->ny, m->ng, m->nm);
+    printf("\"rhs\": %d, \"jac\": %d, \"outputs\": %d, \"events\": %d, \"update_modes\": %d, \"init_modes\": %d, ",
+           m->rhs != 0, m->jac != 0, m->outputs != 0, m->events != 0, m->update_modes != 0, m->init_modes != 0);
+    printf("\"content_hash\": ");
+    if (m->content_hash) jstr(m->content_hash); else printf("null");
+    printf(", \"atol\": ");
+    if (!m->atol || m->nx < 0) printf("null");
+    else {
+        putchar('[');
+        for (i = 0; i < m->nx; i++) {
+            if (i) printf(", ");
+            if (isfinite(m->atol[i])) printf("%.17g", m->atol[i]); else printf("null");
+        }
+        putchar(']');
+    }
+    printf("}\n");
+    return 0;
+}
+"""
+
+
+
+def probe_model(tc: Toolchain, flags: list[str], model_o: Path, obj: Path, cwd: Path) -> dict:
+    """Sizes, callbacks, content hash and atol of the compiled GR_MODEL, read by running a probe
+    linked with it (a host program: the toolchain must build for this machine)."""
+    (obj / "probe.c").write_text(_PROBE_C)
+    _run([*tc.cmd, *flags, str(obj / "probe.c"), str(model_o), "-o", str(obj / "probe"), "-lm"], cwd,
+         "linking the model probe")
+    try:
+        r = subprocess.run([str(obj / "probe")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           timeout=PROBE_TIMEOUT, stdin=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
+        raise FmuBuildError(f"the model probe did not finish within {PROBE_TIMEOUT:g} s") from None
+    if r.returncode != 0:
+        raise FmuBuildError(f"the model probe failed:\n{r.stdout}{r.stderr}")
+    return json.loads(r.stdout)
+
+
+def check_sizes(info: dict, meta: FmuMetadata) -> FmuLayout:
+    """The value-reference layout of the probed model; ValueError if the metadata does not match it."""
+    nx, ny, nu, np_, ng, nm = (info[k] for k in ("nx", "ny", "nu", "np", "ng", "nm"))
+    problems = []
+    for what, n_meta, n_model in (("states", len(meta.states), nx), ("outputs", len(meta.outputs), ny),
+                                  ("inputs", len(meta.inputs), nu), ("parameters", len(meta.parameters), np_)):
+        if n_meta != n_model:
+            problems.append(f"{what}: metadata has {n_meta}, the model has {n_model}")
+    if meta.modes and len(meta.modes) != nm:
+        problems.append(f"modes: metadata has {len(meta.modes)}, the model has {nm}")
+    if min(nx, ny, nu, np_, ng, nm) < 0:
+        problems.append("negative sizes in GR_MODEL")
+    if not info["rhs"]:
+        problems.append("GR_MODEL.rhs is NULL")
+    if ng > 0 and not info["events"]:
+        problems.append("GR_MODEL.events is NULL but ng > 0")
+    if ny > 0 and not info["outputs"]:
+        problems.append("GR_MODEL.outputs is NULL but ny > 0")
+    if problems:
+        raise ValueError("metadata does not match the compiled model: " + "; ".join(problems))
+    return FmuLayout(nx=nx, ny=ny, nu=nu, np=np_, nm=nm)
+
+
+# ----------------------------------------------------------------------------------------------
+# fmu_layout.h: user names become C string literals here and nowhere else
+
+def _c_string(s: str) -> str:
+    out = []
+    for b in s.encode("utf-8"):
+        ch = chr(b)
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif 32 <= b < 127 and ch != "?":   # '?' avoided because of trigraphs
+            out.append(ch)
+        else:
+            out.append("\\%03o" % b)
+    return '"' + "".join(out) + '"'
+
+
+def _c_double(v: float) -> str:
+    r = repr(float(v))
+    return r if any(c in r for c in ".eE") else r + ".0"
+
+
+def _c_array(ctype: str, name: str, values: Sequence[str], n_macro: str) -> str:
+    body = ", ".join(values) if values else "0"
+    return f"static const {ctype} {name}[{n_macro} > 0 ? {n_macro} : 1] = {{{body}}};\n"
+
+
+
+def write_layout_header(path: Path, meta: FmuMetadata, lay: FmuLayout, *, model_identifier: str, guid: str,
+                        ng: int, cs_method: str, tolerance: float, max_steps: int, nominals: list[float]) -> None:
+    """fmu_layout.h: identifier, GUID, sizes, value references, start values and names for fmi2_wrapper.c."""
+    names = meta.variable_names(lay.nm)
+    lines = [
+        "/* fmu_layout.h -- generated by gearrattle.fmu_export.fmu.build_fmu; do not edit. */",
+        "#ifndef FMU_LAYOUT_H", "#define FMU_LAYOUT_H",
+        f"#define FMU_MODEL_IDENTIFIER {_c_string(model_identifier)}",
+        f"#define FMU_GUID {_c_string(guid)}",
+        f"#define FMU_NX {lay.nx}", f"#define FMU_NY {lay.ny}", f"#define FMU_NU {lay.nu}",
+        f"#define FMU_NP {lay.np}", f"#define FMU_NG {ng}", f"#define FMU_NM {lay.nm}",
+        f"#define FMU_VR_X {lay.vr_x}", f"#define FMU_VR_DX {lay.vr_dx}", f"#define FMU_VR_Y {lay.vr_y}",
+        f"#define FMU_VR_U {lay.vr_u}", f"#define FMU_VR_P {lay.vr_p}", f"#define FMU_VR_MODE {lay.vr_mode}",
+        f"#define FMU_VR_END {lay.vr_end}",
+        f"#define FMU_CS_METHOD {CS_METHODS[cs_method]}",
+        f"#define FMU_DEFAULT_TOL {_c_double(tolerance)}",
+        f"#define FMU_MAX_STEPS {max_steps}L",
+        "",
+    ]
+    body = "\n".join(lines)
+    body += _c_array("double", "FMU_X_START", [_c_double(s.start) for s in meta.states], "FMU_NX")
+    body += _c_array("double", "FMU_X_NOMINAL", [_c_double(v) for v in nominals], "FMU_NX")
+    body += _c_array("double", "FMU_U_START", [_c_double(i.start) for i in meta.inputs], "FMU_NU")
+    body += _c_array("double", "FMU_P_START", [_c_double(p.start) for p in meta.parameters], "FMU_NP")
+    body += _c_array("unsigned char", "FMU_P_TUNABLE", ["1" if p.tunable else "0" for p in meta.parameters],
+                     "FMU_NP")
+    body += _c_array("char *const", "FMU_NAMES", [_c_string(n) for n in names], "FMU_VR_END")
+    body += "#endif\n"
+    path.write_text(body)
+
+
+def link(tc: Toolchain, extra_cflags: Sequence[str], objects: list[Path], lib: Path, cwd: Path) -> None:
+    """Link the FMU's shared library from its objects."""
+    _run([*tc.cmd, "-shared", *extra_cflags, "-o", str(lib), *map(str, objects), "-lm"], cwd,
+         "linking the FMU binary")
