@@ -6,7 +6,10 @@ import sys
 from collections.abc import Sequence
 
 from .cli import positive_int
-from .cli_sweep import _ArgumentParser, parse, positive_float
+from .cli_sweep import DEFAULT_RESULTS_DIR, _ArgumentParser, parse, positive_float
+
+#: the output directory without --out
+DEFAULT_OUT = f"{DEFAULT_RESULTS_DIR}/reproduce"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -16,7 +19,8 @@ def build_parser() -> argparse.ArgumentParser:
         "figures, report.md and results.csv in --out. Reruns with the same settings resume.",
         epilog="exit status: 0 ok, 2 usage or input error, 3 some cases failed, 130 interrupted",
     )
-    p.add_argument("--out", "-o", default="results", metavar="DIR", help="output directory (default: results)")
+    p.add_argument("--out", "-o", default=DEFAULT_OUT, metavar="DIR",
+                   help=f"output directory (default: {DEFAULT_OUT} in the current directory)")
     p.add_argument("--ensemble", type=positive_int, default=None, metavar="N",
                    help="runs per case with 1e-9 rad start perturbations (default 8; 4 with --quick)")
     p.add_argument("--workers", "-j", type=positive_int, default=None, metavar="N",
@@ -37,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="run the cases on this Dask scheduler, e.g. tcp://host:8786")
     p.add_argument("--fresh", action="store_true", help="discard the results of an earlier run in --out")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars or progress lines")
     return p
 
 
@@ -56,7 +60,7 @@ def reproduce_main(argv: Sequence[str] | None = None) -> int:
     from .components.base import ParameterError
     from .components.units import UnitError
     from .study.reproduce import run_study
-    from .study.sweep import SweepError
+    from .runs.sweep_spec import SweepError
     try:
         return run_study(args, " ".join(argv))
     except (SweepError, ModelFileError, ModelError, ParameterError, UnitError, ValueError, FileNotFoundError) as exc:

@@ -1,7 +1,9 @@
-"""``gearrattle sweep``: the command line of the sweep runner (gearrattle.study.sweep).
+"""``gearrattle sweep``: the command line of the sweep runner (gearrattle.runs.sweep).
 
 Its usage errors are one line with exit code 2 (the argparse helpers here are shared with
-``gearrattle reproduce``, gearrattle.cli_reproduce)."""
+``gearrattle reproduce``, gearrattle.cli_reproduce).  Results go to ``--out``, by default
+``gearrattle-results/<sweep file stem>.sqlite`` in the working directory (:data:`DEFAULT_RESULTS_DIR`:
+a name no folder of a gearrattle checkout has)."""
 from __future__ import annotations
 
 import argparse
@@ -12,7 +14,12 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .cli import positive_int
-from .study.sweep import DEFAULT_CASE_FN, SweepError, load_sweep, resolve_case_fn, run_sweep
+from .runs.case_fn import DEFAULT_CASE_FN, resolve_case_fn
+from .runs.sweep import run_sweep
+from .runs.sweep_spec import SweepError
+
+#: where `gearrattle sweep` and `gearrattle reproduce` write without --out (in the working directory)
+DEFAULT_RESULTS_DIR = "gearrattle-results"
 
 
 class _UsageError(Exception):
@@ -49,24 +56,27 @@ def parse(parser: argparse.ArgumentParser, argv: Sequence[str]):
 def build_parser(prog: str = "gearrattle sweep") -> argparse.ArgumentParser:
     p = _ArgumentParser(
         prog=prog,
-        description="Run a parameter sweep: every case of the sweep file through the case function, "
-        "each in its own worker process, results into a SQLite file. Rerunning resumes: finished "
+        description="Run a parameter sweep: every case of the sweep file through the case function "
+        "on a pool of worker processes, results into a SQLite file. Rerunning resumes: finished "
         "cases are skipped, failed ones retried.",
         epilog="exit status: 0 all cases ok, 1 some cases failed, 2 usage or input error, 130 interrupted",
     )
     p.add_argument("sweep_file", help="sweep TOML file (model, preset, outputs, [options], [grid], [[cases]])")
     p.add_argument("-o", "--out", metavar="RESULTS.sqlite",
-                   help="results file (default: results/<sweep file stem>.sqlite in the current directory)")
+                   help=f"results file (default: {DEFAULT_RESULTS_DIR}/<sweep file stem>.sqlite in the current "
+                   "directory)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on the Dask cluster of this scheduler, e.g. tcp://host:8786 (default: local processes)")
     p.add_argument("--executor", choices=("local", "dask"),
                    help="'dask' without --scheduler starts a private local Dask cluster")
     p.add_argument("-j", "--workers", type=positive_int, metavar="N",
                    help="worker processes (default: number of CPUs)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--reuse-workers", action="store_true",
-                   help="local executor: keep worker processes for many cases instead of a fresh process "
-                   "per case (faster when the case function caches the model; less isolation)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar or progress lines")
+    reuse = p.add_mutually_exclusive_group()
+    reuse.add_argument("--isolate", action="store_true",
+                       help="local executor: run every case in a fresh worker process (default: the workers "
+                       "live for the whole sweep and keep the assembled model between cases)")
+    reuse.add_argument("--reuse-workers", action="store_true", help=argparse.SUPPRESS)  # the default now
     p.add_argument("--histories", action="store_true",
                    help="also store each case's time histories as <results stem>.histories/<case id>.npz")
     p.add_argument("--csv", metavar="FILE", help="also export the results of this sweep to a CSV file")
@@ -87,11 +97,11 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
         return rc
 
     try:
-        spec = load_sweep(args.sweep_file)
-        out = Path(args.out) if args.out else Path("results") / f"{spec.name}.sqlite"
         resolve_case_fn(args.case_fn)
+        # the sweep file is read by run_sweep, once the local workers are starting
+        out = Path(args.out) if args.out else Path(DEFAULT_RESULTS_DIR) / f"{Path(args.sweep_file).stem}.sqlite"
         result = run_sweep(
-            spec,
+            args.sweep_file,
             args.case_fn,
             out,
             executor=args.executor,
@@ -99,7 +109,7 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
             workers=args.workers,
             progress=not args.no_progress,
             store_histories=args.histories,
-            reuse_workers=args.reuse_workers,
+            isolate=args.isolate,
             case_timeout=args.case_timeout,
         )
         if args.csv:
@@ -112,7 +122,7 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
         return 130
 
     print(
-        f"{spec.path.name}: {result.n_total} cases: {result.n_ok} ok, {result.n_failed} failed"
+        f"{result.spec.path.name}: {result.n_total} cases: {result.n_ok} ok, {result.n_failed} failed"
         f" ({result.n_skipped} already done, {result.n_run} run) in {result.wall_time:.1f} s -> {out}",
         file=sys.stderr,
     )

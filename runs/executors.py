@@ -1,19 +1,23 @@
 """Executors for the sweep runner: one small interface over a local process pool and Dask.
 
-The sweep runner (:mod:`gearrattle.study.sweep`) only needs five things from an
+The sweep runner (:mod:`gearrattle.runs.sweep`) only needs five things from an
 executor: ``submit`` a call, iterate futures ``as_completed`` (with a timeout),
 turn a finished future into its ``outcome`` (or a :class:`WorkerLost` when the
 worker process died), ``recover`` after a crash, and ``stop`` the workers of
 cases past their timeout.  Two implementations are provided:
 
 * :class:`LocalProcessExecutor` -- a :class:`concurrent.futures.ProcessPoolExecutor`
-  with ``max_tasks_per_child=1``: every case runs in a fresh worker process
-  (forkserver start method where available, else spawn), SIGINT is ignored in
-  the workers (the parent handles Ctrl-C) and each worker exits as soon as the
-  sweep process is gone (even after SIGKILL), so a killed sweep leaves no
-  orphans computing results nobody will record.  ``stop`` terminates every
-  worker (SIGTERM, then SIGKILL after 5 s) and starts a new pool: there is no
-  telling which process runs which task.  The interpreters that bootstrap the
+  whose worker processes live as long as the executor (``reuse_workers``, the
+  default: set-up a task function caches per process is paid once per worker),
+  or one fresh process per task (``reuse_workers=False``, ``max_tasks_per_child=1``).
+  Workers fork from a server (forkserver start method where available, else
+  spawn) that imports the ``preload`` modules once; it is started when the
+  executor is made, so those imports overlap the caller's own work.  SIGINT is
+  ignored in the workers (the parent handles Ctrl-C) and each worker exits as
+  soon as the parent process is gone (even after SIGKILL), so a killed sweep
+  leaves no orphans computing results nobody will record.  ``stop`` terminates
+  every worker (SIGTERM, then SIGKILL after 5 s) and starts a new pool: there is
+  no telling which process runs which task.  The interpreters that bootstrap the
   workers start with ``PYTHONSAFEPATH=1`` (no working directory on sys.path).
 * :class:`DaskExecutor` -- a :class:`distributed.Client` connected to a
   scheduler address, an existing client, or a private ``LocalCluster``;
@@ -39,6 +43,7 @@ __all__ = [
     "ExecutorError",
     "LocalProcessExecutor",
     "WorkerLost",
+    "cpu_count",
     "make_executor",
 ]
 
@@ -194,19 +199,21 @@ def _exit_with(pid: int) -> None:
 
 
 class LocalProcessExecutor(CaseExecutor):
-    """``ProcessPoolExecutor(max_tasks_per_child=1)``: one fresh process per task.
+    """A pool of ``workers`` local processes (default: the CPUs this process may use).
 
-    With ``reuse_workers`` the worker processes live for the whole sweep (faster
-    when the case function caches expensive set-up per process; a crash still
-    only costs the cases in flight).  Nothing in between: ``max_tasks_per_child``
-    > 1 can deadlock the pool before Python 3.14 (CPython gh-115634).
+    ``reuse_workers`` (default): the worker processes live as long as the executor
+    (a crash or a stopped task costs the tasks in flight and a new pool).  False:
+    ``max_tasks_per_child=1``, one fresh process per task.  Nothing in between:
+    ``max_tasks_per_child`` > 1 can deadlock the pool before Python 3.14 (CPython
+    gh-115634).  ``preload``: modules the fork server imports before it forks the
+    workers (only the first executor of a process sets them: the server is shared).
     """
 
     name = "local"
 
-    def __init__(self, workers: int | None = None, *, preload: Sequence[str] = (), reuse_workers: bool = False):
+    def __init__(self, workers: int | None = None, *, preload: Sequence[str] = (), reuse_workers: bool = True):
         if workers is None:
-            workers = _cpu_count()
+            workers = cpu_count()
         if workers < 1:
             raise ExecutorError(f"workers must be >= 1, got {workers}")
         self.workers = workers
@@ -220,11 +227,12 @@ class LocalProcessExecutor(CaseExecutor):
             # Not "__main__" (the multiprocessing default): re-running the user's
             # script in the fork server is never wanted; case functions must live
             # in importable modules anyway.
-            mods = ["gearrattle.study.sweep", *preload]
-            self._ctx.set_forkserver_preload(list(dict.fromkeys(mods)))
+            self._ctx.set_forkserver_preload(list(dict.fromkeys(preload)))
         self._user_safe_path = _hold_safe_path()
         self._released = False
         self._pool = self._new_pool()
+        if self._method == "forkserver":
+            _start_fork_server()
 
     def _new_pool(self) -> cf.ProcessPoolExecutor:
         return cf.ProcessPoolExecutor(
@@ -268,12 +276,13 @@ class LocalProcessExecutor(CaseExecutor):
         return True
 
     def close(self, *, cancel: bool = False) -> None:
+        if self._released:
+            return
         try:
             self._shutdown(self._pool, cancel=cancel)
         finally:
-            if not self._released:
-                self._released = True
-                _release_safe_path()
+            self._released = True
+            _release_safe_path()
 
     @staticmethod
     def _shutdown(pool: cf.ProcessPoolExecutor, *, cancel: bool) -> None:
@@ -302,7 +311,19 @@ class LocalProcessExecutor(CaseExecutor):
             pool.shutdown(wait=True)
 
 
-def _cpu_count() -> int:
+def _start_fork_server() -> None:
+    """Start the (per-process) fork server now rather than at the first task: it imports the
+    preload modules while the caller goes on.  Best effort: the first task starts it otherwise."""
+    try:
+        from multiprocessing import forkserver
+
+        forkserver.ensure_running()
+    except Exception:  # pragma: no cover - e.g. no fork server on this platform
+        pass
+
+
+def cpu_count() -> int:
+    """The CPUs this process may use."""
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except (AttributeError, OSError):  # pragma: no cover - not Linux
@@ -351,7 +372,7 @@ class DaskExecutor(CaseExecutor):
             _hold_safe_path()  # the spawned worker processes (see _hold_safe_path)
             try:
                 self._cluster = distributed.LocalCluster(
-                    n_workers=workers or _cpu_count(),
+                    n_workers=workers or cpu_count(),
                     threads_per_worker=1,
                     processes=True,
                     dashboard_address=None,
@@ -432,7 +453,7 @@ class DaskExecutor(CaseExecutor):
 
 
 def make_executor(
-    kind: str | CaseExecutor | None, *, scheduler=None, workers=None, preload=(), reuse_workers=False
+    kind: str | CaseExecutor | None, *, scheduler=None, workers=None, preload=(), reuse_workers=True
 ) -> CaseExecutor:
     """Build the executor for ``run_sweep``: ``"local"``, ``"dask"`` or ``None`` (dask iff a scheduler is given)."""
     if isinstance(kind, CaseExecutor):

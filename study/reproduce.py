@@ -1,8 +1,8 @@
 """``gearrattle reproduce``: the seed paper's numerical study in one command.
 
-    gearrattle reproduce --out results/ [--ensemble 8] [--workers 2] [--quick]
+    gearrattle reproduce [--out gearrattle-results/reproduce] [--ensemble 8] [--workers 2] [--quick]
 
-Runs the cases of the paper's study as one resumable sweep (:mod:`gearrattle.study.sweep`, the case
+Runs the cases of the paper's study as one resumable sweep (:mod:`gearrattle.runs.sweep`, the case
 function :func:`gearrattle.runs.cases.run_case`):
 
 * the Fig. 6 grid H_1 in {0, 0.05, 0.1, 0.15, 0.2} x H_2 in {0, 0.1, 1, 5, 10} N*m, starved and
@@ -18,9 +18,10 @@ observations checked against the ensemble spread, the parameters the paper leave
 same settings skips finished cases) and ``reproduce_sweep.toml`` (the same cases as a sweep file
 for ``gearrattle sweep``).  Prints its wall time.
 
-The local pool keeps its worker processes (unlike ``gearrattle sweep``'s one process per case), so
-each worker assembles the model once and reuses it for all its cases (:func:`run_case` caches the
-Simulation per process).  ``--scheduler tcp://host:port`` runs the cases on a Dask cluster.
+The local pool keeps its worker processes (as ``gearrattle sweep`` does), so each worker assembles
+the model once and reuses it for all its cases (:func:`run_case` caches it per process).
+``--scheduler tcp://host:port`` runs the cases on a Dask cluster.  Progress (the cases, then the
+figures) goes to stderr: a bar on a terminal, plain periodic lines elsewhere (``--no-progress``: none).
 
 Exit status: 0 ok, 2 usage or input error, 3 some cases failed (the report is written with what
 there is and names them), 130 interrupted (rerun to resume).
@@ -135,24 +136,6 @@ def write_sweep_file(path: Path, model: Path, options: dict, cases: Sequence[tup
 
 
 # ---------------------------------------------------------------------------------------------
-# A local pool that keeps its workers (the Simulation cache of run_case then pays off)
-# ---------------------------------------------------------------------------------------------
-def _persistent_executor(workers: int):
-    """Local workers that run many cases each (the Simulation is assembled once per worker)."""
-    from ..runs.executors import LocalProcessExecutor
-
-    return LocalProcessExecutor(workers, reuse_workers=True, preload=[
-        "gearrattle.runs.cases", "gearrattle.simulation", "gearrattle.analysis.rattle"])
-
-
-def _cpus() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
-
-
-# ---------------------------------------------------------------------------------------------
 # The study
 # ---------------------------------------------------------------------------------------------
 def _write_csv(path: Path, study) -> Path:
@@ -188,8 +171,10 @@ def run_study(args, argv_text: str) -> int:
     from ..assembly.model_file import ModelFileError
     from ..runs.assembled import AssembledModel, find_model_file
     from ..runs.cases import equivalent_mass
+    from ..runs.executors import cpu_count
+    from ..runs.sweep import run_sweep
+    from ..runs.sweep_spec import load_sweep
     from .report import CaseData, Study, make_figures, run_checks, write_markdown
-    from .sweep import SweepError, load_sweep, run_sweep
 
     t0 = time.perf_counter()
     cfg = dict(QUICK if args.quick else FULL)
@@ -243,7 +228,7 @@ def run_study(args, argv_text: str) -> int:
         shutil.rmtree(out / "reproduce.histories", ignore_errors=True)
     sweep_file = write_sweep_file(out / "reproduce_sweep.toml", model_path, options, cases)
     spec = load_sweep(sweep_file)
-    workers = args.workers or _cpus()
+    workers = args.workers or cpu_count()
     progress = not args.no_progress
     try:
         load = " / ".join(f"{x:.1f}" for x in os.getloadavg())
@@ -252,15 +237,9 @@ def run_study(args, argv_text: str) -> int:
     print(f"gearrattle reproduce: {len(cases)} cases x {ensemble} runs of {t_end:g} s "
           f"(window [{transient:g}, {t_end:g}] s) on {workers} worker(s) -> {out}/", file=sys.stderr)
     t_sweep = time.perf_counter()
-    if args.scheduler:
-        executor, scheduler = None, args.scheduler
-    else:
-        executor, scheduler = _persistent_executor(workers), None
-    try:
-        res = run_sweep(spec, CASE_FN, results, executor=executor, scheduler=scheduler, workers=workers,
-                        progress=progress, store_histories=True)
-    except SweepError:
-        raise
+    # the local pool keeps its workers: each assembles the model once
+    res = run_sweep(spec, CASE_FN, results, scheduler=args.scheduler, workers=workers, progress=progress,
+                    store_histories=True)
     t_sweep = time.perf_counter() - t_sweep
 
     t_fig = time.perf_counter()
@@ -296,10 +275,10 @@ def run_study(args, argv_text: str) -> int:
         study.notes.append(WINDOW_NOTE)
     csv_path = _write_csv(out / "results.csv", study)
     checks = run_checks(data, meshes)
-    figures = make_figures(study, out, progress=progress and sys.stderr.isatty())
+    figures = make_figures(study, out, progress=progress)
     ok_cases = [c for c in data if c.ok]
     study.timing = {
-        "sweep": t_sweep, "cpus": _cpus(), "workers": workers, "load": load,
+        "sweep": t_sweep, "cpus": cpu_count(), "workers": workers, "load": load,
         "cpu": sum(c.wall_time for c in ok_cases if math.isfinite(c.wall_time)),
         "cpu_process": sum(float(c.outputs.get("cpu_time", math.nan)) for c in ok_cases),
         "runs": sum(int(c.outputs.get("n_runs", 0)) for c in ok_cases),

@@ -20,8 +20,8 @@ RANK = {name: i for i, name in enumerate(LAYERS)}
 RANK["fmu_export"] = RANK["study"]
 #: sub-packages that are not a layer of their folder's name
 PACKAGE_LAYER = {"gearrattle": "api", "gearrattle.models": "components"}
-#: modules of another folder that belong to the runs layer (the sweep runner and store, until split)
-RUNS_MODULES = {"gearrattle.study.sweep"}
+#: modules of another folder that belong to the runs layer (none since study/sweep.py was split into runs/)
+RUNS_MODULES: set[str] = set()
 
 
 def package_dirs() -> dict[str, Path]:

@@ -134,7 +134,7 @@ def test_minimum_check_names_the_closest_competitor():
 # run_case against a direct Simulation run
 # ---------------------------------------------------------------------------------------------
 def _spec(tmp_path, options, *, preset="starved", outputs=(), grid=None, name="s.toml"):
-    from gearrattle.study.sweep import load_sweep
+    from gearrattle.runs.sweep_spec import load_sweep
 
     grid = grid or {"clutch.H_1": [0.1], "clutch.H_2": [1.0]}
     lines = [f'model = "{MODEL.as_posix()}"', f'preset = "{preset}"',
@@ -393,7 +393,8 @@ def test_interrupted_sweep_rerun_records_every_case_once(tmp_path):
     with sqlite3.connect(db) as con:
         first = {r[0] for r in con.execute("SELECT case_id FROM cases WHERE status='ok'")}
     assert 1 <= len(first) < 4
-    from gearrattle.study.sweep import load_sweep, run_sweep
+    from gearrattle.runs.sweep import run_sweep
+    from gearrattle.runs.sweep_spec import load_sweep
 
     res = run_sweep(load_sweep(sweep), "gearrattle.runs.cases:run_case", db, workers=2, progress=False)
     assert res.ok and res.n_total == 4 and res.n_skipped == len(first) and res.n_run == 4 - len(first)

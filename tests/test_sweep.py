@@ -1,4 +1,5 @@
-"""Tests of the sweep runner (gearrattle.study.sweep): spec, ids, resume, failures, crashes, kills, Dask."""
+"""Tests of the sweep runner (gearrattle.runs.sweep, sweep_spec, store): spec, ids, resume, failures, crashes,
+kills, Dask."""
 
 from __future__ import annotations
 
@@ -25,13 +26,9 @@ if str(TESTS_DIR) not in sys.path:  # the helper module must be importable here 
 
 import sweep_helpers  # noqa: E402
 
-from gearrattle.study.sweep import (  # noqa: E402
-    SweepError,
-    SweepSpecError,
-    _results_lock,
-    load_sweep,
-    run_sweep,
-)
+from gearrattle.runs.store import results_lock  # noqa: E402
+from gearrattle.runs.sweep import run_sweep  # noqa: E402
+from gearrattle.runs.sweep_spec import SweepError, SweepSpecError, load_sweep  # noqa: E402
 from gearrattle.cli_sweep import sweep_main  # noqa: E402
 
 MODEL = 'name = "test idle model"\n[clutch]\nH1 = 0.0\nH2 = 0.0\n'
@@ -167,7 +164,7 @@ def test_case_ids_stable_under_reordering(tmp_path):
 def test_case_ids_stable_under_reordering_property():
     hyp = pytest.importorskip("hypothesis")
     st = pytest.importorskip("hypothesis.strategies")
-    from gearrattle.study.sweep import SweepSpec
+    from gearrattle.runs.sweep_spec import SweepSpec
 
     values = st.lists(st.floats(-1e6, 1e6, allow_nan=False) | st.integers(-1000, 1000),
                       min_size=1, max_size=4, unique_by=float)
@@ -241,7 +238,7 @@ def test_rerun_executes_nothing_and_rows_are_unique(tmp_path):
     spec = load_sweep(p)
     out = tmp_path / "res" / "r.sqlite"
 
-    r1 = run_sweep(spec, sweep_helpers.oscillator, out, workers=2, progress=False)
+    r1 = run_sweep(spec, sweep_helpers.oscillator, out, workers=2, progress=False, isolate=True)
     assert (r1.n_total, r1.n_run, r1.n_ok, r1.n_failed, r1.n_skipped) == (6, 6, 6, 0, 0) and r1.ok
     assert sum(executions(log).values()) == 6
     rows = assert_each_case_once_ok(spec, out)
@@ -356,7 +353,7 @@ def test_reused_workers_and_a_death_among_them(tmp_path):
     p = basic_sweep(tmp_path, options=f'log_dir = "{log}"\ndie_dir = "{die}"\ndie_h1 = [0.1]\ndie_h2 = [0.0]')
     spec = load_sweep(p)
     out = tmp_path / "r.sqlite"
-    res = run_sweep(spec, sweep_helpers.dies_once, out, workers=2, progress=False, reuse_workers=True)
+    res = run_sweep(spec, sweep_helpers.dies_once, out, workers=2, progress=False)  # workers reused: the default
     assert res.ok
     rows = assert_each_case_once_ok(spec, out)
     # at most 2 workers before the death, 2 fresh ones after it (and one for the culprit, alone)
@@ -404,7 +401,7 @@ def test_histories_are_stored_atomically(tmp_path):
 def test_results_file_in_use_is_refused(tmp_path):
     spec = load_sweep(basic_sweep(tmp_path))
     out = tmp_path / "r.sqlite"
-    with _results_lock(out):
+    with results_lock(out):
         with pytest.raises(SweepError, match="in use by another sweep run"):
             run_sweep(spec, sweep_helpers.oscillator, out, progress=False)
 
@@ -423,14 +420,18 @@ def test_progress_bar_only_on_a_tty(tmp_path, monkeypatch):
             return True
 
     spec = load_sweep(basic_sweep(tmp_path))
-    for name, stream, progress, shown in [("a", FakeTTY(), True, True), ("b", FakeTTY(), False, False),
-                                          ("c", io.StringIO(), True, False)]:
+    for name, stream, progress, shown in [("a", FakeTTY(), True, "bar"), ("b", FakeTTY(), False, None),
+                                          ("c", io.StringIO(), True, "lines"), ("d", io.StringIO(), False, None)]:
         monkeypatch.setattr(sys, "stderr", stream)
         assert run_sweep(spec, sweep_helpers.oscillator, tmp_path / f"{name}.sqlite", workers=2,
                          progress=progress).ok
         text = stream.getvalue()
-        if shown:  # cases done/total, rate and time left (tqdm's "elapsed<remaining")
+        if shown == "bar":  # cases done/total, rate and time left (tqdm's "elapsed<remaining")
             assert "6/6" in text and "case/s" in text and "<00:" in text, text
+        elif shown == "lines":  # not a terminal: plain lines, the first and the last at least
+            lines = text.splitlines()
+            assert lines[0] == "gearrattle: sweep sweep: 0/6 cases", text
+            assert lines[-1].startswith("gearrattle: sweep sweep: 6/6 cases, ") and "\r" not in text, text
         else:
             assert text == ""
 
@@ -449,7 +450,8 @@ def test_ctrl_c_stops_the_workers_and_a_rerun_resumes(tmp_path):
     code = ("import os, signal, sys; signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT}); "
             "signal.signal(signal.SIGINT, signal.default_int_handler); "
             "sys.path.insert(0, sys.argv[1]); os.environ['GR_TEST_SWEEP_PID'] = str(os.getpid()); "
-            "import sweep_helpers; from gearrattle.study.sweep import load_sweep, run_sweep; "
+            "import sweep_helpers; from gearrattle.runs.sweep import run_sweep; "
+            "from gearrattle.runs.sweep_spec import load_sweep; "
             "run_sweep(load_sweep(sys.argv[2]), sweep_helpers.oscillator, sys.argv[3], workers=2, progress=False)")
     proc = subprocess.run([sys.executable, "-c", code, str(Path(__file__).parent), str(sweep_file), str(out)],
                           capture_output=True, text=True, timeout=120)
@@ -499,7 +501,7 @@ def test_cli_exit_codes_and_messages(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert sweep_main([str(good), "--case-fn", "sweep_helpers:oscillator", "--no-progress",
                        "--csv", "out.csv"]) == 0
-    assert (tmp_path / "results" / "sweep.sqlite").is_file() and (tmp_path / "out.csv").is_file()
+    assert (tmp_path / "gearrattle-results" / "sweep.sqlite").is_file() and (tmp_path / "out.csv").is_file()
     assert "6 cases: 6 ok, 0 failed" in capsys.readouterr().err
 
     failing = basic_sweep(tmp_path, options=f'fixed = "{tmp_path / "nope"}"\nfail_h1 = [0.0]', name="f.toml")

@@ -30,9 +30,10 @@ import sweep_helpers  # noqa: E402
 
 from gearrattle.assembly.model_file import ModelFileError, load_model  # noqa: E402
 from gearrattle.components.files import MODEL_FILE_LIMIT, shown  # noqa: E402
-from gearrattle.study import sweep as sweep_mod  # noqa: E402
+from gearrattle.runs import store as store_mod, sweep_spec as spec_mod  # noqa: E402
 from gearrattle.cli_sweep import sweep_main  # noqa: E402
-from gearrattle.study.sweep import SweepError, SweepSpecError, load_sweep, run_sweep  # noqa: E402
+from gearrattle.runs.sweep import run_sweep  # noqa: E402
+from gearrattle.runs.sweep_spec import SweepError, SweepSpecError, load_sweep  # noqa: E402
 
 #: the CLI of this checkout, started like the installed console script (its own directory, not the
 #: working directory, first on sys.path)
@@ -338,8 +339,8 @@ def test_a_case_that_never_ends_times_out_and_the_sweep_goes_on(launcher, tmp_pa
 
 
 def test_the_default_case_timeout_grows_with_the_work(tmp_path):
-    assert sweep_mod.default_case_timeout({}) == 600.0
-    assert sweep_mod.default_case_timeout({"t_end": 3.0, "ensemble": 8}) == 600.0 + 60.0 * 24
+    assert spec_mod.default_case_timeout({}) == 600.0
+    assert spec_mod.default_case_timeout({"t_end": 3.0, "ensemble": 8}) == 600.0 + 60.0 * 24
     spec = load_sweep(hanging_sweep(tmp_path, "case_timeout = 7.5\nt_end = 2.0"))
     assert spec.case_timeout == 7.5 and "case_timeout" not in spec.options  # not an option of the case
     bad = hanging_sweep(tmp_path, "case_timeout = -1")
@@ -405,7 +406,7 @@ def test_a_file_changed_after_the_sweep_started_fails_its_case(tmp_path):
 def test_the_case_id_covers_the_version_and_every_input(tmp_path, monkeypatch):
     sweep = engine_sweep(tmp_path)
     base = load_sweep(sweep).cases()[0]["id"]
-    monkeypatch.setattr(sweep_mod, "_code_version", lambda: "9.9.9+0000000000000000")
+    monkeypatch.setattr(spec_mod, "_code_version", lambda: "9.9.9+0000000000000000")
     assert load_sweep(sweep).cases()[0]["id"] != base
     monkeypatch.undo()
     assert load_sweep(sweep).cases()[0]["id"] == base
@@ -430,7 +431,7 @@ def test_the_results_lock_holds_through_a_symlink(tmp_path):
     real.parent.mkdir()
     (tmp_path / "link.sqlite").symlink_to(real)
     (tmp_path / "linkdir").symlink_to(real.parent, target_is_directory=True)
-    with sweep_mod._results_lock(real):
+    with store_mod.results_lock(real):
         for other in (tmp_path / "link.sqlite", tmp_path / "linkdir" / "r.sqlite"):
             with pytest.raises(SweepError, match="in use by another sweep run"):
                 run_sweep(spec, sweep_helpers.oscillator, other, workers=1, progress=False)
@@ -443,7 +444,7 @@ def test_the_results_lock_holds_through_a_symlink(tmp_path):
 def test_a_full_disk_mid_sweep_is_one_line_and_keeps_the_results(tmp_path, monkeypatch, capsys, error):
     sweep = small_sweep(tmp_path)
     out = tmp_path / "r.sqlite"
-    real_record = sweep_mod.ResultStore.record
+    real_record = store_mod.ResultStore.record
     calls = []
 
     def record_until_full(self, *args, **kwargs):
@@ -452,7 +453,7 @@ def test_a_full_disk_mid_sweep_is_one_line_and_keeps_the_results(tmp_path, monke
             raise error
         return real_record(self, *args, **kwargs)
 
-    monkeypatch.setattr(sweep_mod.ResultStore, "record", record_until_full)
+    monkeypatch.setattr(store_mod.ResultStore, "record", record_until_full)
     rc = sweep_main([str(sweep), "-o", str(out), "--case-fn", "sweep_helpers:oscillator", "--no-progress", "-j", "1"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "Traceback" not in err and len(err.splitlines()) == 1, err
