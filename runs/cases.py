@@ -1,7 +1,7 @@
 """The sweep case function of the driveline models: ``run_case(case, spec) -> dict``.
 
 :func:`run_case` is the default case function of ``gearrattle sweep``
-(:data:`gearrattle.study.sweep.DEFAULT_CASE_FN`).  For one case it
+(:data:`gearrattle.runs.case_fn.DEFAULT_CASE_FN`).  For one case it
 
 1. takes the :class:`~gearrattle.Simulation` of the sweep's model and clutch formulation from a
    per-process cache (assembled on first use in the worker; the compiled C is cached on disk), so a
@@ -54,6 +54,7 @@ Scalar outputs (``<m>`` every mesh of the model's ``[analysis] meshes``, ``<f>``
     n_runs, t_end, window                  what was computed (window = its length, s)
     solver_steps, solver_rejected, solver_rhs, solver_events, solver_mode_switches   per run (mean)
     solve_time                             s in the solver, all runs
+    solve_cpu                              CPU s of the solves, all runs (what a sweep's efficiency counts)
     wall_time                              s in run_case (assembly on a cache miss included)
     cpu_time                               CPU s of this process in run_case (less inflated than
                                            wall_time on a shared machine)
@@ -330,6 +331,7 @@ def _outputs(runs: list[dict], meshes: list, m_eq: dict, opts, t_end: float) -> 
         if values:
             out[name] = sum(values) / n
     out["solve_time"] = sum(float(r["stats"].get("wall", 0.0)) for r in runs)
+    out["solve_cpu"] = sum(float(r["cpu"]) for r in runs)
     if opts["histories"]:
         out.update(runs[0]["histories"])
     if opts["details"]:
