@@ -174,7 +174,8 @@ def run_study(args, argv_text: str) -> int:
     from ..runs.executors import cpu_count
     from ..runs.sweep import run_sweep
     from ..runs.sweep_spec import load_sweep
-    from .report import CaseData, Study, make_figures, run_checks, write_markdown
+    from .report import Study, make_figures, run_checks, write_markdown
+    from .study_data import cases_from_sweep
 
     t0 = time.perf_counter()
     cfg = dict(QUICK if args.quick else FULL)
@@ -243,23 +244,7 @@ def run_study(args, argv_text: str) -> int:
     t_sweep = time.perf_counter() - t_sweep
 
     t_fig = time.perf_counter()
-    rows = {r["case_id"]: r for r in res.rows()}
-    data = []
-    for lub, h1, h2, params in cases:
-        cid = spec.case_id(params)
-        r = rows.get(cid)
-        c = CaseData(lub, h1, h2, case_id=cid)
-        if r is not None:
-            c.status = r["status"]
-            c.outputs = dict(r["outputs"] or {})
-            c.error = r["error"]
-            c.wall_time = float(r["wall_time"]) if r["wall_time"] is not None else math.nan
-            if r["status"] == "ok" and r["history"]:
-                try:
-                    c.arrays = res.history(cid)
-                except (KeyError, OSError, ValueError):
-                    c.arrays = {}
-        data.append(c)
+    data = cases_from_sweep(res, spec, cases)
     p0 = sim.system.p0
     half_b = {m: float(p0[sim.system.index("param", f"{m}.b")]) for m in meshes}
     m_eq = {m: equivalent_mass(sim, p0, m) for m in meshes}

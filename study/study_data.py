@@ -105,7 +105,7 @@ class Study:
 
 def cases_from_sweep(result, spec, planned: Sequence[tuple]) -> list[CaseData]:
     """The planned cases ``(lubrication, H_1, H_2, sweep parameters)`` with what the sweep store
-    (``result`` of :func:`gearrattle.study.sweep.run_sweep`) holds for them: status, outputs, error,
+    (``result`` of :func:`gearrattle.runs.sweep.run_sweep`) holds for them: status, outputs, error,
     wall time and, for finished cases with stored histories, the arrays.  A case the store lacks is
     "missing"; a history that cannot be read leaves the case's arrays empty."""
     rows = {r["case_id"]: r for r in result.rows()}
