@@ -354,12 +354,15 @@ def plot_heatmaps(table: Mapping[tuple, Mapping[str, tuple]], meshes: Sequence[s
 
 
 def _heatmap(fig, ax, vals, sems, h1s, h2s, label: str, log: bool) -> None:
+    ax.set_xlabel("H_1 [N·m]")
+    ax.set_ylabel("H_2 [N·m]")
+    if not vals.size:  # no finished case: an empty image would warn and show nothing
+        ax.text(0.5, 0.5, "no finished case", ha="center", va="center", transform=ax.transAxes)
+        return
     show = np.log10(vals) if log else vals
     im = ax.imshow(show, origin="lower", aspect="auto", cmap="viridis")
     ax.set_xticks(range(len(h1s)), [f"{h:g}" for h in h1s])
     ax.set_yticks(range(len(h2s)), [f"{h:g}" for h in h2s])
-    ax.set_xlabel("H_1 [N·m]")
-    ax.set_ylabel("H_2 [N·m]")
     finite = show[np.isfinite(show)]
     mid = float(np.mean([finite.min(), finite.max()])) if finite.size else 0.0
     for a in range(len(h2s)):

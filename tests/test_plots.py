@@ -184,6 +184,12 @@ def test_heatmap_cells_show_the_value_and_a_missing_case_stays_empty(tmp_path):
     assert len(texts) == 5 and "3\n±0.1" in texts                              # (0.2, 0): 1 + 2 + 0
 
 
+def test_heatmaps_without_a_finished_case_say_so(tmp_path, recwarn):
+    fig = plots.plot_heatmaps({}, ["mesh1"], tmp_path / "h.png", label="G.I. [-]")
+    assert [tx.get_text() for ax in fig.axes for tx in ax.texts] == ["no finished case"] * 2
+    assert not [w for w in recwarn if "singular" in str(w.message)]
+
+
 def test_impact_speed_histograms_one_panel_per_mesh_and_case(tmp_path):
     flanks = {m: {"drive": (np.array([0.01, 0.02, 0.02]), 3.0), "coast": (np.array([0.03]), 1.0)}
               for m in ("mesh1", "mesh2", "mesh3")}
