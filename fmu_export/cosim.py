@@ -136,41 +136,9 @@ def cosim_fmus(fmus: dict, pairing, t_end: float, step: float, *, sample_interva
     """
     pairing = load_pairing(pairing)
     t_end, step = float(t_end), float(step)
-    if not (math.isfinite(t_end) and t_end > 0):
-        raise CosimUserError(f"t_end = {t_end!r}: must be a positive time")
-    if not (math.isfinite(step) and 0 < step <= t_end):
-        raise CosimUserError(f"step = {step!r}: must be in (0, t_end]")
-    if t_end / step > MAX_STEPS:
-        raise CosimUserError(f"t_end / step = {t_end:g} s / {step:g} s: more than {MAX_STEPS:.0e} communication steps")
-    n_steps = int(round(t_end / step))
-    if not math.isclose(n_steps * step, t_end, rel_tol=1e-9):
-        raise CosimUserError(f"t_end = {t_end:g} s is not a multiple of the communication step {step:g} s")
-    if scheme not in ("consistent", "jacobi"):
-        raise CosimUserError(f"scheme {scheme!r}: must be 'consistent' or 'jacobi'")
-    if not isinstance(iterations, int) or iterations < 0:
-        raise CosimUserError(f"iterations = {iterations!r}: must be an integer >= 0")
-    if not isinstance(refine, int) or refine < 1:
-        raise CosimUserError(f"refine = {refine!r}: must be an integer >= 1")
-    if not (math.isfinite(refine_tol) and refine_tol > 0):
-        raise CosimUserError(f"refine_tol = {refine_tol!r}: must be a positive number")
-    sub, every = 1, 1
-    if sample_interval is not None:
-        si = float(sample_interval)
-        if step > si * (1 + 1e-9):
-            sub = int(round(step / si))
-            if not math.isclose(sub * si, step, rel_tol=1e-9):
-                raise CosimUserError(f"step {step:g} s is not a multiple of the sample interval {si:g} s")
-        else:
-            every = int(round(si / step))
-            if not math.isclose(every * step, si, rel_tol=1e-9):
-                raise CosimUserError(f"the sample interval {si:g} s is not a multiple of the step {step:g} s")
-    for c in pairing:
-        for n in (c.source, c.target):
-            if n not in fmus:
-                raise CosimUserError(f"pairing: {c}: no FMU named {n!r} (FMUs: {', '.join(fmus)})")
-    for n in (start_values or {}):
-        if n not in fmus:
-            raise CosimUserError(f"start_values: no FMU named {n!r}")
+    n_steps, sub, every = _time_grid(t_end, step, sample_interval)
+    _check_options(scheme, iterations, refine, refine_tol)
+    _check_names(fmus, pairing, start_values)
 
     slaves = {}
     try:
@@ -182,6 +150,53 @@ def cosim_fmus(fmus: dict, pairing, t_end: float, step: float, *, sample_interva
     finally:
         for s in slaves.values():
             s.free()
+
+
+def _time_grid(t_end: float, step: float, sample_interval) -> tuple[int, int, int]:
+    """(communication steps, sub-steps per step, steps per sample) of a run; one line if they do not fit."""
+    if not (math.isfinite(t_end) and t_end > 0):
+        raise CosimUserError(f"t_end = {t_end!r}: must be a positive time")
+    if not (math.isfinite(step) and 0 < step <= t_end):
+        raise CosimUserError(f"step = {step!r}: must be in (0, t_end]")
+    if t_end / step > MAX_STEPS:
+        raise CosimUserError(f"t_end / step = {t_end:g} s / {step:g} s: more than {MAX_STEPS:.0e} communication steps")
+    n_steps = int(round(t_end / step))
+    if not math.isclose(n_steps * step, t_end, rel_tol=1e-9):
+        raise CosimUserError(f"t_end = {t_end:g} s is not a multiple of the communication step {step:g} s")
+    sub, every = 1, 1
+    if sample_interval is not None:
+        si = float(sample_interval)
+        if step > si * (1 + 1e-9):
+            sub = int(round(step / si))
+            if not math.isclose(sub * si, step, rel_tol=1e-9):
+                raise CosimUserError(f"step {step:g} s is not a multiple of the sample interval {si:g} s")
+        else:
+            every = int(round(si / step))
+            if not math.isclose(every * step, si, rel_tol=1e-9):
+                raise CosimUserError(f"the sample interval {si:g} s is not a multiple of the step {step:g} s")
+    return n_steps, sub, every
+
+
+def _check_options(scheme, iterations, refine, refine_tol) -> None:
+    if scheme not in ("consistent", "jacobi"):
+        raise CosimUserError(f"scheme {scheme!r}: must be 'consistent' or 'jacobi'")
+    if not isinstance(iterations, int) or iterations < 0:
+        raise CosimUserError(f"iterations = {iterations!r}: must be an integer >= 0")
+    if not isinstance(refine, int) or refine < 1:
+        raise CosimUserError(f"refine = {refine!r}: must be an integer >= 1")
+    if not (math.isfinite(refine_tol) and refine_tol > 0):
+        raise CosimUserError(f"refine_tol = {refine_tol!r}: must be a positive number")
+
+
+def _check_names(fmus: dict, pairing, start_values) -> None:
+    """Every FMU the pairing and the start values name is one of ``fmus``."""
+    for c in pairing:
+        for n in (c.source, c.target):
+            if n not in fmus:
+                raise CosimUserError(f"pairing: {c}: no FMU named {n!r} (FMUs: {', '.join(fmus)})")
+    for n in (start_values or {}):
+        if n not in fmus:
+            raise CosimUserError(f"start_values: no FMU named {n!r}")
 
 
 def _run(slaves, pairing, n_steps, H, sub, every, input_derivatives, scheme, iterations, progress, info,
