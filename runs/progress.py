@@ -26,7 +26,7 @@ class Progress:
     def __init__(self, total: int, desc: str, *, unit: str = "case", initial: int = 0, enabled: bool = True,
                  stream=None, every: float = 10.0):
         self.total, self.desc, self.unit, self.every = int(total), desc, unit, float(every)
-        self.done, self.failed = int(initial), 0
+        self.done, self.failed, self._initial = int(initial), 0, int(initial)
         self.stream = sys.stderr if stream is None else stream
         self.enabled = bool(enabled) and self.total > 0 and self.stream is not None
         self._bar = None
@@ -80,10 +80,10 @@ class Progress:
             parts.append(f"{self.failed} failed")
         if final:
             parts.append(f"{elapsed:.0f} s")
-        elif self.done:
+        elif self.done > self._initial:     # the rate of this run: units done before it took no time
             parts.append(f"{elapsed:.0f} s elapsed")
             if self.done < self.total:
-                parts.append(f"~{elapsed / self.done * (self.total - self.done):.0f} s left")
+                parts.append(f"~{elapsed / (self.done - self._initial) * (self.total - self.done):.0f} s left")
         print(f"gearrattle: {self.desc}: {', '.join(parts)}", file=self.stream, flush=True)
 
     def __enter__(self) -> "Progress":
