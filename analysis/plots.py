@@ -194,8 +194,13 @@ def plot_time_history_comparison(series: Sequence[tuple], b: float, path, *, mes
 # --------------------------------------------------------------------------------------------
 # Several meshes of one case
 # --------------------------------------------------------------------------------------------
-def _mesh_panels(fig, meshes):
-    return zip(fig.subplots(len(meshes), 1, squeeze=False)[:, 0], meshes, LETTERS)
+def _mesh_panels(meshes, panel_height: float, panel_titles):
+    """A figure with one titled panel per mesh, (a), (b), ... from the top: (fig, [(axes, mesh)])."""
+    fig = new_figure((10.0, panel_height * len(meshes) + 0.6))
+    axes = fig.subplots(len(meshes), 1, squeeze=False)[:, 0]
+    for ax, m, letter in zip(axes, meshes, LETTERS):
+        ax.set_title(f"({letter}) {(panel_titles or {}).get(m, m)}", fontsize=10)
+    return fig, list(zip(axes, meshes))
 
 
 def plot_mesh_histories(t, s_by_mesh: Mapping[str, object], b_by_mesh: Mapping[str, float], path, *,
@@ -203,21 +208,17 @@ def plot_mesh_histories(t, s_by_mesh: Mapping[str, object], b_by_mesh: Mapping[s
     """One panel per mesh (in the order of ``s_by_mesh``): s (m, shown in µm) over ``t`` (s) with the
     flanks at ±b.  A mesh whose s does not match ``t`` gets its flanks only."""
     t = _arr(t)
-    meshes = list(s_by_mesh)
-    fig = new_figure((10.0, 2.8 * len(meshes) + 0.6))
-    axes = []
-    for ax, m, letter in _mesh_panels(fig, meshes):
+    fig, panels = _mesh_panels(list(s_by_mesh), 2.8, panel_titles)
+    for ax, m in panels:
         s = _arr(s_by_mesh[m])
         if t.size and s.size == t.size:
             ax.plot(t, s * UM, lw=0.6, color="C0")
             ax.set_xlim(t[0], t[-1])
         _flank_lines(ax, b_by_mesh[m])
-        ax.set_title(f"({letter}) {(panel_titles or {}).get(m, m)}", fontsize=10)
         ax.set_ylabel("s = r_S Δθ [µm]")
         ax.grid(True, alpha=GRID_ALPHA)
-        axes.append(ax)
-    legend_right(axes[0])
-    axes[-1].set_xlabel("time [s]")
+    legend_right(panels[0][0])
+    panels[-1][0].set_xlabel("time [s]")
     fig.suptitle(title)
     return save_figure(fig, path)
 
@@ -226,21 +227,17 @@ def plot_mesh_psds(f, P_by_mesh: Mapping[str, object], path, *, panel_titles: Ma
                    title: str = "", mark=(25.0, 50.0), fmax: float = 500.0):
     """One semilog panel per mesh of the PSD of s (m²/Hz, shown in µm²/Hz), markers at ``mark`` Hz."""
     f = _arr(f)
-    meshes = list(P_by_mesh)
-    fig = new_figure((10.0, 2.9 * len(meshes) + 0.6))
-    axes = []
-    for ax, m, letter in _mesh_panels(fig, meshes):
+    fig, panels = _mesh_panels(list(P_by_mesh), 2.9, panel_titles)
+    for ax, m in panels:
         P = _arr(P_by_mesh[m])
         if f.size and P.size == f.size:
             pos = P > 0
             ax.semilogy(f[pos], P[pos] * UM ** 2, lw=0.8, color="C0")
         _marks(ax, mark)
-        ax.set_title(f"({letter}) {(panel_titles or {}).get(m, m)}", fontsize=10)
         ax.set_xlim(0.0, fmax)
         ax.set_ylabel("PSD of s [µm²/Hz]")
         ax.grid(True, which="both", alpha=GRID_ALPHA)
-        axes.append(ax)
-    axes[-1].set_xlabel("frequency [Hz]")
+    panels[-1][0].set_xlabel("frequency [Hz]")
     fig.suptitle(title)
     return save_figure(fig, path)
 

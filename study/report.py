@@ -142,15 +142,21 @@ def _verdict_word(v: str) -> str:
             UNDETERMINED: "undetermined"}.get(v, v)
 
 
-def write_markdown(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str], out_dir) -> Any:
-    """Write ``report.md`` into ``out_dir`` and return its path."""
-    from pathlib import Path
+#: the observations' names in the report's tables
+CHECK_LABELS = {"pair_order": "(1) 2nd pair above 1st", "falls_with_h1": "(2) G.I. falls with H_1",
+                  "h2_dip": "(3) with H_2 first falls, then rises", "oil_lowers": "(4) oil lowers the G.I.",
+                  "minimum_at": "(Figs. 9–10) minimum at (0.2, 1)"}
+#: what the instances of each observation are
+CHECK_UNITS = {"pair_order": "cases (lubrication × H_1 × H_2)", "falls_with_h1": "",
+               "h2_dip": "curves over H_2 (lubrication × pair × H_1)", "oil_lowers": "cases (pair × H_1 × H_2)",
+               "minimum_at": "lubrication × pair"}
 
-    out = Path(out_dir)
+
+def _intro(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
+    """The heading, how it was made, the timing, the method and failed cases."""
     L: list[str] = []
     o = study.options
     n = int(o.get("ensemble", 1))
-    meshes = study.meshes
     L.append("# The seed paper's numerical study, reproduced")
     L.append("")
     L.append(f"Made by `{study.command}`" + (" (**quick mode: reduced grid, short runs — not the study**)"
@@ -186,8 +192,13 @@ def write_markdown(study: Study, checks: Sequence[TrendCheck], figures: Mapping[
             L.append(f"- {c.lub}, H_1 = {c.h1:g}, H_2 = {c.h2:g}: {c.error or c.status}")
     L.append("")
     L.append(f"Results: `{study.results_file}` (SQLite, resumable), `{study.csv_file}` (one row per case).")
+    return L
 
-    # --- 1. paper values -----------------------------------------------------------------
+
+def _paper_values(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
+    """1. The reproduced G.I. beside the paper's, and the ratios to Fig. 7."""
+    L: list[str] = []
+    meshes = study.meshes
     L += ["", "## 1. Gear index: reproduced beside the paper", ""]
     rows = []
     ref = None
@@ -216,8 +227,13 @@ def write_markdown(study: Study, checks: Sequence[TrendCheck], figures: Mapping[
     if ratio_rows:
         L.append(_table(["ratio", "paper pair 1", "reproduced pair 1", "paper pair 2", "reproduced pair 2"],
                         ratio_rows))
+    return L
 
-    # --- 2. Fig. 6 ---------------------------------------------------------------------------
+
+def _fig6(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
+    """2. Fig. 6 and the G.I. of every case."""
+    L: list[str] = []
+    meshes = study.meshes
     L += ["", "## 2. Fig. 6: G.I. versus the clutch hysteresis", ""]
     if "fig06" in figures:
         L.append(f"![Fig. 6]({figures['fig06']})")
@@ -235,7 +251,12 @@ def write_markdown(study: Study, checks: Sequence[TrendCheck], figures: Mapping[
         L.append(_table(["lubrication", "H_1", "H_2", *(f"G.I. {m}" for m in meshes)], grid_rows))
         L.append("")
         L.append("</details>")
+    return L
 
+
+def _observations(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
+    """2. The paper's observations, checked (one row per observation)."""
+    L: list[str] = []
     L += ["", "### The paper's observations, checked", ""]
     L.append("The paper: *\"Apart from a few exceptions, probably of a numerical nature\"*, (1) the G.I. of the "
              "second pair is always greater than the first one; (2) for the same H_2, increasing H_1 reduces the "
@@ -243,20 +264,14 @@ def write_markdown(study: Study, checks: Sequence[TrendCheck], figures: Mapping[
              "lowers the G.I. And (Figs. 9–10) (H_1, H_2) = (0.2, 1) gives the minimum G.I.")
     L.append("")
     trows = []
-    labels = {"pair_order": "(1) 2nd pair above 1st", "falls_with_h1": "(2) G.I. falls with H_1",
-              "h2_dip": "(3) with H_2 first falls, then rises", "oil_lowers": "(4) oil lowers the G.I.",
-              "minimum_at": "(Figs. 9–10) minimum at (0.2, 1)"}
-    units = {"pair_order": "cases (lubrication × H_1 × H_2)", "falls_with_h1": "",
-             "h2_dip": "curves over H_2 (lubrication × pair × H_1)", "oil_lowers": "cases (pair × H_1 × H_2)",
-             "minimum_at": "lubrication × pair"}
     for ch in checks:
         if ch.key == "falls_with_h1":
             for kind, what in (("range", "whole range H_1 min → max, per lubrication × pair × H_2"),
                                ("step", "single steps of H_1")):
-                trows.append((labels[ch.key] + f" — {kind}", _verdict_word(ch.verdict(kind)), ch.tally(kind), what))
+                trows.append((CHECK_LABELS[ch.key] + f" — {kind}", _verdict_word(ch.verdict(kind)), ch.tally(kind), what))
         else:
-            trows.append((labels.get(ch.key, ch.key), _verdict_word(ch.verdict()),
-                          ch.tally() if ch.n else (ch.note or "nothing to compare"), units.get(ch.key, "")))
+            trows.append((CHECK_LABELS.get(ch.key, ch.key), _verdict_word(ch.verdict()),
+                          ch.tally() if ch.n else (ch.note or "nothing to compare"), CHECK_UNITS.get(ch.key, "")))
     L.append(_table(["observation", "overall", "instances", "over"], trows))
     L.append("")
     L.append("*Overall* is *contradicted* if any instance is contradicted beyond the spread, *holds* if every "
@@ -279,7 +294,12 @@ def write_markdown(study: Study, checks: Sequence[TrendCheck], figures: Mapping[
             L.append("")
             L.append("Figs. 9–10 minimum in detail: " + "; ".join(
                 f"{c.where}: other − (0.2, 1) = {c.diff:+.2f} ± {c.se:.2f} → {c.verdict}" for c in ch.comparisons))
+    return L
 
+
+def _exceptions(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
+    """2. The apparent exceptions, and how many chance alone explains."""
+    L: list[str] = []
     L += ["", "### The apparent exceptions", ""]
     L.append("Every instance whose mean goes against the statement. *Within the spread* means it is what the "
              "paper's \"exceptions of a numerical nature\" look like: not distinguishable from the trend at this "
@@ -290,7 +310,7 @@ def write_markdown(study: Study, checks: Sequence[TrendCheck], figures: Mapping[
         if ch.key == "minimum_at":
             continue
         for c in ch.exceptions():
-            erows.append((labels.get(ch.key, ch.key) + (f" ({c.kind})" if ch.key == "falls_with_h1" else ""),
+            erows.append((CHECK_LABELS.get(ch.key, ch.key) + (f" ({c.kind})" if ch.key == "falls_with_h1" else ""),
                           c.where, f"{c.diff:+.3f} ± {c.se:.3f}", f"{c.z:+.1f}" if math.isfinite(c.z) else "—",
                           c.verdict))
     if erows:
@@ -305,7 +325,7 @@ def write_markdown(study: Study, checks: Sequence[TrendCheck], figures: Mapping[
                 c = ch.counts(kind)
                 tot = sum(c.values())
                 if c[CONTRADICTED] and tot:
-                    chance.append(f"{labels.get(ch.key, ch.key)}{' (' + kind + ')' if len(ch.kinds()) > 1 else ''}: "
+                    chance.append(f"{CHECK_LABELS.get(ch.key, ch.key)}{' (' + kind + ')' if len(ch.kinds()) > 1 else ''}: "
                                   f"{c[CONTRADICTED]} of {tot} contradicted, chance alone "
                                   f"~{CHANCE_BEYOND * tot:.1f}")
         if chance:
@@ -316,8 +336,13 @@ def write_markdown(study: Study, checks: Sequence[TrendCheck], figures: Mapping[
         L.append(_table(["observation", "where", "difference ± s.e.", "z", "verdict"], erows))
     else:
         L.append("None: every instance goes the paper's way.")
+    return L
 
-    # --- 3. time histories ------------------------------------------------------------------------
+
+def _time_histories(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
+    """3. Figs. 7-10."""
+    L: list[str] = []
+    meshes = study.meshes
     L += ["", "## 3. Figs. 7–10: relative motion of the teeth", ""]
     L.append(f"s = r_S·Δθ of run 0 over the analysis window, with the flanks at ±b "
              f"(b = {', '.join(f'{study.b[m] * 1e6:.0f} µm' for m in meshes)}); titles: ensemble G.I. "
@@ -325,8 +350,15 @@ def write_markdown(study: Study, checks: Sequence[TrendCheck], figures: Mapping[
     for key, lub, h1, h2, title in FIGURE_CASES:
         if key in figures:
             L += ["", f"![{title}]({figures[key]})"]
+    return L
 
-    # --- 4. PSD -------------------------------------------------------------------------------------
+
+def _spectra(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
+    """4. Figs. 11-12 and the shares of power at 25 and 50 Hz."""
+    L: list[str] = []
+    o = study.options
+    n = int(o.get("ensemble", 1))
+    meshes = study.meshes
     L += ["", "## 4. Figs. 11–12: power spectra of the relative motion", ""]
     L.append(f"Welch PSD of s over the {o.get('t_end') - o.get('transient'):g} s window (1 Hz resolution), mean "
              f"over the {n} runs; dotted lines at 25 Hz (firing) and 50 Hz. Share of the power within ±2 Hz:")
@@ -356,9 +388,13 @@ def write_markdown(study: Study, checks: Sequence[TrendCheck], figures: Mapping[
     for key, *_ in PSD_CASES:
         if key in figures:
             L += ["", f"![{key}]({figures[key]})"]
+    return L
 
-    # --- 5. engine ------------------------------------------------------------------------------------
-    ename, cycle = engine_cycle_of(study.sim)
+
+def _engine(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
+    """5. The engine excitation's orders."""
+    L: list[str] = []
+    _, cycle = engine_cycle_of(study.sim)
     L += ["", "## 5. The engine excitation", ""]
     if cycle is None:
         L.append("The model's excitation is not an engine cycle; no harmonic content to show.")
@@ -376,8 +412,14 @@ def write_markdown(study: Study, checks: Sequence[TrendCheck], figures: Mapping[
         L.append(_table(["order", "frequency at idle [Hz]", "amplitude [N·m]"], orows))
         if "engine" in figures:
             L += ["", f"![engine harmonics]({figures['engine']})"]
+    return L
 
-    # --- 6. impacts --------------------------------------------------------------------------------------
+
+def _impacts(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
+    """6. Impacts per flank, the paper's claims on them, rank correlation with the G.I."""
+    L: list[str] = []
+    o = study.options
+    meshes = study.meshes
     L += ["", "## 6. Beyond the paper: impacts per flank", ""]
     fs_imp = float(study.sim.system.info.get("experiment", {}).get("sample_rate", 1e4)) * int(
         o.get("impact_oversample", 1))
@@ -440,15 +482,23 @@ def write_markdown(study: Study, checks: Sequence[TrendCheck], figures: Mapping[
                      ("heat_rate", "impact rate")):
         if key in figures:
             L += ["", f"![{alt}]({figures[key]})"]
+    return L
 
-    # --- 7. parameters --------------------------------------------------------------------------------------
+
+def _parameters(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
+    """7. What the paper leaves open."""
+    L: list[str] = []
     L += ["", "## 7. What the paper leaves open, and the values used", ""]
     L.append(f"Read from `{study.model_path}` and the assembled system (docs/model_notes.md, \"What the paper "
              f"leaves open, and what we chose\").")
     L.append("")
     L.append(_table(["quantity", "the paper", "used here"], open_parameters(study)))
+    return L
 
-    # --- 8. run statistics -------------------------------------------------------------------------------------
+
+def _run_statistics(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
+    """8. Steps, events and times per case."""
+    L: list[str] = []
     L += ["", "## 8. Run statistics", ""]
     srows = []
     for c in study.cases:
@@ -468,6 +518,21 @@ def write_markdown(study: Study, checks: Sequence[TrendCheck], figures: Mapping[
                          "case wall s"], srows))
         L.append("")
         L.append("</details>")
+    return L
+
+
+SECTIONS = (_intro, _paper_values, _fig6, _observations, _exceptions, _time_histories, _spectra, _engine, _impacts,
+            _parameters, _run_statistics)
+
+
+def write_markdown(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str], out_dir) -> Any:
+    """Write ``report.md`` (the sections of SECTIONS in order) into ``out_dir`` and return its path."""
+    from pathlib import Path
+
+    out = Path(out_dir)
+    L: list[str] = []
+    for section in SECTIONS:
+        L += section(study, checks, figures)
     path = out / "report.md"
     tmp = out / ".report.md.tmp"
     tmp.write_text("\n".join(L) + "\n", encoding="utf-8")
