@@ -40,11 +40,13 @@ def open_parameters(study: Study) -> list[tuple[str, str, str]]:
     and the assembled system (its parameter vector and start state)."""
     import tomllib
 
+    from ..components.files import MODEL_FILE_LIMIT, read_bounded
+
     sim = study.sim
     system = sim.system
-    try:
-        raw = tomllib.loads(open(study.model_path, encoding="utf-8").read())
-    except Exception:  # noqa: BLE001 - the table then shows only the system's values
+    try:  # the file was read once to assemble; read it again bounded, for the values as written
+        raw = tomllib.loads(read_bounded(study.model_path, MODEL_FILE_LIMIT, "model file").decode("utf-8"))
+    except (OSError, ValueError):  # the table then shows only the system's values
         raw = {}
     comps = raw.get("components", {})
 
