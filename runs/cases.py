@@ -3,13 +3,15 @@
 :func:`run_case` is the default case function of ``gearrattle sweep``
 (:data:`gearrattle.runs.case_fn.DEFAULT_CASE_FN`).  For one case it
 
-1. takes the :class:`~gearrattle.Simulation` of the sweep's model and clutch formulation from a
-   per-process cache (assembled on first use in the worker; the compiled C is cached on disk), so a
-   persistent worker (Dask, or the pool of ``gearrattle reproduce``) assembles once;
+1. takes the :class:`~gearrattle.runs.assembled.AssembledModel` of the sweep's model and clutch
+   formulation from the per-process cache of the case runner (:func:`gearrattle.runs.runner.cached`;
+   assembled on first use in the worker, the compiled C is cached on disk), so a persistent worker
+   (Dask, or the pool of ``gearrattle reproduce``) assembles once;
 2. applies the sweep's ``preset`` and then the case's parameters (``"clutch.H_1"``, ``"mesh1.mu"``,
-   ``"w0"`` ...: runtime parameters in SI, validated like ``Simulation(parameters=...)``; structural
-   parameters are refused because they change the equations);
-3. runs ``options.ensemble`` runs (default 1) from starts perturbed by ``options.perturbation``
+   ``"w0"`` ...: runtime parameters in SI, checked by ``System.configure`` like
+   ``Simulation(parameters=...)``; structural parameters are refused because they change the equations);
+3. runs ``options.ensemble`` members (default 1) through the one member runner
+   (:func:`gearrattle.runs.runner.run_member`) from starts perturbed by ``options.perturbation``
    (default 1e-9 rad in the mesh relative angles; run 0 is the unperturbed start; the same starts
    as :meth:`Simulation.ensemble`) to ``options.t_end``;
 4. returns finite scalars (the sweep keeps them) and, when asked, arrays (stored by
