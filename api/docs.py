@@ -19,8 +19,10 @@ rebuilding.
 
 
 def component_reference(markdown: bool = True) -> str:
-    """Every registered component: its law, ports and parameters (unit, default, range, meaning)."""
+    """Every registered component: its law, ports, parameters (unit, default, range, meaning), the
+    outputs it contributes and what the assembler treats specially, all from its declarations."""
     from .components import COMPONENT_TYPES
+    from .components.base import CAPABILITIES
     lines = []
     for name, cls in COMPONENT_TYPES.items():
         lines.append(f"### {name}" if markdown else name)
@@ -31,31 +33,36 @@ def component_reference(markdown: bool = True) -> str:
                      + (f" (optional: {', '.join(cls.OPTIONAL_PORTS)})" if cls.OPTIONAL_PORTS else ""))
         lines.append("")
         if cls.PARAMS:
-            lines.append("| parameter | unit | default | allowed | meaning |")
-            lines.append("|---|---|---|---|---|")
-            for pname, spec in cls.PARAMS.items():
-                default = "required" if spec.default is None else repr(spec.default)
-                kind = " (structural)" if spec.structural else ""
-                lines.append(f"| `{pname}` | {spec.unit or '-'} | {default} | {spec.range_text()} | {spec.doc}{kind} |")
+            lines += _spec_table("parameter", cls.PARAMS, ranges=True)
+            lines.append("")
+        outputs = cls.output_units()
+        if outputs:
+            lines.append("Outputs (`<name>.<output>`, those its law gives): "
+                         + ", ".join(f"`{k}` [{u}]" for k, u in outputs.items()))
+            lines.append("")
+        for cap in sorted(cls.CAPABILITIES):
+            lines.append(f"Capability `{cap}`: {CAPABILITIES[cap][0]}.")
+            lines.append("")
+        if cls.constructors():
+            lines.append("Model-file constructors: " + ", ".join(f'`from = "{c}"`' for c in cls.constructors())
+                         + " (below).")
             lines.append("")
     return "\n".join(lines)
 
 
-def _field_docs(cls) -> dict[str, str]:
-    """Attribute docstrings (a string right after a field) of a dataclass, read from its source."""
-    import ast
-    import textwrap
-    try:
-        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
-    except (OSError, TypeError):
-        return {}
-    body = tree.body[0].body
-    out = {}
-    for a, b in zip(body, body[1:]):
-        if (isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name) and isinstance(b, ast.Expr)
-                and isinstance(b.value, ast.Constant) and isinstance(b.value.value, str)):
-            out[a.target.id] = " ".join(b.value.value.split())
-    return out
+def _spec_table(what: str, specs: dict, *, ranges: bool, required=None) -> list[str]:
+    """A markdown table of parameter specs: unit, default, (allowed range), meaning."""
+    head = f"| {what} | unit | default |" + (" allowed |" if ranges else "") + " meaning |"
+    lines = [head, "|---|---|---|" + ("---|" if ranges else "") + "---|"]
+    for pname, spec in specs.items():
+        if spec.default is None:
+            default = "required" if required is None or pname in required else "-"
+        else:
+            default = repr(spec.default)
+        kind = " (structural)" if spec.structural else ""
+        allowed = f" {spec.range_text()} |" if ranges else ""
+        lines.append(f"| `{pname}` | {spec.unit or '-'} | {default} |{allowed} {spec.doc}{kind} |")
+    return lines
 
 
 def _summary(func) -> str:
@@ -64,37 +71,19 @@ def _summary(func) -> str:
 
 
 def constructors() -> str:
-    """The model-file constructors (from = "gear_data" / "engine_cycle"), from their signatures."""
-    import dataclasses
-
-    from .assembly.model_file import GEAR_DATA_UNITS
-    from .components import GearMesh, HarmonicTorque
-    from .components.source_engine_cycle import CrankGeometry, DieselCycle
-
+    """The model-file constructors (``from = "<name>"``) every component class declares, with
+    their keys (unit, default, meaning) from the declarations."""
+    from .components import COMPONENT_TYPES
     lines = ["## Model-file constructors", "",
-             "### GearMesh, `from = \"gear_data\"`", "", _summary(GearMesh.from_gear_data), "",
-             "Besides these keys, any GearMesh parameter above (mu, a, h_min, d_contact, phase) may be given.", "",
-             "| key | unit | default |", "|---|---|---|"]
-    for name, par in inspect.signature(GearMesh.from_gear_data).parameters.items():
-        if par.kind is not inspect.Parameter.KEYWORD_ONLY:
-            continue
-        default = "required" if par.default is inspect.Parameter.empty else (
-            "from module" if par.default is None and name.startswith("pitch_radius") else
-            "-" if par.default is None else repr(par.default))
-        unit = GEAR_DATA_UNITS.get(name)
-        unit = "(Python only, not a model-file key)" if unit is None else unit
-        lines.append(f"| `{name}` | {unit} | {default} |")
-    lines += ["", "### HarmonicTorque, `from = \"engine_cycle\"`", "", _summary(HarmonicTorque.from_engine_cycle), "",
-              "Keys: `speed_rpm` (rev/min), `n_orders`, `mean` (N*m or \"balance\"), `pressure_csv` (a measured "
-              "cycle, path relative to the model file), `pressure_unit`, `firing_tdc_deg`, and the fields below "
-              "(a `_m`, `_kg`, `_Pa`, `_deg` suffix gives the SI unit).", "",
-              "| field | default | meaning |", "|---|---|---|"]
-    for cls in (CrankGeometry, DieselCycle):
-        docs = _field_docs(cls)
-        for f in dataclasses.fields(cls):
-            if f.default is dataclasses.MISSING:
-                continue
-            lines.append(f"| `{f.name}` ({cls.__name__}) | {f.default!r} | {docs.get(f.name, '')} |")
+             "A component table with `from = \"<name>\"` is built by that constructor of its type from the "
+             "keys below (the component's own parameters are computed from them)."]
+    for name, cls in COMPONENT_TYPES.items():
+        for cname, ctor in cls.constructors().items():
+            lines += ["", f"### {name}, `from = \"{cname}\"`", "", _summary(getattr(cls, ctor.method)), ""]
+            if ctor.component_params:
+                lines += [f"Besides these keys, the {name} parameters {', '.join(ctor.component_params)} (above) "
+                          f"may be given.", ""]
+            lines += _spec_table("key", ctor.params, ranges=False, required=ctor.required)
     return "\n".join(lines) + "\n"
 
 

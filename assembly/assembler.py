@@ -18,6 +18,8 @@ import functools
 import hashlib
 import inspect
 import math
+import sys
+import types
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,10 +28,6 @@ import networkx as nx
 import sympy as sp
 
 from ..components.base import ParameterError, PartialCompliant, PartialOneFlange, PartialRigid, check_component_name
-from ..components.fixed import Fixed
-from ..components.harmonic_torque import HarmonicTorque
-from ..components.ideal_gear import IdealGear
-from ..components.inertia import Inertia
 from ..system.cache import announce
 from ..system.numeric import NumericSystem, code_version, parameter_table
 from ..system.system import FrictionElement, System
@@ -113,11 +111,9 @@ def merge_bodies(model: Model) -> tuple[list[Body], dict]:
     for a, b in model.port_connections():
         uf.union(a.path, b.path, 1.0, f"connection {a.path} -- {b.path}")
     for c in comps.values():
-        if isinstance(c, Inertia):
-            uf.union(c.flange_a.path, c.flange_b.path, 1.0, f"inertia {c.name}")
-        elif isinstance(c, IdealGear):
-            uf.union(c.flange_a.path, c.flange_b.path, c.values["ratio"],
-                     f"ideal gear {c.name} (ratio {c.values['ratio']:g})")
+        if isinstance(c, PartialRigid):
+            for a, b, ratio, why in c.rigid_links():
+                uf.union(a.path, b.path, ratio, why)
     groups = defaultdict(list)
     for c in comps.values():
         for p in c.ports:
@@ -129,7 +125,7 @@ def merge_bodies(model: Model) -> tuple[list[Body], dict]:
         inertias, kin = [], []
         for p, f in members:
             c = p.component
-            if isinstance(c, Inertia) and p.name == "flange_a":
+            if isinstance(c, PartialRigid) and c.INERTIA is not None and p.name == c.INERTIA[1]:
                 inertias.append((c, f))
             if isinstance(c, PartialRigid) and hasattr(c, "kinematics"):
                 kin.append((c, f))
@@ -139,10 +135,9 @@ def merge_bodies(model: Model) -> tuple[list[Body], dict]:
         names = [c.name for c, _ in inertias] or [k.name for k, _ in kin] or [members[0][0].path]
         body = Body("+".join(names), members, inertias, kin[0] if kin else None, i)
         if not inertias and not kin:
-            only_rigid = all(isinstance(p.component, (Inertia, IdealGear)) for p, _ in members)
             raise ModelError(f"{model.name}: degree of freedom with no inertia at "
                              f"{', '.join(p.path for p, _ in members)}: add an Inertia there or connect it to "
-                             f"ground (Fixed)" + ("" if not only_rigid else ""))
+                             f"ground (Fixed)")
         bodies.append(body)
         for p, f in members:
             where[p.path] = (body, f)
@@ -174,13 +169,13 @@ def select_states(model: Model, bodies, where) -> StateSelection:
         # bodies whose motion is imposed with its acceleration (Fixed, PrescribedSpeed) root the forest;
         # input-driven ones (MotionInput) stay boundaries reached through loop edges, so that no
         # state derivative needs the acceleration of an input
-        kin = [b for b in members if b.kinematic is not None and getattr(b.kinematic[0], "exact_acceleration", True)]
+        kin = [b for b in members if b.kinematic is not None and b.kinematic[0].exact_acceleration]
         boundary = [b for b in members if b.kinematic is not None and b not in kin]
         free = [b for b in members if b.kinematic is None]
         if kin:
             frontier = kin
         elif free:
-            root = max(free, key=lambda b: sum(c.values["J"] * f * f for c, f in b.inertias))
+            root = max(free, key=lambda b: sum(_inertia(c, c.values) * f * f for c, f in b.inertias))
             roots.append(root)
             frontier = [root]
         else:
@@ -230,7 +225,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     for c in comps.values():
         psyms[c.name] = c.param_symbols()
         params += c.runtime_parameters()
-    inputs = [inp for c in comps.values() if hasattr(c, "inputs") for inp in c.inputs()]
+    inputs = [inp for c in comps.values() for inp in c.inputs()]
     usyms = {name: sp.Symbol(name, real=True) for name, _, _ in inputs}
 
     # state symbols
@@ -289,6 +284,9 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
             law = c.law(q, v, fa * Phi[A.index], t, p)
             tau = law.tau
             if law.friction is not None:
+                if "friction" not in c.CAPABILITIES:
+                    raise ModelError(f"{model.name}: {c.name}: the law of {type(c).__qualname__} returns a stick/slip "
+                                     f"friction but the class does not declare the capability 'friction'")
                 if c.name not in edge_state:
                     raise ModelError(f"{model.name}: stick/slip friction in {c.name} closes a loop of compliant "
                                      f"elements; use formulation='smooth' there")
@@ -296,32 +294,31 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
                 tau = tau + F
                 frictions.append((c, F, law.friction.limit, edge_state[c.name]))
                 loss_terms.append(F * v)
-                outputs.append((f"{c.name}.friction_torque", F, "N*m"))
+                outputs.append(output(model, c, "friction_torque", F))
             torque[B.index] += -fb * tau
             torque[A.index] += n * fa * tau      # flange_a.tau = -n*tau, so body A feels +n*fa*tau
             rel[c.name] = (q, v, n, fa, fb, A, B)
             laws[c.name] = law
-            outputs += [(f"{c.name}.tau", -tau, "N*m"), (f"{c.name}.phi_rel", q, "rad"),
-                        (f"{c.name}.w_rel", v, "rad/s")]
+            outputs += [output(model, c, "tau", -tau), output(model, c, "phi_rel", q), output(model, c, "w_rel", v)]
         elif isinstance(c, PartialOneFlange):
             B, f = where[c.flange.path]
             law = c.law(f * Phi[B.index], f * W[B.index], t, p, usyms)
             torque[B.index] += -f * law.tau
             laws[c.name] = law
-            outputs.append((f"{c.name}.tau", -law.tau, "N*m"))
+            outputs.append(output(model, c, "tau", -law.tau))
         else:
             continue
         if law.loss_power != 0:
-            outputs.append((f"{c.name}.loss_power", law.loss_power, "W"))
+            outputs.append(output(model, c, "loss_power", law.loss_power))
             loss_terms.append(law.loss_power)
         if law.power_in != 0:
-            outputs.append((f"{c.name}.power", law.power_in, "W"))
+            outputs.append(output(model, c, "power", law.power_in))
             power_terms.append(law.power_in)
         potential_terms.append(law.potential)
         for k, e in law.events.items():
             events.append((f"{c.name}.{k}", e))
         for k, e in law.outputs.items():
-            outputs.append((f"{c.name}.{k}", e, _output_unit(k)))
+            outputs.append(output(model, c, k, e))
 
     # Newton for every free body, imposed motion for kinematic ones
     accel = {}
@@ -329,14 +326,15 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
         if b.kinematic is not None:
             kc, f = b.kinematic
             accel[b.index] = kc.kinematics(t, psyms[kc.name], usyms)[2] / f
-            if not isinstance(kc, Fixed) and not accel[b.index].has(sp.nan):
+            # a body held still does no work; an input-driven one has no acceleration to weigh
+            if W[b.index] != 0 and not sp.sympify(accel[b.index]).has(sp.nan):
                 # the source supplies what the body's inertia needs beyond the element torques
-                J = sum(psyms[c.name]["J"] * f * f for c, f in b.inertias)
+                J = sum(_inertia(c, psyms[c.name]) * f * f for c, f in b.inertias)
                 power = (J * accel[b.index] - torque[b.index]) * W[b.index]
-                outputs.append((f"{kc.name}.power", power, "W"))
+                outputs.append(output(model, kc, "power", power))
                 power_terms.append(power)
         else:
-            J = sum(psyms[c.name]["J"] * f * f for c, f in b.inertias)
+            J = sum(_inertia(c, psyms[c.name]) * f * f for c, f in b.inertias)
             accel[b.index] = torque[b.index] / J
 
     def rel_acc(name):
@@ -374,22 +372,22 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     # outputs that need the accelerations
     for b in bodies:
         for c, f in b.inertias:
-            outputs += [(f"{c.name}.phi", f * Phi[b.index], "rad"), (f"{c.name}.w", f * W[b.index], "rad/s"),
-                        (f"{c.name}.a", f * accel[b.index], "rad/s^2")]
+            outputs += [output(model, c, "phi", f * Phi[b.index]), output(model, c, "w", f * W[b.index]),
+                        output(model, c, "a", f * accel[b.index])]
     for c, _, _ in sel.tree_edges:
-        outputs.append((f"{c.name}.a_rel", dvel[edge_state[c.name]] if c.name in edge_state else rel_acc(c.name),
-                        "rad/s^2"))
+        outputs.append(output(model, c, "a_rel", dvel[edge_state[c.name]] if c.name in edge_state else rel_acc(c.name)))
     for c in sel.loop_edges:
         a_rel = rel_acc(c.name)
         if not a_rel.has(sp.nan):            # not defined next to an input-driven boundary
-            outputs.append((f"{c.name}.a_rel", a_rel, "rad/s^2"))
-    kinetic = sum(sp.Rational(1, 2) * psyms[c.name]["J"] * (f * W[b.index]) ** 2 for b in bodies for c, f in b.inertias)
+            outputs.append(output(model, c, "a_rel", a_rel))
+    kinetic = sum(sp.Rational(1, 2) * _inertia(c, psyms[c.name]) * (f * W[b.index]) ** 2
+                  for b in bodies for c, f in b.inertias)
     outputs += [("total.loss_power", sum(loss_terms), "W"), ("total.power_in", sum(power_terms), "W"),
                 ("total.kinetic_energy", kinetic, "J"), ("total.potential_energy", sum(potential_terms), "J")]
 
     xs = pos + vel
     rhs = [final(e) for e in dpos + dvel]
-    outputs += _boundary_outputs(bodies, torque, usyms, t, xs, rhs, final)
+    outputs += _boundary_outputs(model, bodies, torque, usyms, t, xs, rhs, final)
     names = ([f"{n}.{a}" for n, a, *_ in states] + [f"{n}.{b}" for n, _, b, *_ in states])
     roles = [(n, a) for n, a, *_ in states] + [(n, b) for n, _, b, *_ in states]   # (body or element, kind)
     numeric = {sym: c.values[k] for c in comps.values() for k, sym in psyms[c.name].items()
@@ -410,7 +408,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
             atols.append(1e-9)
             units.append("J")
 
-    balance = [c.name for c in comps.values() if isinstance(c, HarmonicTorque) and c.balance]
+    balance = [c.name for c in comps.values() if c.balanced()]
     bal_speed = {}
     for name in balance:
         B, f = where[comps[name].flange.path]
@@ -429,8 +427,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
         rhs=rhs, outputs=[(n, final(e), u) for n, e, u in outputs], events=[(n, final(e)) for n, e in events],
         frictions=friction_elems, balance={n: bal_speed[n] for n in balance},
         parameter_table=parameter_table(comps.values()),
-        info=dict(smooth_friction=any(getattr(c, "values", {}).get("formulation") == "smooth"
-                                      for c in comps.values() if type(c).__name__ == "Clutch"),
+        info=dict(smooth_friction=any(c.smoothed() for c in comps.values()),
                   bodies=[b.name for b in bodies], roots=[r.name for r in sel.roots],
                   tree_edges=[c.name for c, _, _ in sel.tree_edges], loop_edges=[c.name for c in sel.loop_edges],
                   analysis=dict(model.analysis), experiment=dict(model.experiment), source=model.source),
@@ -469,9 +466,10 @@ def check_unique_signals(model_name: str, **kinds):
 
 
 def _class_sources(model: Model) -> bytes | None:
-    """The defining files of every component class used (and their bases), so an edited or
-    subclassed law outside the package gets a new key; None when a class has no source file."""
-    files = {}
+    """The defining files of every component class used (and their bases), and the code loaded
+    from them: an edited or subclassed law outside the package gets a new key, re-imported or not
+    (a file edited after its import must not key the old law); None when a class has no source file."""
+    files, modules = {}, {}
     for c in model.components.values():
         for cls in type(c).__mro__[:-1]:                  # all but object
             try:
@@ -485,7 +483,49 @@ def _class_sources(model: Model) -> bytes | None:
                     files[path] = Path(path).read_bytes()
                 except OSError:
                     return None
-    return b"".join(hashlib.sha256(files[p]).digest() for p in sorted(files))
+            modules.setdefault(cls.__module__, path)
+    loaded = [_loaded_code(sys.modules.get(name), name, path) for name, path in sorted(modules.items())]
+    return b"".join(hashlib.sha256(files[p]).digest() for p in sorted(files)) + b"".join(loaded)
+
+
+def _loaded_code(module, module_name: str, path: str) -> bytes:
+    """sha256 of what ``module`` holds as loaded from ``path``: the byte code of its functions and
+    of its classes' methods, and the plain constants of both (no line numbers, no addresses)."""
+    h = hashlib.sha256(path.encode())
+    for name, value in sorted(vars(module).items()) if module is not None else ():
+        own_class = isinstance(value, type) and value.__module__ == module_name
+        for member_name, member in sorted(vars(value).items()) if own_class else [("", value)]:
+            key = f"{name}.{member_name}"
+            code = getattr(getattr(member, "__func__", getattr(member, "fget", member)), "__code__", None)
+            if code is not None and code.co_filename == path:
+                h.update(key.encode())
+                _feed_code(h, code)
+            elif isinstance(member, _PLAIN) and not (member_name or name).startswith("__"):
+                h.update(f"{key}={_stable_repr(member)}".encode())
+    return h.digest()
+
+
+_PLAIN = (int, float, str, bytes, bool, type(None), tuple, frozenset)
+
+
+def _feed_code(h, code: types.CodeType):
+    h.update(code.co_code)
+    h.update(repr((code.co_names, code.co_varnames, code.co_freevars, code.co_cellvars)).encode())
+    for const in code.co_consts:
+        if isinstance(const, types.CodeType):
+            _feed_code(h, const)
+        else:
+            h.update(_stable_repr(const).encode())
+
+
+def _stable_repr(value) -> str:
+    """repr that does not depend on the process (set order follows the string hash seed)."""
+    if isinstance(value, frozenset):
+        return "frozenset(" + repr(sorted(_stable_repr(v) for v in value)) + ")"
+    if isinstance(value, tuple):
+        return "(" + ",".join(_stable_repr(v) for v in value) + ")"
+    text = repr(value)
+    return "" if " at 0x" in text else text          # an object's address differs by process
 
 
 def structure_key(model: Model, energy: bool) -> str | None:
@@ -503,7 +543,7 @@ def structure_key(model: Model, energy: bool) -> str | None:
     # output layout of the generated code
     for name, c in model.components.items():
         h.update(repr((type(c).__module__, type(c).__qualname__, name,
-                       sorted((k, repr(v)) for k, v in c.values.items()), getattr(c, "balance", None))).encode())
+                       sorted((k, repr(v)) for k, v in c.values.items()), c.balanced())).encode())
     h.update(repr(model.connections()).encode())
     h.update(repr(("energy", energy)).encode())
     return h.hexdigest()
@@ -534,24 +574,23 @@ def _periodic_start_speed(root, sel, bodies, where, comps, psyms, W, w0_val, vel
         if b.kinematic is None and b.index in W:
             wb = float(sp.sympify(W[b.index]).subs(zero).subs(numeric)) if w0_val else 0.0
             ratio[b.index] = wb / w0_val if w0_val else 0.0
-    j_eff = sum(c.values["J"] * f * f * ratio.get(b.index, 0.0) ** 2 for b in bodies for c, f in b.inertias
+    j_eff = sum(_inertia(c, c.values) * f * f * ratio.get(b.index, 0.0) ** 2 for b in bodies for c, f in b.inertias
                 if b.index in members)
     offset = 0.0
     for c in comps.values():
-        if isinstance(c, HarmonicTorque) and j_eff > 0:
+        periodic = c.periodic_torque()
+        if periodic is not None and j_eff > 0:
             B, f = where[c.flange.path]
             if B.index not in members or B.index not in ratio:
                 continue
-            v = c.values
-            phases = v["phases"] or [0.0] * len(v["orders"])
+            w_c, terms = periodic
             # speed of the flange swings by sum A sin(k w t + ph)/(J k w); reflected to the root
-            offset += f * ratio[B.index] * sum(A * math.sin(ph) / (j_eff * k * v["w_c"])
-                                               for k, A, ph in zip(v["orders"], v["amplitudes"], phases))
+            offset += f * ratio[B.index] * sum(A * math.sin(ph) / (j_eff * k * w_c) for k, A, ph in terms)
     return offset
 
 
-def _boundary_outputs(bodies, torque, usyms, t, xs, rhs, final):
-    """Torque on every input-driven boundary flange (MotionInput) and its linearization.
+def _boundary_outputs(model, bodies, torque, usyms, t, xs, rhs, final):
+    """Torque on every input-driven boundary flange (capability 'cut') and its linearization.
 
     ``<mi>.tau``: torque the part applies to the boundary flange; ``<mi>.stiffness`` and
     ``<mi>.damping``: minus its partial derivatives with respect to the inputs ``<mi>.phi`` and
@@ -561,10 +600,10 @@ def _boundary_outputs(bodies, torque, usyms, t, xs, rhs, final):
     their slope ~sigma holds only within 1/sigma of the switch, far less than a communication
     step moves (the clutch's xi would give stiffness spikes of 1e5 N*m/rad at the stage change).
     """
-    from ..components.prescribed_motion import MotionInput
     out = []
     for b in bodies:
-        if b.kinematic is None or not isinstance(b.kinematic[0], MotionInput):
+        cut = b.kinematic[0].motion_inputs() if b.kinematic is not None else None
+        if cut is None:
             continue
         mi, f = b.kinematic
         T = final(torque[b.index] / f)
@@ -574,13 +613,22 @@ def _boundary_outputs(bodies, torque, usyms, t, xs, rhs, final):
 
         def d(x):
             return sp.diff(Th, x).xreplace(back)
-        u_phi, u_w = usyms[f"{mi.name}.phi"], usyms[f"{mi.name}.w"]
+        u_phi, u_w = (usyms[name] for name in cut)
         rate = d(t) + sum(d(x) * dx for x, dx in zip(xs, rhs) if T.has(x))
-        out += [(f"{mi.name}.tau", T, "N*m"), (f"{mi.name}.stiffness", -d(u_phi), "N*m/rad"),
-                (f"{mi.name}.damping", -d(u_w), "N*m*s/rad"), (f"{mi.name}.tau_rate", rate, "N*m/s")]
+        out += [output(model, mi, "tau", T), output(model, mi, "stiffness", -d(u_phi)),
+                output(model, mi, "damping", -d(u_w)), output(model, mi, "tau_rate", rate)]
     return out
 
 
-def _output_unit(key):
-    return {"s": "m", "s_dot": "m/s", "F": "N", "K": "N/m", "penetration": "m", "theta": "rad",
-            "stage": "1", "torque": "N*m"}.get(key, "1")
+def output(model: Model, c, key: str, expr) -> tuple:
+    """The output ``<c>.<key>`` with the SI unit its class declares (Component.OUTPUTS)."""
+    unit = type(c).output_units().get(key)
+    if unit is None:
+        raise ModelError(f"{model.name}: {c.name} gives the output {key!r}, but {type(c).__qualname__} declares no "
+                         f"unit for it: add it to the class's OUTPUTS")
+    return f"{c.name}.{key}", expr, unit
+
+
+def _inertia(c, values):
+    """The moment of inertia of the rigid body ``c`` in ``values`` (numbers or symbols)."""
+    return values[c.INERTIA[0]]

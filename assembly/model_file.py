@@ -10,7 +10,7 @@
     J = "0.1 kg*m^2"            # a number is SI; a string "value unit" is converted once, here
     [components.mesh1]
     type = "GearMesh"
-    from = "gear_data"          # build with GearMesh.from_gear_data (Table 2 style data)
+    from = "gear_data"          # an alternate constructor the class declares (Component.constructors)
     [presets.starved]           # runtime parameter overrides, no re-assembly
     "mesh1.mu" = "0.004 Pa*s"
 
@@ -25,8 +25,6 @@ from pathlib import Path
 from ..components import COMPONENT_TYPES
 from ..components.base import ParameterError
 from ..components.files import MODEL_FILE_LIMIT, FileReadError, read_bounded, shown, shown_key
-from ..components.gear_mesh import GearMesh
-from ..components.harmonic_torque import MAX_ORDERS
 from ..components.units import UnitError, to_si
 from .model import Model, ModelError
 
@@ -35,15 +33,6 @@ class ModelFileError(ValueError):
     """A problem in a model file; str() is one line: 'file: key: problem'."""
 
 
-#: SI units of the keys of GearMesh.from_gear_data
-GEAR_DATA_UNITS = {
-    "z_P": "1", "z_S": "1", "pressure_angle": "rad", "helix_angle": "rad", "face_width_P": "m",
-    "face_width_S": "m", "eps_alpha": "1", "eps": "1", "backlash": "m", "pitch_radius_P": "m",
-    "pitch_radius_S": "m", "module": "m", "addendum": "m", "tooth_height": "m", "c_gamma": "N/m^2", "C_a": "1", "k_p": "N/m",
-}
-_INT_KEYS = {"z_P", "z_S"}
-#: keys of a component table that name a file the model reads, relative to the model file
-FILE_KEYS = ("pressure_csv",)
 _EXPERIMENT_UNITS = {"t_end": "s", "sample_rate": "Hz", "speed": "rad/s", "transient": "s", "window": "s"}
 
 
@@ -96,62 +85,64 @@ def _build_component(cname, table, where, base_dir="."):
     if cls is None:
         raise ModelFileError(f"{where}.type: unknown component type {shown(ctype)} (known: {', '.join(COMPONENT_TYPES)})")
     ctor = table.pop("from", None)
-    if ctor is not None and not isinstance(ctor, str):
-        raise ModelFileError(f"{where}.from: must be a string, got {shown(ctor)}")
-    kwargs = {}
-    if ctor == "gear_data" and cls is GearMesh:
-        units = dict(GEAR_DATA_UNITS)
-        units.update({k: s.unit for k, s in cls.PARAMS.items() if k not in units})
-        for k, v in table.items():
-            if k not in units:
-                raise ModelFileError(f"{where}.{shown_key(k)}: unknown gear-data key (known: {', '.join(sorted(units))})")
-            val = parse_value(v, units[k], f"{where}.{k}")
-            if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
-                raise ModelFileError(f"{where}.{k}: must be a finite number [{units[k]}], got {shown(v)}")
-            if k in _INT_KEYS:
-                if not isinstance(val, (int, float)) or val != int(val):
-                    raise ModelFileError(f"{where}.{k}: must be an integer, got {shown(v)}")
-                val = int(val)
-            kwargs[k] = val
-        required = {"z_P", "z_S", "pressure_angle", "face_width_P", "face_width_S", "eps_alpha", "eps", "backlash"}
-        missing = required - set(kwargs)
-        if missing:
-            raise ModelFileError(f"{where}: missing gear-data key(s) {', '.join(sorted(missing))}")
-        return GearMesh.from_gear_data(cname, **kwargs)
-    if ctor == "engine_cycle" and cls.__name__ == "HarmonicTorque":
-        for k, v in table.items():
-            if k in (*FILE_KEYS, "pressure_unit"):
-                if not isinstance(v, str):
-                    raise ModelFileError(f"{where}.{k}: must be a string")
-                kwargs[k] = str(Path(base_dir) / v) if k in FILE_KEYS else v
-            elif k == "mean":
-                kwargs[k] = v if v == "balance" else parse_value(v, "N*m", f"{where}.{k}")
-            else:
-                unit = {"speed_rpm": "rpm", "n_orders": "", "firing_tdc_deg": "deg"}.get(k) or next(
-                    (u for suf, u in (("_m", "m"), ("_kg", "kg"), ("_Pa", "Pa"), ("_deg", "deg"), ("_m2", "m^2"))
-                     if k.endswith(suf)), "")
-                val = parse_value(v, unit, f"{where}.{shown_key(k)}")
-                if k == "include_inertia":
-                    if not isinstance(v, bool):
-                        raise ModelFileError(f"{where}.{k}: must be true or false")
-                    val = v
-                elif isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
-                    raise ModelFileError(f"{where}.{k}: must be a finite number, got {shown(v)}")
-                elif k == "n_orders" and not 1 <= val <= MAX_ORDERS:
-                    raise ModelFileError(f"{where}.n_orders = {shown(v)}: must be within [1, {MAX_ORDERS}]")
-                kwargs[k] = val
-        return cls.from_engine_cycle(cname, **kwargs)
     if ctor is not None:
-        raise ModelFileError(f"{where}.from: unknown constructor {shown(ctor)} for {ctype}")
+        return _from_constructor(cls, ctype, ctor, cname, table, where, base_dir)
+    kwargs = {}
     for k, v in table.items():
         spec = cls.PARAMS.get(k)
         if spec is None:
             raise ModelFileError(f"{where}.{shown_key(k)}: unknown parameter for {ctype} (known: {', '.join(cls.PARAMS)})")
-        if spec.kind is str or (k == "mean" and v == "balance"):
+        if spec.kind is str or _is_word(spec, v):
             kwargs[k] = v
         else:
             kwargs[k] = parse_value(v, "" if spec.kind is int else spec.unit, f"{where}.{k}")
     return cls(cname, **kwargs)
+
+
+def _constructor(cls, ctype: str, name, where: str):
+    """The alternate constructor ``name`` (a model file's ``from``) that ``cls`` declares."""
+    known = cls.constructors()
+    if not isinstance(name, str):
+        raise ModelFileError(f"{where}.from: must be a string, got {shown(name)}")
+    if name not in known:
+        raise ModelFileError(f"{where}.from: unknown constructor {shown(name)} for {ctype} "
+                             f"(known: {', '.join(known) or 'none'})")
+    return known[name]
+
+
+def _from_constructor(cls, ctype: str, name, cname: str, table: dict, where: str, base_dir):
+    """The component built by the class's constructor ``name`` from the keys of its table, each
+    read as the constructor's declaration says (unit, kind); a key it does not declare, or a
+    missing required one, is a ModelFileError naming it."""
+    ctor = _constructor(cls, ctype, name, where)
+    specs = ctor.specs(cls)
+    kwargs = {}
+    for k, v in table.items():
+        spec = specs.get(k)
+        if spec is None:
+            raise ModelFileError(f"{where}.{shown_key(k)}: unknown key for {ctype} from = {name!r} "
+                                 f"(known: {', '.join(sorted(specs))})")
+        kwargs[k] = _key_value(spec, k, v, where, base_dir)
+    missing = sorted(set(ctor.required) - set(kwargs))
+    if missing:
+        raise ModelFileError(f"{where}: missing key(s) {', '.join(missing)} for {ctype} from = {name!r}")
+    return ctor.build(cls, cname, **kwargs)
+
+
+def _is_word(spec, v) -> bool:
+    """Whether ``v`` is one of the strings ``spec`` takes in place of a number (mean = "balance")."""
+    return isinstance(v, str) and v in spec.words
+
+
+def _key_value(spec, key: str, v, where: str, base_dir):
+    """A constructor key's value as its spec declares it: converted to its unit and checked
+    (ParameterError naming ``where.key``); a file path resolved against the model's folder."""
+    if _is_word(spec, v):
+        return v
+    if spec.kind not in (str, bool, Path):
+        v = parse_value(v, spec.unit, f"{where}.{key}")
+    v = spec.check(where, key, v)
+    return str(Path(base_dir) / v) if spec.kind is Path else v
 
 
 def load_model(path) -> tuple[Model, dict]:
@@ -196,20 +187,28 @@ def _toml(text: str, fname: str) -> dict:
 
 
 def referenced_files(text: str, fname: str) -> list[tuple[str, Path]]:
-    """[(where, path)] of the files a model file's text refers to (``FILE_KEYS`` of its components),
-    resolved against the model file's directory; [] if the text is not a model file (the sweep
-    runner also runs other case functions on other files)."""
+    """[(where, path)] of the files a model file's text refers to (its components' keys of kind
+    Path), resolved against the model file's directory; [] if the text is not a model file (the
+    sweep runner also runs other case functions on other files)."""
     try:
         comps = tomllib.loads(text).get("components")
     except (tomllib.TOMLDecodeError, RecursionError):
         return []
     out = []
     for cname, table in (comps.items() if isinstance(comps, dict) else ()):
-        for k in FILE_KEYS:
-            v = table.get(k) if isinstance(table, dict) else None
-            if isinstance(v, str):
+        for k, v in (table.items() if isinstance(table, dict) else ()):
+            if isinstance(v, str) and getattr(_table_specs(table).get(k), "kind", None) is Path:
                 out.append((f"components.{shown_key(cname)}.{k}", Path(fname).parent / v))
     return out
+
+
+def _table_specs(table: dict) -> dict:
+    """The specs of the keys a component table may give (by its type and ``from``); {} if unknown."""
+    cls = COMPONENT_TYPES.get(table.get("type")) if isinstance(table.get("type"), str) else None
+    if cls is None:
+        return {}
+    ctor = cls.constructors().get(table.get("from")) if isinstance(table.get("from"), str) else None
+    return ctor.specs(cls) if ctor is not None else dict(cls.PARAMS)
 
 
 def _printable(msg: str, limit: int = 500) -> str:
@@ -266,9 +265,10 @@ def _from_dict(data: dict, fname: str):
             if not isinstance(v, str) or v not in model.components:
                 raise ModelFileError(f"analysis.reference: no component named {shown(v)}")
         elif k == "meshes":
-            if not isinstance(v, list) or not all(isinstance(m, str) and isinstance(model.components.get(m), GearMesh)
-                                                 for m in v):
-                raise ModelFileError(f"analysis.meshes: must list GearMesh component names, got {shown(v)}")
+            if not isinstance(v, list) or not all(isinstance(m, str) and "mesh" in getattr(
+                    model.components.get(m), "CAPABILITIES", ()) for m in v):
+                kinds = ", ".join(n for n, c in COMPONENT_TYPES.items() if "mesh" in c.CAPABILITIES)
+                raise ModelFileError(f"analysis.meshes: must list gear meshes (components of type {kinds}), got {shown(v)}")
         else:
             raise ModelFileError(f"analysis.{shown_key(k)}: unknown key (known: reference, meshes)")
         model.analysis[k] = v

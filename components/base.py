@@ -10,9 +10,13 @@ system object, from which the numeric (Python) evaluation and the C source are b
 """
 from __future__ import annotations
 
+import ast
+import inspect
 import math
 import re
+import textwrap
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, ClassVar
 
 import sympy as sp
@@ -32,12 +36,6 @@ COMPONENT_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,63}")
 RESERVED_NAMES = frozenset({"total", "energy", "w0", "t", "time"})
 
 
-def shown(text, limit: int = 40) -> str:
-    """repr() of user text for a one-line message: escaped, and cut to ``limit`` characters."""
-    r = repr(text)
-    return r if len(r) <= limit else r[:limit - 4] + "...'"
-
-
 def check_component_name(name) -> str:
     """``name`` if it may name a component, else ParameterError (one line)."""
     if not isinstance(name, str) or not COMPONENT_NAME.fullmatch(name):
@@ -55,6 +53,9 @@ class ParamSpec:
 
     ``structural`` parameters change the structure of the equations (tooth count, formulation)
     and are baked in at assembly; the others become entries of the runtime parameter vector.
+    ``kind`` is float, int, list, str, bool or Path (a file, relative to the model file);
+    ``words`` are strings a model file may give in place of the number (e.g. mean = "balance"),
+    passed on to the class as they are.
     """
     unit: str
     default: Any = None
@@ -66,18 +67,30 @@ class ParamSpec:
     structural: bool = False
     choices: tuple | None = None
     kind: type = float
+    words: tuple[str, ...] = ()
 
     def range_text(self) -> str:
         if self.choices:
             return "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.kind in (str, bool, Path):
+            return {str: "a string", bool: "true or false", Path: "a file path"}[self.kind]
         lo = "-inf" if self.lo is None else repr(self.lo)
         hi = "inf" if self.hi is None else repr(self.hi)
-        return f"{'(' if self.lo_open or self.lo is None else '['}{lo}, {hi}{')' if self.hi_open or self.hi is None else ']'}"
+        text = f"{'(' if self.lo_open or self.lo is None else '['}{lo}, {hi}{')' if self.hi_open or self.hi is None else ']'}"
+        return text + "".join(f" or {w!r}" for w in self.words)
 
     def check(self, comp: str, name: str, value):
         if self.choices is not None:
             if value not in self.choices:
                 raise ParameterError(f"{comp}.{name} = {shown(value)}: must be {self.range_text()}")
+            return value
+        if self.kind in (str, Path):
+            if not isinstance(value, str):
+                raise ParameterError(f"{comp}.{name} = {shown(value)}: must be a string")
+            return value
+        if self.kind is bool:
+            if not isinstance(value, bool):
+                raise ParameterError(f"{comp}.{name} = {shown(value)}: must be true or false")
             return value
         if self.kind is int:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or float(value) != int(value):
@@ -169,12 +182,97 @@ class Law:
     friction: FrictionSpec | None = None
 
 
+@dataclass(frozen=True)
+class Constructor:
+    """An alternate constructor of a component class: a model file's ``from = "<name>"`` table
+    calls ``cls.<method>(component name, **keys)``, each key read as its spec says (unit, kind).
+
+    ``required`` keys must be given; ``component_params`` are parameters of the component itself
+    that the constructor passes on (their specs are the class's ``PARAMS``)."""
+    method: str
+    params: dict[str, ParamSpec]
+    required: tuple[str, ...] = ()
+    component_params: tuple[str, ...] = ()
+
+    def specs(self, cls) -> dict[str, ParamSpec]:
+        """Every key a model file may give: the constructor's own, then the passed-on ones."""
+        return {**self.params, **{k: cls.PARAMS[k] for k in self.component_params}}
+
+    def build(self, cls, name: str, **keys):
+        return getattr(cls, self.method)(name, **keys)
+
+
+#: The special treatments a component class may ask for in ``CAPABILITIES``.  The assembler and
+#: the documentation read them from the class, never from its name; a capability with a hook
+#: (the method named second) is declared exactly when the class defines that hook.
+CAPABILITIES = {
+    "friction": ("its law may return a stick/slip Coulomb friction (Law.friction): the assembler resolves "
+                 "the stick and slip modes (one such element per model)", None),
+    "balance": ("its mean torque can balance the driveline's losses at the start speed (mean = 'balance')",
+                "balanced"),
+    "periodic": ("a periodic torque source: the start speed of its free body is offset so that the mean "
+                 "speed holds at w0", "periodic_torque"),
+    "smoothing": ("it has a smoothed formulation (xi with a large sigma): a model using it is stiff, "
+                  "solved with an implicit method", "smoothed"),
+    "mesh": ("a gear pair with backlash: the rattle analysis rates it (analysis.meshes, gear index)", None),
+    "cut": ("its motion comes from inputs (a co-simulation cut): the assembler adds the torque on it and "
+            "its linearization", "motion_inputs"),
+}
+
+
+def dataclass_field_docs(cls) -> dict[str, str]:
+    """Attribute docstrings (a string right after a field) of a dataclass, read from its source."""
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError):
+        return {}
+    body = tree.body[0].body
+    out = {}
+    for a, b in zip(body, body[1:]):
+        if (isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name) and isinstance(b, ast.Expr)
+                and isinstance(b.value, ast.Constant) and isinstance(b.value.value, str)):
+            out[a.target.id] = " ".join(b.value.value.split())
+    return out
+
+
 class Component:
-    """Base class. Subclasses declare ``PARAMS`` and ``PORTS`` and implement one law."""
+    """Base class. Subclasses declare ``PARAMS`` and ``PORTS`` and implement one law.
+
+    A component is its file: besides its parameters and ports it declares the outputs it
+    contributes with their SI units (``OUTPUTS``, merged over its bases by :meth:`output_units`),
+    what the assembler must treat specially (``CAPABILITIES``, see :data:`CAPABILITIES`) and its
+    alternate constructors (:meth:`constructors`)."""
     PARAMS: ClassVar[dict[str, ParamSpec]] = {}
     PORTS: ClassVar[tuple[str, ...]] = ()
     OPTIONAL_PORTS: ClassVar[tuple[str, ...]] = ()
     DOC: ClassVar[str] = ""
+    #: output name (the signal is "<component>.<name>") -> SI unit, for the outputs this class adds
+    OUTPUTS: ClassVar[dict[str, str]] = {}
+    #: keys of :data:`CAPABILITIES`
+    CAPABILITIES: ClassVar[frozenset[str]] = frozenset()
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        unknown = set(cls.CAPABILITIES) - set(CAPABILITIES)
+        if unknown:
+            raise TypeError(f"{cls.__qualname__}: unknown capabilities {sorted(unknown)} (known: {', '.join(CAPABILITIES)})")
+        for cap, (_, hook) in CAPABILITIES.items():
+            if hook is not None and (cap in cls.CAPABILITIES) != (getattr(cls, hook) is not getattr(Component, hook)):
+                raise TypeError(f"{cls.__qualname__}: declare the capability {cap!r} in CAPABILITIES exactly when "
+                                f"the class defines {hook}()")
+
+    @classmethod
+    def output_units(cls) -> dict[str, str]:
+        """Every output the class may contribute, name -> SI unit (its own and its bases')."""
+        units = {}
+        for klass in reversed(cls.__mro__):
+            units.update(vars(klass).get("OUTPUTS", {}))
+        return units
+
+    @classmethod
+    def constructors(cls) -> dict[str, Constructor]:
+        """The alternate constructors, by the name a model file gives in ``from``."""
+        return {}
 
     def __init__(self, name: str, **params):
         self.name = check_component_name(name)
@@ -198,6 +296,27 @@ class Component:
     # --- hooks ----------------------------------------------------------------------------
     def validate(self):
         """Cross-parameter consistency checks; raise ParameterError naming the parameter."""
+
+    def inputs(self) -> list[tuple[str, str, float]]:
+        """External inputs (name, unit, start) this element reads (FMU cut interfaces)."""
+        return []
+
+    # capability hooks (see CAPABILITIES): defined by the classes that declare the capability
+    def balanced(self) -> bool:
+        """Whether the assembler sets this source's mean torque to balance the losses."""
+        return False
+
+    def periodic_torque(self) -> tuple[float, list[tuple[float, float, float]]] | None:
+        """(w_c, [(order k, amplitude A, phase)]) of the torque sum A cos(k w_c t + phase) it applies."""
+        return None
+
+    def smoothed(self) -> bool:
+        """Whether this instance uses its smoothed formulation."""
+        return False
+
+    def motion_inputs(self) -> tuple[str, str] | None:
+        """The names of the inputs that are the angle and the speed of its flange."""
+        return None
 
     @property
     def ports(self) -> list[Port]:
@@ -234,6 +353,8 @@ class PartialCompliant(PartialTwoFlanges):
     to users is the *transmitted* torque ``-tau`` (positive when flange_a drives flange_b).
     """
 
+    OUTPUTS = {"tau": "N*m", "phi_rel": "rad", "w_rel": "rad/s", "a_rel": "rad/s^2"}
+
     def ratio(self, p) -> Any:
         return 1
 
@@ -252,14 +373,21 @@ class PartialCompliant(PartialTwoFlanges):
 class PartialOneFlange(Component):
     """Element acting on one flange (sources, drags). ``law`` returns ``flange.tau``."""
     PORTS = ("flange",)
+    OUTPUTS = {"tau": "N*m"}
 
     def law(self, phi, w, t, p, u) -> Law:
         raise NotImplementedError
 
-    def inputs(self) -> list[tuple[str, str, float]]:
-        """External inputs (name, unit, start) this element reads (FMU cut interfaces)."""
-        return []
-
 
 class PartialRigid(Component):
-    """Rigid constraints and bodies, handled structurally by the assembler (no law)."""
+    """Rigid constraints and bodies, handled structurally by the assembler (no law): a body
+    (``INERTIA``), rigid links between flanges (:meth:`rigid_links`) or an imposed motion
+    (a ``kinematics(t, p, u) -> (phi, w, a)`` method)."""
+    #: (parameter, port): the moment of inertia of a rigid body and the flange it is counted at
+    INERTIA: ClassVar[tuple[str, str] | None] = None
+    #: False where the imposed motion has no acceleration (input driven): the body stays a boundary
+    exact_acceleration: ClassVar[bool] = True
+
+    def rigid_links(self) -> list[tuple[Port, Port, float, str]]:
+        """(port a, port b, c, description): the constraints phi_a = c * phi_b it imposes."""
+        return []

@@ -16,6 +16,7 @@ class BearingDrag(PartialOneFlange):
         "c_v": ParamSpec("N*m*s/rad", 0.0, "viscous drag coefficient", **NONNEG),
         "sigma": ParamSpec("s/rad", 1e3, "smoothing of sgn(w)", **POSITIVE),
     }
+    OUTPUTS = {"loss_power": "W"}
 
     def law(self, phi, w, t, p, u):
         T = p["T_0"] * xi(w, p["sigma"]) + p["c_v"] * w

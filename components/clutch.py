@@ -35,6 +35,11 @@ class Clutch(PartialCompliant):
         "formulation": ParamSpec("", "smooth", "smooth (paper, xi-smoothed) or stickslip (modes + events)",
                                  structural=True, choices=("smooth", "stickslip"), kind=str),
     }
+    OUTPUTS = {"theta": "rad", "stage": "1", "loss_power": "W", "friction_torque": "N*m"}
+    CAPABILITIES = frozenset({"friction", "smoothing"})
+
+    def smoothed(self):
+        return self.values["formulation"] == "smooth"
 
     def validate(self):
         if self.values["phi"] >= math.pi:
@@ -44,7 +49,7 @@ class Clutch(PartialCompliant):
     def state_atol(self):
         # the smoothed friction switches within 1/sigma of zero slip speed: the error control must
         # resolve the slip speed well below that, or stick phases are left at random (docs/model_notes.md, Numerics)
-        if self.values["formulation"] == "smooth":
+        if self.smoothed():
             return 1e-9, 0.1 / self.values["sigma"]
         return 1e-9, 1e-6
 
@@ -61,7 +66,7 @@ class Clutch(PartialCompliant):
     def law(self, phi_rel, w_rel, phi_a, t, p):
         th, thd = -phi_rel, -w_rel          # theta_c = phi_a - phi_b
         k1, k2, ph, H1, H2, sg = p["k_c1"], p["k_c2"], p["phi"], p["H_1"], p["H_2"], p["sigma"]
-        if self.values["formulation"] == "smooth":
+        if self.smoothed():
             t_c = (k2 * th + (k2 - k1) / 2 * ((th - ph) * xi(th - ph, sg) - (th + ph) * xi(th + ph, sg))
                    + xi(thd, sg) * (H2 / 2 - (H2 - H1) / 4 * (xi(th + ph, sg) - xi(th - ph, sg))))
             hyst = xi(thd, sg) * (H2 / 2 - (H2 - H1) / 4 * (xi(th + ph, sg) - xi(th - ph, sg)))

@@ -23,10 +23,31 @@ import math
 import sympy as sp
 from scipy.integrate import quad
 
-from .base import NONNEG, POSITIVE, Law, ParameterError, ParamSpec, PartialCompliant, Wrap
+from .base import NONNEG, POSITIVE, Constructor, Law, ParameterError, ParamSpec, PartialCompliant, Wrap
 
 # ISO 6336-1 mean mesh stiffness per unit face width, c_gamma ~ 20 N/(mm um)
 C_GAMMA_ISO = 20.0e9   # N/m^2
+
+#: the keys of GearMesh.from_gear_data (the paper's Table 2), SI units
+GEAR_DATA = {
+    "z_P": ParamSpec("1", doc="pinion tooth count", kind=int),
+    "z_S": ParamSpec("1", doc="wheel tooth count", kind=int),
+    "pressure_angle": ParamSpec("rad", doc="transverse pressure angle"),
+    "face_width_P": ParamSpec("m", doc="pinion face width"),
+    "face_width_S": ParamSpec("m", doc="wheel face width"),
+    "eps_alpha": ParamSpec("1", doc="transverse contact ratio"),
+    "eps": ParamSpec("1", doc="total contact ratio"),
+    "backlash": ParamSpec("m", doc="backlash along the line of action (b = backlash / 2)"),
+    "pitch_radius_P": ParamSpec("m", doc="pinion pitch radius (default module * z_P / 2)"),
+    "pitch_radius_S": ParamSpec("m", doc="wheel pitch radius (default module * z_S / 2)"),
+    "module": ParamSpec("m", doc="transverse module (with addendum: checks the contact ratios)"),
+    "helix_angle": ParamSpec("rad", doc="helix angle (checks eps; enters only through the contact ratios)"),
+    "addendum": ParamSpec("m", doc="addendum of both gears (with module: checks the contact ratios)"),
+    "tooth_height": ParamSpec("m", doc="tooth height, bounds the oil film a (default 2.25 * module)"),
+    "c_gamma": ParamSpec("N/m^2", C_GAMMA_ISO, "mean mesh stiffness per face width (ISO 6336-1), gives k_p"),
+    "C_a": ParamSpec("1", -1.8, "Cai's shape coefficient"),
+    "k_p": ParamSpec("N/m", doc="pair stiffness at the pitch point (default from c_gamma)"),
+}
 
 
 def squeeze_coefficient(x, mu, a, Z, R):
@@ -104,13 +125,23 @@ class GearMesh(PartialCompliant):
         "Z": ParamSpec("m", doc="axial width of the oil film (narrower face width)", **POSITIVE),
         "R": ParamSpec("m", doc="equivalent radius 2 rho1 rho2/(rho1+rho2) at the pitch point", **POSITIVE),
         "h_min": ParamSpec("m", 1e-6, "minimum film thickness (squeeze held at S(h_min) below)", **POSITIVE),
-        "d_contact": ParamSpec("N*s/m", 0.0, "contact damping that never pulls (0 = off, as in the paper); "
-                                              "include at construction to enable", **NONNEG),
+        "d_contact": ParamSpec("N*s/m", 0.0, "contact damping that never pulls (0 = off, as in the paper; "
+                                              "the law has the damping terms only when it is above 0)",
+                               structural=True, **NONNEG),
         "phase": ParamSpec("rad", 0.0, "pinion angle at which a pair enters the mesh"),
         "z_P": ParamSpec("1", doc="pinion tooth count", lo=3, hi=1000, structural=True, kind=int),
         "eps": ParamSpec("1", doc="total contact ratio", lo=1.0, hi=10.0, structural=True),
         "eps_alpha": ParamSpec("1", doc="transverse contact ratio", lo=1.0, hi=10.0, structural=True),
     }
+    OUTPUTS = {"s": "m", "s_dot": "m/s", "F": "N", "K": "N/m", "penetration": "m", "loss_power": "W"}
+    CAPABILITIES = frozenset({"mesh"})
+
+    @classmethod
+    def constructors(cls):
+        return {"gear_data": Constructor(
+            "from_gear_data", GEAR_DATA,
+            required=("z_P", "z_S", "pressure_angle", "face_width_P", "face_width_S", "eps_alpha", "eps", "backlash"),
+            component_params=("mu", "a", "h_min", "d_contact", "phase"))}
 
     def validate(self):
         v = self.values

@@ -8,29 +8,81 @@ driveline at the start speed divided by the crank speed, so that the idle speed 
 Build it from a pressure cycle (slider crank, 4 cylinders 1-3-4-2, synthetic diesel cycle or a
 measured trace) with :meth:`HarmonicTorque.from_engine_cycle`.
 """
+import dataclasses
+from pathlib import Path
+
 import sympy as sp
 
-from .base import POSITIVE, Law, ParameterError, ParamSpec, PartialOneFlange
+from .base import POSITIVE, Constructor, Law, ParameterError, ParamSpec, PartialOneFlange, dataclass_field_docs
 from .files import shown, shown_key
 
 #: most orders of one source (explicit lists and n_orders of an engine cycle): each order is a term
 #: of the generated equations, and order 200 at 750 rev/min is already 2.5 kHz
 MAX_ORDERS = 200
 
+#: the keys of HarmonicTorque.from_engine_cycle besides the engine-cycle fields
+ENGINE_CYCLE = {
+    "speed_rpm": ParamSpec("rpm", 750.0, "crank speed (the unit of this key is rev/min)", **POSITIVE),
+    "n_orders": ParamSpec("1", 16, "number of orders kept", lo=1, hi=MAX_ORDERS, kind=int),
+    "mean": ParamSpec("N*m", "balance", "mean torque, or 'balance' (the driveline's losses)", words=("balance",)),
+    "pressure_csv": ParamSpec("", None, "a measured cylinder-pressure cycle (CSV), relative to the model file",
+                              kind=Path),
+    "pressure_unit": ParamSpec("", None, "unit of the CSV's pressure column (default: from its header)", kind=str),
+    "firing_tdc_deg": ParamSpec("deg", 0.0, "crank angle of the firing TDC in the CSV"),
+}
+#: units of the CrankGeometry, DieselCycle and EngineCycle fields a model file may give
+ENGINE_CYCLE_FIELD_UNITS = {
+    "bore_m": "m", "stroke_m": "m", "conrod_m": "m", "compression_ratio": "1", "reciprocating_mass_kg": "kg",
+    "intake_pressure_Pa": "Pa", "exhaust_pressure_Pa": "Pa", "polytropic_exponent": "1", "fuel_mass_kg": "kg",
+    "lower_heating_value_J_per_kg": "J/kg", "apparent_heat_fraction": "1", "wiebe_a": "1", "wiebe_m": "1",
+    "combustion_start_deg": "deg", "combustion_duration_deg": "deg", "exhaust_opening_deg": "deg",
+    "blowdown_deg": "deg", "overlap_deg": "deg", "crankcase_pressure_Pa": "Pa", "include_inertia": "",
+}
+
+
+def engine_cycle_fields() -> dict[str, ParamSpec]:
+    """The engine-cycle fields as parameter specs: default and meaning from the dataclasses."""
+    from .source_engine_cycle import CrankGeometry, DieselCycle, EngineCycle
+    specs = {}
+    for cls in (CrankGeometry, DieselCycle, EngineCycle):
+        docs = dataclass_field_docs(cls)
+        for f in dataclasses.fields(cls):
+            if f.name in ENGINE_CYCLE_FIELD_UNITS:
+                kind = bool if isinstance(f.default, bool) else float
+                specs[f.name] = ParamSpec(ENGINE_CYCLE_FIELD_UNITS[f.name], f.default,
+                                          f"{docs.get(f.name, '')} ({cls.__name__})", kind=kind)
+    return specs
+
 
 class HarmonicTorque(PartialOneFlange):
     DOC = "Torque source T = mean + sum_k A_k cos(k*w_c*t + phase_k); mean='balance' holds the idle speed."
     PARAMS = {
-        "mean": ParamSpec("N*m", 0.0, "mean torque (a number, or 'balance' in a model file)"),
+        "mean": ParamSpec("N*m", 0.0, "mean torque; 'balance': the driveline's losses at the start speed",
+                          words=("balance",)),
         "w_c": ParamSpec("rad/s", doc="crank speed that defines the orders", **POSITIVE),
         "orders": ParamSpec("1", [], "orders of crank speed", structural=True, kind=list),
         "amplitudes": ParamSpec("N*m", [], "amplitude of each order", structural=True, kind=list),
         "phases": ParamSpec("rad", [], "phase of each order", structural=True, kind=list),
     }
 
+    OUTPUTS = {"torque": "N*m", "power": "W"}
+    CAPABILITIES = frozenset({"balance", "periodic"})
+
     def __init__(self, name, mean=0.0, **params):
         self.balance = mean == "balance"
         super().__init__(name, mean=0.0 if self.balance else mean, **params)
+
+    def balanced(self):
+        return self.balance
+
+    def periodic_torque(self):
+        v = self.values
+        phases = v["phases"] or [0.0] * len(v["orders"])
+        return v["w_c"], list(zip(v["orders"], v["amplitudes"], phases))
+
+    @classmethod
+    def constructors(cls):
+        return {"engine_cycle": Constructor("from_engine_cycle", {**ENGINE_CYCLE, **engine_cycle_fields()})}
 
     @classmethod
     def from_engine_cycle(cls, name, *, n_orders: float = 16, pressure_csv=None, pressure_unit=None,
@@ -40,8 +92,6 @@ class HarmonicTorque(PartialOneFlange):
         ``fields`` are CrankGeometry / DieselCycle fields (bore_m, stroke_m, fuel_mass_kg, ...).
         The mean is 'balance' by default (the driveline's losses), not the indicated torque.
         """
-        import dataclasses
-
         from .source_engine_cycle import CrankGeometry, DieselCycle, EngineCycle
         geo_keys = {f.name for f in dataclasses.fields(CrankGeometry)}
         comb_keys = {f.name for f in dataclasses.fields(DieselCycle)}

@@ -10,3 +10,7 @@ class IdealGear(PartialRigid):
     def validate(self):
         if self.values["ratio"] == 0:
             raise ParameterError(f"{self.name}.ratio = 0: must be non-zero")
+
+    def rigid_links(self):
+        ratio = self.values["ratio"]
+        return [(self.flange_a, self.flange_b, ratio, f"ideal gear {self.name} (ratio {ratio:g})")]

@@ -7,3 +7,8 @@ class Inertia(PartialRigid):
     PORTS = ("flange_a", "flange_b")
     OPTIONAL_PORTS = ("flange_a", "flange_b")
     PARAMS = {"J": ParamSpec("kg*m^2", doc="moment of inertia", **POSITIVE)}
+    OUTPUTS = {"phi": "rad", "w": "rad/s", "a": "rad/s^2"}
+    INERTIA = ("J", "flange_a")
+
+    def rigid_links(self):
+        return [(self.flange_a, self.flange_b, 1.0, f"inertia {self.name}")]

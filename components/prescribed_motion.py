@@ -21,6 +21,7 @@ class PrescribedSpeed(PartialRigid):
         "amplitudes": ParamSpec("rad/s", [], "speed amplitude of each order", structural=True, kind=list),
         "phases": ParamSpec("rad", [], "phase of each order", structural=True, kind=list),
     }
+    OUTPUTS = {"power": "W"}
 
     def validate(self):
         v = self.values
@@ -43,10 +44,17 @@ class MotionInput(PartialRigid):
            "(minus its derivatives by the inputs) and .tau_rate (its slope with the inputs frozen).")
     PORTS = ("flange",)
     PARAMS = {}
+    OUTPUTS = {"tau": "N*m", "stiffness": "N*m/rad", "damping": "N*m*s/rad", "tau_rate": "N*m/s"}
+    CAPABILITIES = frozenset({"cut"})
     exact_acceleration = False
 
+    def motion_inputs(self):
+        return f"{self.name}.phi", f"{self.name}.w"
+
     def inputs(self):
-        return [(f"{self.name}.phi", "rad", 0.0), (f"{self.name}.w", "rad/s", 0.0)]
+        phi, w = self.motion_inputs()
+        return [(phi, "rad", 0.0), (w, "rad/s", 0.0)]
 
     def kinematics(self, t, p, u):
-        return u[f"{self.name}.phi"], u[f"{self.name}.w"], sp.nan
+        phi, w = self.motion_inputs()
+        return u[phi], u[w], sp.nan

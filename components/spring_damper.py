@@ -8,6 +8,7 @@ class SpringDamper(PartialCompliant):
         "k": ParamSpec("N*m/rad", doc="torsional stiffness", **POSITIVE),
         "d": ParamSpec("N*m*s/rad", 0.0, "torsional damping", **NONNEG),
     }
+    OUTPUTS = {"loss_power": "W"}
 
     def law(self, phi_rel, w_rel, phi_a, t, p):
         k, d = p["k"], p["d"]
@@ -26,6 +27,7 @@ class Spring(PartialCompliant):
 class Damper(PartialCompliant):
     DOC = "tau = d*w_rel (linear damper); lossPower = d*w_rel^2."
     PARAMS = {"d": ParamSpec("N*m*s/rad", doc="torsional damping", **POSITIVE)}
+    OUTPUTS = {"loss_power": "W"}
 
     def law(self, phi_rel, w_rel, phi_a, t, p):
         return Law(tau=p["d"] * w_rel, loss_power=p["d"] * w_rel ** 2)

@@ -23,6 +23,7 @@ class TorqueInput(PartialOneFlange):
                               "stiffness and damping about a reference motion)", structural=True,
                               choices=("plain", "linearized"), kind=str),
     }
+    OUTPUTS = {"torque": "N*m", "power": "W"}
 
     def inputs(self):
         n = self.name
