@@ -192,7 +192,7 @@ def bench_memory(args, log):
     from gearrattle.runs.executors import LocalProcessExecutor
     from gearrattle.runs.runner import run_case
     case = {"model": MODEL, "preset": "full", "parameters": {"clutch.H_1": 0.2, "clutch.H_2": 1.0}, "t_end": T_SIM}
-    with LocalProcessExecutor(1) as ex:          # a fresh worker process per case
+    with LocalProcessExecutor(1, reuse_workers=False) as ex:     # a fresh worker process per case
         base, full = (ex.outcome(ex.submit(run_case, c)) for c in ({**case, "t_end": 1e-3}, {**case, "outputs": "all"}))
     nbytes = sum(np.asarray(v).nbytes for v in full["signals"].values())
     log(f"-- memory: baseline {base['maxrss_mb']:.0f} MB, one case with all outputs {full['maxrss_mb']:.0f} MB")
