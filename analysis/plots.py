@@ -25,7 +25,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 __all__ = [
-    "DPI", "FLANK_COLOUR", "MARK_COLOUR", "SERIES_STYLE", "new_figure", "save_figure",
+    "DPI", "TRACE_SIZE", "SINGLE_SIZE", "PANEL_WIDTH", "PANEL_HEIGHT", "FRAME_HEIGHT", "FLANK_COLOUR", "MARK_COLOUR", "SERIES_STYLE", "new_figure", "save_figure",
     "plot_time_history", "plot_psd", "plot_impact_histogram", "plot_time_history_comparison",
     "plot_mesh_histories", "plot_mesh_psds", "plot_impact_speed_histograms",
     "plot_gi_vs_h1", "plot_heatmaps", "plot_engine_torque", "plot_harmonics",
@@ -36,6 +36,13 @@ __all__ = [
 # --------------------------------------------------------------------------------------------
 #: resolution of every saved figure, dots per inch
 DPI = 100
+#: figure sizes, inches: one trace over time; one spectrum or histogram; the width of a column of
+#: per-mesh panels and the height each panel adds; the room for titles above and labels below
+TRACE_SIZE = (9.0, 3.6)
+SINGLE_SIZE = (8.0, 4.0)
+PANEL_WIDTH = 10.0
+PANEL_HEIGHT = 2.8
+FRAME_HEIGHT = 0.6
 #: the flank a tooth hits: drive (s = -b) and coast (s = +b)
 FLANK_COLOUR = {"drive": "C3", "coast": "C2"}
 #: marker lines (excitation frequencies)
@@ -129,7 +136,7 @@ def _speed_histogram(ax, drive, coast, bins: int, labels: tuple[str, str]) -> in
 def plot_time_history(t, s, b: float, path, title: str = ""):
     """s(t) (m, shown in µm) with the flanks at -b (drive) and +b (coast)."""
     t, s = _arr(t), _arr(s)
-    fig = new_figure((9.0, 3.6))
+    fig = new_figure(TRACE_SIZE)
     ax = fig.subplots()
     ax.plot(t, s * UM, lw=0.7, color="C0")
     _flank_lines(ax, b)
@@ -146,7 +153,7 @@ def plot_psd(f, P, path, title: str = "", mark=(25.0, 50.0), *, fmax: float | No
     """A semilog PSD (``unit``²/Hz, ``unit`` that of the signal) with dotted markers at the frequencies
     in ``mark`` (Hz)."""
     f, P = _arr(f), _arr(P)
-    fig = new_figure((8.0, 4.0))
+    fig = new_figure(SINGLE_SIZE)
     ax = fig.subplots()
     pos = P > 0.0
     ax.semilogy(f[pos], P[pos], lw=0.8, color="C0")
@@ -161,7 +168,7 @@ def plot_psd(f, P, path, title: str = "", mark=(25.0, 50.0), *, fmax: float | No
 
 def plot_impact_histogram(stats, path, title: str = "", *, bins: int = 30):
     """Approach speeds on the drive and coast flanks of an ``ImpactStats`` (m/s, shown in mm/s)."""
-    fig = new_figure((8.0, 4.0))
+    fig = new_figure(SINGLE_SIZE)
     ax = fig.subplots()
     d, c = stats.drive, stats.coast
     _speed_histogram(ax, d.velocities, c.velocities, bins,
@@ -177,7 +184,7 @@ def plot_impact_histogram(stats, path, title: str = "", *, bins: int = 30):
 def plot_time_history_comparison(series: Sequence[tuple], b: float, path, *, mesh: str = "", title: str = ""):
     """Several traces of one mesh's s over time: ``series`` is ``(t, s, label)`` or ``(t, s, label,
     line style)`` per trace (s, m); time shown in ms, s in µm, flanks at ±b."""
-    fig = new_figure((9.0, 3.5))
+    fig = new_figure(TRACE_SIZE)
     ax = fig.subplots()
     for tr in series:
         t, s, label = tr[:3]
@@ -196,7 +203,7 @@ def plot_time_history_comparison(series: Sequence[tuple], b: float, path, *, mes
 # --------------------------------------------------------------------------------------------
 def _mesh_panels(meshes, panel_height: float, panel_titles):
     """A figure with one titled panel per mesh, (a), (b), ... from the top: (fig, [(axes, mesh)])."""
-    fig = new_figure((10.0, panel_height * len(meshes) + 0.6))
+    fig = new_figure((PANEL_WIDTH, panel_height * len(meshes) + FRAME_HEIGHT))
     axes = fig.subplots(len(meshes), 1, squeeze=False)[:, 0]
     for ax, m, letter in zip(axes, meshes, LETTERS):
         ax.set_title(f"({letter}) {(panel_titles or {}).get(m, m)}", fontsize=10)
@@ -208,7 +215,7 @@ def plot_mesh_histories(t, s_by_mesh: Mapping[str, object], b_by_mesh: Mapping[s
     """One panel per mesh (in the order of ``s_by_mesh``): s (m, shown in µm) over ``t`` (s) with the
     flanks at ±b.  A mesh whose s does not match ``t`` gets its flanks only."""
     t = _arr(t)
-    fig, panels = _mesh_panels(list(s_by_mesh), 2.8, panel_titles)
+    fig, panels = _mesh_panels(list(s_by_mesh), PANEL_HEIGHT, panel_titles)
     for ax, m in panels:
         s = _arr(s_by_mesh[m])
         if t.size and s.size == t.size:
@@ -227,7 +234,7 @@ def plot_mesh_psds(f, P_by_mesh: Mapping[str, object], path, *, panel_titles: Ma
                    title: str = "", mark=(25.0, 50.0), fmax: float = 500.0):
     """One semilog panel per mesh of the PSD of s (m²/Hz, shown in µm²/Hz), markers at ``mark`` Hz."""
     f = _arr(f)
-    fig, panels = _mesh_panels(list(P_by_mesh), 2.9, panel_titles)
+    fig, panels = _mesh_panels(list(P_by_mesh), PANEL_HEIGHT + 0.1, panel_titles)
     for ax, m in panels:
         P = _arr(P_by_mesh[m])
         if f.size and P.size == f.size:
@@ -246,7 +253,7 @@ def plot_impact_speed_histograms(columns: Sequence[tuple[str, Mapping]], meshes:
                                  bins: int = 30, title: str = ""):
     """Impact-speed distributions: one row per mesh, one column per ``(label, flanks)`` of
     ``columns``, where ``flanks[mesh] = {"drive": (speeds m/s, rate 1/s), "coast": (...)}``."""
-    fig = new_figure((3.6 * len(columns) + 0.5, 2.9 * len(meshes) + 0.6))
+    fig = new_figure((3.6 * len(columns) + 0.5, (PANEL_HEIGHT + 0.1) * len(meshes) + FRAME_HEIGHT))
     axes = fig.subplots(len(meshes), len(columns), squeeze=False)
     for j, (label, flanks) in enumerate(columns):
         for i, m in enumerate(meshes):
@@ -334,7 +341,7 @@ def plot_heatmaps(table: Mapping[tuple, Mapping[str, tuple]], meshes: Sequence[s
     annotated with value ± sem, ``log`` colours by log10 of the value."""
     lubs = list(lubs)
     h1s, h2s = _grid_values(table, lubs)
-    fig = new_figure((4.2 * len(lubs) + 1.0, 3.4 * len(meshes) + 0.6))
+    fig = new_figure((4.2 * len(lubs) + 1.0, 3.4 * len(meshes) + FRAME_HEIGHT))
     axes = np.atleast_2d(fig.subplots(len(meshes), len(lubs), squeeze=False))
     for i, m in enumerate(meshes):
         for j, lub in enumerate(lubs):

@@ -141,7 +141,8 @@ def test_the_png_has_the_figure_size_at_the_shared_dpi(tmp_path):
     w, h = fig.get_size_inches()
     assert _png_size(tmp_path / "h.png") == (round(w * plots.DPI), round(h * plots.DPI)) == (1000, 620)
     fig = plots.plot_mesh_histories(t, {m: s for m in B}, B, tmp_path / "h3.png")
-    assert _png_size(tmp_path / "h3.png") == (1000, round((2.8 * 3 + 0.6) * plots.DPI))
+    height = plots.PANEL_HEIGHT * 3 + plots.FRAME_HEIGHT
+    assert _png_size(tmp_path / "h3.png") == (round(plots.PANEL_WIDTH * plots.DPI), round(height * plots.DPI))
 
 
 def test_save_figure_writes_the_format_of_the_suffix_and_leaves_no_temporary(tmp_path):
