@@ -30,6 +30,7 @@ every time is inflated.
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import os
 import sqlite3
@@ -96,9 +97,11 @@ def write_sweep(folder: str, name: str, grid: dict, t_end: float, transient: flo
 def sweep_run(sweep: str, results: str, cache: str, isolate: bool) -> dict:
     """One timed `gearrattle sweep` process into a new results file, and what its cases report."""
     cmd = CLI + ["sweep", sweep, "-j", str(SWEEP_WORKERS), "-o", results, "--no-progress"]
+    t0 = datetime.datetime.now(datetime.timezone.utc)
     wall, _ = timed(cmd + (["--isolate"] if isolate else []), cache)
     with sqlite3.connect(results) as con:
         rows = [(json.loads(o), w) for o, w in con.execute("SELECT outputs, worker FROM cases WHERE status = 'ok'")]
+        first, last = con.execute("SELECT min(started_at), max(finished_at) FROM cases").fetchone()
     if len(rows) != len(SWEEP_GRID["clutch.H_1"]) * len(SWEEP_GRID["clutch.H_2"]):
         sys.exit(f"bench_startup: {results}: {len(rows)} cases ok")
     cpu = sum(o["solve_cpu"] for o, _ in rows)
@@ -106,7 +109,9 @@ def sweep_run(sweep: str, results: str, cache: str, isolate: bool) -> dict:
     n_workers = len({w for _, w in rows})
     return {"wall": wall, "cpu": cpu, "solve_wall": sum(o["solve_time"] for o, _ in rows),
             "efficiency": cpu / (wall * SWEEP_WORKERS), "workers": n_workers,
-            "first_builds": builds[:n_workers], "later_build": max(builds[n_workers:], default=0.0)}
+            "first_builds": builds[:n_workers], "later_build": max(builds[n_workers:], default=0.0),
+            "first_start": (datetime.datetime.fromisoformat(first) - t0).total_seconds(),
+            "last_end": (datetime.datetime.fromisoformat(last) - t0).total_seconds()}
 
 
 def sweep_rows(cache: str, n: int, isolate: bool) -> list[dict]:
@@ -136,12 +141,14 @@ def print_sweep_rows(rows: list[dict]) -> None:
     cases = len(SWEEP_GRID["clutch.H_1"]) * len(SWEEP_GRID["clutch.H_2"])
     for r in rows:
         default = r["mode"] == "persistent"
-        label = f"sweep {cases} x 2 s, -j {SWEEP_WORKERS}" + ("" if default else " --isolate")
-        first = ", ".join(f"{b:.2f}" for b in r["first_builds"])
-        print(row(f"{label} (process)", r["wall"], None,
+        label = f"sweep {cases}x2 s -j {SWEEP_WORKERS}" + (" (process)" if default else " --isolate")
+        builds = r["first_builds"]
+        build = (", ".join(f"{b:.2f}" for b in builds) + f" s in each worker's first case, "
+                 f"{r['later_build']:.2f} s later") if default else f"{sum(builds) / len(builds):.2f} s per case"
+        print(row(label, r["wall"], None,
                   f"solver CPU {r['cpu']:.2f} s (solver wall {r['solve_wall']:.2f} s) over {cases} cases; "
-                  f"{r['workers']} worker processes; model build {first} s in the first case"
-                  + (f" of each, {r['later_build']:.2f} s later" if default else "s")))
+                  f"{r['workers']} worker processes; model build {build}; "
+                  f"cases ran from {r['first_start']:.2f} s to {r['last_end']:.2f} s of the process"))
         print(ratio_row("  efficiency" + ("" if default else " --isolate"), r["efficiency"],
                         SWEEP_EFFICIENCY if default else None,
                         "solver CPU / (wall x workers)" + ("" if default else ": a fresh process per case")))
