@@ -27,7 +27,8 @@ from pathlib import Path
 import networkx as nx
 import sympy as sp
 
-from ..components.base import ParameterError, PartialCompliant, PartialOneFlange, PartialRigid, check_component_name
+from ..components.base import (LAW_OUTPUT_UNITS, ParameterError, PartialCompliant, PartialOneFlange, PartialRigid,
+                               check_component_name)
 from ..system.cache import announce
 from ..system.numeric import NumericSystem, code_version, parameter_table
 from ..system.system import FrictionElement, System
@@ -294,7 +295,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
                 tau = tau + F
                 frictions.append((c, F, law.friction.limit, edge_state[c.name]))
                 loss_terms.append(F * v)
-                outputs.append(output(model, c, "friction_torque", F))
+                outputs.append(output(model, c, "friction_torque", F, of_law=True))
             torque[B.index] += -fb * tau
             torque[A.index] += n * fa * tau      # flange_a.tau = -n*tau, so body A feels +n*fa*tau
             rel[c.name] = (q, v, n, fa, fb, A, B)
@@ -309,10 +310,10 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
         else:
             continue
         if law.loss_power != 0:
-            outputs.append(output(model, c, "loss_power", law.loss_power))
+            outputs.append(output(model, c, "loss_power", law.loss_power, of_law=True))
             loss_terms.append(law.loss_power)
         if law.power_in != 0:
-            outputs.append(output(model, c, "power", law.power_in))
+            outputs.append(output(model, c, "power", law.power_in, of_law=True))
             power_terms.append(law.power_in)
         potential_terms.append(law.potential)
         for k, e in law.events.items():
@@ -331,7 +332,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
                 # the source supplies what the body's inertia needs beyond the element torques
                 J = sum(_inertia(c, psyms[c.name]) * f * f for c, f in b.inertias)
                 power = (J * accel[b.index] - torque[b.index]) * W[b.index]
-                outputs.append(output(model, kc, "power", power))
+                outputs.append(output(model, kc, "power", power, of_law=True))
                 power_terms.append(power)
         else:
             J = sum(_inertia(c, psyms[c.name]) * f * f for c, f in b.inertias)
@@ -620,9 +621,10 @@ def _boundary_outputs(model, bodies, torque, usyms, t, xs, rhs, final):
     return out
 
 
-def output(model: Model, c, key: str, expr) -> tuple:
-    """The output ``<c>.<key>`` with the SI unit its class declares (Component.OUTPUTS)."""
-    unit = type(c).output_units().get(key)
+def output(model: Model, c, key: str, expr, *, of_law: bool = False) -> tuple:
+    """The output ``<c>.<key>`` with the SI unit its class declares (Component.OUTPUTS); ``of_law``:
+    one the assembler makes of a law's energy terms or friction, whose unit Law fixes otherwise."""
+    unit = type(c).output_units().get(key) or (LAW_OUTPUT_UNITS.get(key) if of_law else None)
     if unit is None:
         raise ModelError(f"{model.name}: {c.name} gives the output {key!r}, but {type(c).__qualname__} declares no "
                          f"unit for it: add it to the class's OUTPUTS")

@@ -178,8 +178,13 @@ class Law:
     power_in: Any = 0                         # power delivered into the system (sources)
     potential: Any = 0                        # stored elastic energy, if defined
     events: dict = field(default_factory=dict)      # name -> zero-crossing expression
-    outputs: dict = field(default_factory=dict)     # extra named outputs
+    outputs: dict = field(default_factory=dict)     # extra named outputs (units: the class's OUTPUTS)
     friction: FrictionSpec | None = None
+
+
+#: units of the outputs the assembler makes of every law's energy terms and friction
+#: ("<name>.loss_power", ".power", ".friction_torque"): fixed by Law, a class need not declare them
+LAW_OUTPUT_UNITS = {"loss_power": "W", "power": "W", "friction_torque": "N*m"}
 
 
 @dataclass(frozen=True)

@@ -90,10 +90,21 @@ def _two_masses(spring):
                  [("J1.flange_b", "k.flange_a"), ("k.flange_b", "J2.flange_a")])
 
 
+class LossySpring(Spring):
+    """Dissipates without declaring loss_power: Law fixes that output's unit."""
+
+    def law(self, phi_rel, w_rel, phi_a, t, p):
+        law = super().law(phi_rel, w_rel, phi_a, t, p)
+        law.loss_power = 0.5 * w_rel ** 2
+        return law
+
+
 def test_a_law_output_takes_its_declared_unit_and_an_undeclared_one_is_refused(monkeypatch):
     s = assemble(_two_masses(Pointer("k", k=10.0)))
     assert s.output_units[s.output_names.index("k.angle_deg")] == "deg"
     assert s.output_units[s.output_names.index("k.phi_rel")] == "rad"       # from PartialCompliant
+    s = assemble(_two_masses(LossySpring("k", k=10.0)))
+    assert s.output_units[s.output_names.index("k.loss_power")] == "W"
     monkeypatch.setattr(Pointer, "extra", {"mystery": 1})
     with pytest.raises(ModelError, match=r"k gives the output 'mystery', but Pointer declares no unit"):
         assemble(_two_masses(Pointer("k", k=10.0)))
