@@ -200,105 +200,142 @@ def _check_names(fmus: dict, pairing, start_values) -> None:
 
 
 def _run(slaves, pairing, n_steps, H, sub, every, input_derivatives, scheme, iterations, progress, info,
-         max_wall=0.0, refine=1, refine_tol=0.5):
-    from fmpy.fmi1 import FMICallException
-    names = list(slaves)
-    # batches: per source the interface outputs (+ derivative outputs); per target the inputs
-    src_names = {n: [] for n in names}
-    for c in pairing:
-        for o in (c.output, None if c.linearization else c.derivative):
-            if o and o not in src_names[c.source]:
-                slaves[c.source].vr(o)
-                src_names[c.source].append(o)
-        slaves[c.target].vr(c.input)
-    get = {n: Batch([slaves[n].vr(o) for o in src_names[n]]) for n in names}
-    pos = {n: {o: i for i, o in enumerate(src_names[n])} for n in names}
-    tgt_rows = {n: [c for c in pairing if c.target == n] for n in names}
-    put = {n: Batch([slaves[n].vr(c.input) for c in tgt_rows[n]]) for n in names}
+         max_wall=0.0, refine=1, refine_tol=0.5) -> Result:
+    master = _Master(slaves, pairing, H=H, sub=sub, every=every, input_derivatives=input_derivatives,
+                     scheme=scheme, iterations=iterations, refine=refine, refine_tol=refine_tol)
+    wall = master.run(n_steps, progress, max_wall)
+    settings = {"step": H, "scheme": scheme, "tolerance": {n: s.tolerance for n, s in slaves.items()},
+                "input_derivatives": input_derivatives, "iterations": iterations,
+                "refine": master.refine if master.can_refine else 1}
+    run_stats = {"wall": wall, "n_steps": n_steps, "refined_steps": master.refined}
+    return _result(slaves, master.rec_t, master.rec, info, settings, run_stats)
 
-    def read(n):
-        b = get[n]
+
+class _Master:
+    """One run of the master algorithm (module docstring) over initialized FMUs: the interface
+    buffers, the FMU-state snapshots of the corrector passes, the input history and the record."""
+
+    def __init__(self, slaves, pairing, *, H, sub, every, input_derivatives, scheme, iterations, refine,
+                 refine_tol):
+        self.slaves, self.names = slaves, list(slaves)
+        self.H, self.sub, self.every = H, sub, every
+        self.input_derivatives, self.scheme, self.iterations = input_derivatives, scheme, iterations
+        self.refine, self.refine_tol = int(refine or 1), refine_tol
+        self.can_refine = self.refine > 1 and sub == 1 and scheme == "consistent"
+        self._wire(pairing)
+        self.snap = self._snapshots() if (iterations or self.can_refine) else {}
+        self.rec_t, self.rec = [], {n: [] for n in self.names}
+        self.hist = {"prev": self.inputs_now(), "h": H, "have": False}
+        self.refined = 0
+
+    def _wire(self, pairing) -> None:
+        """Batches: per source the interface outputs (+ derivative outputs); per target the inputs."""
+        slaves, names = self.slaves, self.names
+        src_names = {n: [] for n in names}
+        for c in pairing:
+            for o in (c.output, None if c.linearization else c.derivative):
+                if o and o not in src_names[c.source]:
+                    slaves[c.source].vr(o)
+                    src_names[c.source].append(o)
+            slaves[c.target].vr(c.input)
+        self.get = {n: Batch([slaves[n].vr(o) for o in src_names[n]]) for n in names}
+        self.pos = {n: {o: i for i, o in enumerate(src_names[n])} for n in names}
+        self.tgt_rows = {n: [c for c in pairing if c.target == n] for n in names}
+        self.put = {n: Batch([slaves[n].vr(c.input) for c in self.tgt_rows[n]]) for n in names}
+        # the linearization's coefficients (stiffness, damping: rows from the other part); a jump
+        # over a step (a clutch stage change, a tooth contact) triggers the local refinement
+        self.coeff_rows = {n: [k for k, c in enumerate(self.tgt_rows[n]) if c.linearization and c.source != c.target]
+                           for n in names}
+
+    def _snapshots(self) -> dict:
+        for n in self.names:
+            if not self.slaves[n].md.coSimulation.canGetAndSetFMUstate:
+                raise CosimUserError(f"{self.slaves[n].path}: iterations > 0 or refine > 1 needs canGetAndSetFMUstate")
+        return {n: ctypes.c_void_p() for n in self.names}
+
+    # ---- the interface -------------------------------------------------------------------------
+    def read(self, n):
+        b = self.get[n]
         if b.n:
-            slaves[n].fmu.fmi2GetReal(slaves[n].fmu.component, b.vr, b.n, b.val)
+            self.slaves[n].fmu.fmi2GetReal(self.slaves[n].fmu.component, b.vr, b.n, b.val)
         return b.val
 
-    def exchange():
-        vals = {}
-        for n in names:
-            vals[n] = read(n)
-        for n in names:
-            b = put[n]
-            for k, c in enumerate(tgt_rows[n]):
-                b.val[k] = c.factor * vals[c.source][pos[c.source][c.output]]
+    def exchange(self):
+        vals = {n: self.read(n) for n in self.names}
+        for n in self.names:
+            b = self.put[n]
+            for k, c in enumerate(self.tgt_rows[n]):
+                b.val[k] = c.factor * vals[c.source][self.pos[c.source][c.output]]
             if b.n:
-                slaves[n].fmu.fmi2SetReal(slaves[n].fmu.component, b.vr, b.n, b.val)
+                self.slaves[n].fmu.fmi2SetReal(self.slaves[n].fmu.component, b.vr, b.n, b.val)
         return vals
 
-    def derivatives(h_prev, prev, have_prev):
+    def sweep(self):
+        if self.scheme == "jacobi":
+            self.exchange()           # outputs of the end of the last step, handed over as they are
+        else:
+            self.consistent()
+
+    def consistent(self):
+        """Exchange once per FMU: outputs with direct feedthrough see the inputs of this point."""
+        for _ in range(len(self.names)):
+            self.exchange()
+
+    def inputs_now(self):
+        return {n: np.array(self.put[n].val[:self.put[n].n]) for n in self.names}
+
+    def derivatives(self):
         """du/dt for every target input at the current point (derivative outputs or extrapolation)."""
-        vals = {n: read(n) for n in names}
+        h_prev, prev, have_prev = self.hist["h"], self.hist["prev"], self.hist["have"]
+        vals = {n: self.read(n) for n in self.names}
         out = {}
-        for n in names:
-            d = np.zeros(put[n].n)
-            for k, c in enumerate(tgt_rows[n]):
+        for n in self.names:
+            d = np.zeros(self.put[n].n)
+            for k, c in enumerate(self.tgt_rows[n]):
                 if c.linearization:
                     continue
                 if c.derivative:
-                    d[k] = c.factor * vals[c.source][pos[c.source][c.derivative]]
+                    d[k] = c.factor * vals[c.source][self.pos[c.source][c.derivative]]
                 elif have_prev and h_prev > 0:
-                    d[k] = (put[n].val[k] - prev[n][k]) / h_prev
+                    d[k] = (self.put[n].val[k] - prev[n][k]) / h_prev
             out[n] = d
         return out
 
-    rec_t, rec = [], {n: [] for n in names}
+    def jumped(self, u0, u1):
+        return any(abs(u1[n][k] - u0[n][k]) > self.refine_tol * max(abs(u0[n][k]), abs(u1[n][k]))
+                   for n in self.names for k in self.coeff_rows[n])
 
-    def sample(t):
-        rec_t.append(t)
-        for n in names:
-            rec[n].append(slaves[n].record())
+    def sample(self, t):
+        self.rec_t.append(t)
+        for n in self.names:
+            self.rec[n].append(self.slaves[n].record())
 
-    def sweep():
-        if scheme == "jacobi":
-            exchange()                # outputs of the end of the last step, handed over as they are
-        else:
-            for _ in range(len(names)):
-                exchange()
+    # ---- FMU states and steps ------------------------------------------------------------------
+    def save(self):
+        for n, st in self.snap.items():
+            s = self.slaves[n]
+            s.fmu.fmi2GetFMUstate(s.fmu.component, ctypes.byref(st))
 
-    def inputs_now():
-        return {n: np.array(put[n].val[:put[n].n]) for n in names}
+    def restore(self):
+        for n, st in self.snap.items():
+            s = self.slaves[n]
+            s.fmu.fmi2SetFMUstate(s.fmu.component, st)     # restores x, modes, u
 
-    refine = int(refine or 1)
-    can_refine = refine > 1 and sub == 1 and scheme == "consistent"
-    snap = {}
-    if iterations or can_refine:
-        for n in names:
-            if not slaves[n].md.coSimulation.canGetAndSetFMUstate:
-                raise CosimUserError(f"{slaves[n].path}: iterations > 0 or refine > 1 needs canGetAndSetFMUstate")
-            snap[n] = ctypes.c_void_p()
-    # the linearization's coefficients (stiffness, damping: rows from the other part); a jump
-    # over a step (a clutch stage change, a tooth contact) triggers the local refinement
-    coeff_rows = {n: [k for k, c in enumerate(tgt_rows[n]) if c.linearization and c.source != c.target]
-                  for n in names}
+    def free_snapshots(self):
+        for n, st in self.snap.items():
+            if st.value:
+                s = self.slaves[n]
+                try:
+                    s.fmu.fmi2FreeFMUstate(s.fmu.component, ctypes.byref(st))
+                except Exception:
+                    pass
 
-    def jumped(u0, u1):
-        return any(abs(u1[n][k] - u0[n][k]) > refine_tol * max(abs(u0[n][k]), abs(u1[n][k]))
-                   for n in names for k in coeff_rows[n])
-
-    def save():
-        for n in snap:
-            s = slaves[n]
-            s.fmu.fmi2GetFMUstate(s.fmu.component, ctypes.byref(snap[n]))
-
-    def restore():
-        for n in snap:
-            s = slaves[n]
-            s.fmu.fmi2SetFMUstate(s.fmu.component, snap[n])     # restores x, modes, u
-
-    def do_step(t0, h, du):
-        for n in names:
-            s = slaves[n]
-            if du is not None and put[n].n:
-                b = put[n]
+    def do_step(self, t0, h, du):
+        from fmpy.fmi1 import FMICallException
+        for n in self.names:
+            s = self.slaves[n]
+            if du is not None and self.put[n].n:
+                b = self.put[n]
                 dv = (ctypes.c_double * b.n)(*du[n])
                 s.fmu.fmi2SetRealInputDerivatives(s.fmu.component, b.vr, b.n, b.order, dv)
             try:
@@ -308,82 +345,68 @@ def _run(slaves, pairing, n_steps, H, sub, every, input_derivatives, scheme, ite
                                  f"(status {e.status}); the coupling is probably unstable at this "
                                  f"communication step: try a smaller one") from None
 
-    hist = {"prev": inputs_now(), "h": H, "have": False}
-    stats = {"refined": 0}
-
-    def advance(t0, h, allow_refine):
+    def advance(self, t0, h, allow_refine):
         """One communication step from t0 (interface values exchanged at t0)."""
-        u0 = inputs_now()
-        du = derivatives(hist["h"], hist["prev"], hist["have"]) if input_derivatives else None
-        passes = iterations + 1
-        if snap:
-            save()
+        u0 = self.inputs_now()
+        du = self.derivatives() if self.input_derivatives else None
+        passes = self.iterations + 1
+        if self.snap:
+            self.save()
         for it in range(passes):
             last = it == passes - 1
             if it > 0:
-                restore()
-            hs = h / sub
-            for j in range(sub):
-                do_step(t0 + j * hs, hs, du)
-                if last and j < sub - 1:
-                    sample(t0 + (j + 1) * hs)
+                self.restore()
+            hs = h / self.sub
+            for j in range(self.sub):
+                self.do_step(t0 + j * hs, hs, du)
+                if last and j < self.sub - 1:
+                    self.sample(t0 + (j + 1) * hs)
             if last and not (allow_refine and it == 0):
                 break
-            # the interface values at t0 + h from this pass
-            for _ in range(len(names)):
-                exchange()
-            u1 = inputs_now()
-            if allow_refine and it == 0 and jumped(u0, u1):
+            self.consistent()         # the interface values at t0 + h from this pass
+            u1 = self.inputs_now()
+            if allow_refine and it == 0 and self.jumped(u0, u1):
                 # the linearization changed within the step: redo it as `refine` smaller steps
-                stats["refined"] += 1
-                restore()
-                for j in range(refine):
-                    sweep()
-                    advance(t0 + j * h / refine, h / refine, False)
+                self.refined += 1
+                self.restore()
+                for j in range(self.refine):
+                    self.sweep()
+                    self.advance(t0 + j * h / self.refine, h / self.refine, False)
                 return
             if last:
                 break
             # corrector: redo the step with the interpolating ramps u0 -> u1
-            du = {n: (u1[n] - u0[n]) / h for n in names}
-        hist.update(prev=u0, h=h, have=True)
+            du = {n: (u1[n] - u0[n]) / h for n in self.names}
+        self.hist.update(prev=u0, h=h, have=True)
 
-    from ..runs.progress import Progress
-    bar = Progress(n_steps, "co-simulation", unit="step", enabled=progress)
-    wall = time.perf_counter()
-    for _ in range(len(names)):       # consistent interface values at t_0 (every scheme)
-        exchange()
-    hist["prev"] = inputs_now()
-    try:
-        for k in range(n_steps):
-            tn = k * H
-            if max_wall > 0 and time.perf_counter() - wall > max_wall:
-                raise CosimError(f"wall-time budget of {max_wall:g} s exceeded at t = {tn:.9g} s")
-            if k > 0:
-                sweep()
-            if sub > 1 or k % every == 0:
-                sample(tn)
-            advance(tn, H, can_refine)
-            if k % 200 == 0:
-                bar.update(k - bar.done)
-        sweep()
-        if n_steps % every == 0 or sub > 1:
-            sample(n_steps * H)
-        bar.update(n_steps - bar.done)
-    finally:
-        bar.close()
-        for n, st in snap.items():
-            if st.value:
-                s = slaves[n]
-                try:
-                    s.fmu.fmi2FreeFMUstate(s.fmu.component, ctypes.byref(st))
-                except Exception:
-                    pass
-    wall = time.perf_counter() - wall
-    settings = {"step": H, "scheme": scheme, "tolerance": {n: s.tolerance for n, s in slaves.items()},
-                "input_derivatives": input_derivatives, "iterations": iterations,
-                "refine": refine if can_refine else 1}
-    run_stats = {"wall": wall, "n_steps": n_steps, "refined_steps": stats["refined"]}
-    return _result(slaves, rec_t, rec, info, settings, run_stats)
+    def run(self, n_steps: int, progress: bool, max_wall: float) -> float:
+        """Every communication step from t = 0; returns the wall time [s]."""
+        from ..runs.progress import Progress
+        H, every, sub = self.H, self.every, self.sub
+        bar = Progress(n_steps, "co-simulation", unit="step", enabled=progress)
+        wall = time.perf_counter()
+        self.consistent()             # consistent interface values at t_0 (every scheme)
+        self.hist["prev"] = self.inputs_now()
+        try:
+            for k in range(n_steps):
+                tn = k * H
+                if max_wall > 0 and time.perf_counter() - wall > max_wall:
+                    raise CosimError(f"wall-time budget of {max_wall:g} s exceeded at t = {tn:.9g} s")
+                if k > 0:
+                    self.sweep()
+                if sub > 1 or k % every == 0:
+                    self.sample(tn)
+                self.advance(tn, H, self.can_refine)
+                if k % 200 == 0:
+                    bar.update(k - bar.done)
+            self.sweep()
+            if n_steps % every == 0 or sub > 1:
+                self.sample(n_steps * H)
+            bar.update(n_steps - bar.done)
+        finally:
+            bar.close()
+            self.free_snapshots()
+        return time.perf_counter() - wall
 
 
 def _result(slaves, rec_t, rec, info, settings, stats) -> Result:

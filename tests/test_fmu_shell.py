@@ -186,6 +186,18 @@ def test_cosim_out_writes_a_result_file(gain_fmus, tmp_path):
     assert "gearrattle: co-simulation: 10/10 steps" in r.stderr      # the progress lines (not a terminal)
 
 
+def test_the_wall_time_budget_ends_a_cosim_with_exit_3(gain_fmus, tmp_path):
+    from gearrattle.fmu_export.cosim import CosimError, cosim_fmus
+    with pytest.raises(CosimError, match="wall-time budget of 1e-09 s exceeded at t = 0 s"):
+        cosim_fmus(gain_fmus, PAIRING, 1.0, 1e-3, max_wall=1e-9)
+    (tmp_path / "p.json").write_text(json.dumps(PAIRING))
+    r = cli("cosim", "--fmus", gain_fmus["engine"], gain_fmus["gearbox"], "--pairing", str(tmp_path / "p.json"),
+            "--t-end", "1", "--step", "1e-3", "--max-wall", "1e-9")
+    assert r.returncode == 3
+    assert [ln for ln in r.stderr.splitlines() if not ln.startswith("gearrattle: co-simulation:")] == [
+        "gearrattle cosim: co-simulation failed: wall-time budget of 1e-09 s exceeded at t = 0 s"]
+
+
 # ----------------------------------------------------------------------------------------------
 # the exception table imports nothing
 
