@@ -18,13 +18,16 @@ Every problem is reported as one :class:`ModelFileError` line naming the file an
 """
 from __future__ import annotations
 
+import hashlib
+import inspect
 import math
 import tomllib
+import weakref
 from pathlib import Path
 
 from ..components import COMPONENT_TYPES
 from ..components.base import ParameterError
-from ..components.files import MODEL_FILE_LIMIT, FileReadError, read_bounded, shown, shown_key
+from ..components.files import MODEL_FILE_LIMIT, FileReadError, note_read, read_bounded, shown, shown_key
 from ..components.units import UnitError, to_si
 from .model import Model, ModelError
 
@@ -84,6 +87,7 @@ def _build_component(cname, table, where, base_dir="."):
     cls = COMPONENT_TYPES.get(ctype)
     if cls is None:
         raise ModelFileError(f"{where}.type: unknown component type {shown(ctype)} (known: {', '.join(COMPONENT_TYPES)})")
+    _note_class_sources(cls)
     ctor = table.pop("from", None)
     if ctor is not None:
         return _from_constructor(cls, ctype, ctor, cname, table, where, base_dir)
@@ -97,6 +101,35 @@ def _build_component(cname, table, where, base_dir="."):
         else:
             kwargs[k] = parse_value(v, "" if spec.kind is int else spec.unit, f"{where}.{k}")
     return cls(cname, **kwargs)
+
+
+#: the folder of the shipped component modules: the code version covers their files
+_COMPONENTS = Path(__file__).resolve().parent.parent / "components"
+#: component class from outside gearrattle -> {source file: sha256 hex} when the loader first saw it
+_SOURCES_SEEN: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _note_class_sources(cls) -> None:
+    """Count the source files of a registered component class from outside gearrattle as files
+    the model read, so that a warm start re-checks them (an edited law is not served from the
+    cache).  The digests are those of the files when this class object was first seen: a file
+    edited since, but not re-imported, does not match the law in memory and keeps starts cold."""
+    if cls not in _SOURCES_SEEN:
+        _SOURCES_SEEN[cls] = _outside_sources(cls)
+    for path, digest in _SOURCES_SEEN[cls].items():
+        note_read(path, digest)
+
+
+def _outside_sources(cls) -> dict[str, str]:
+    out = {}
+    for klass in cls.__mro__[:-1]:
+        try:
+            path = inspect.getsourcefile(klass)
+            if path is not None and Path(path).resolve().parent != _COMPONENTS:
+                out[path] = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+        except (TypeError, OSError):          # no source file: its system is not cached on disk
+            continue
+    return out
 
 
 def _constructor(cls, ctype: str, name, where: str):

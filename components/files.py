@@ -26,7 +26,7 @@ import os
 import reprlib
 import stat
 
-__all__ = ["CSV_LIMIT", "FileReadError", "MODEL_FILE_LIMIT", "SWEEP_FILE_LIMIT", "read_bounded",
+__all__ = ["CSV_LIMIT", "FileReadError", "MODEL_FILE_LIMIT", "SWEEP_FILE_LIMIT", "note_read", "read_bounded",
            "recording_reads", "shown", "shown_key"]
 
 MODEL_FILE_LIMIT = 1 << 20
@@ -54,6 +54,14 @@ def recording_reads():
         yield reads
     finally:
         _reads.reset(token)
+
+
+def note_read(path, digest: str) -> None:
+    """Count ``path`` as read with the sha256 hex ``digest`` inside :func:`recording_reads` (a
+    file the model depends on that is not read through :func:`read_bounded`)."""
+    reads = _reads.get()
+    if reads is not None:
+        reads[os.path.realpath(path)] = digest
 
 
 def read_bounded(path, limit: int, what: str) -> bytes:

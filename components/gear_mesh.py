@@ -101,7 +101,7 @@ def _check_contact_ratios(name, z_P, z_S, module, addendum, alpha, beta, r_P, r_
                              f"(m z/2 = {module * z_P / 2:.5g}, {module * z_S / 2:.5g} m)")
     try:
         ea, et = contact_ratios(z_P, z_S, module, addendum, alpha, beta, r_P, r_S, width)
-    except ValueError:
+    except (ValueError, OverflowError):          # no contact (sqrt of a negative), or far beyond any gear
         raise ParameterError(f"{name}.addendum = {addendum!r} m: no involute contact with this geometry") from None
     if abs(ea - eps_alpha) > tol * ea:
         raise ParameterError(f"{name}.eps_alpha = {eps_alpha!r}: inconsistent with the tooth geometry "

@@ -98,3 +98,55 @@ def test_the_key_of_a_users_class_does_not_depend_on_the_process(tmp_path):
         assert r.returncode == 0, r.stderr[-2000:]
         keys.add(r.stdout.split()[-1])
     assert len(keys) == 1
+
+
+MODEL_FILE = """\
+[model]
+name = "user_file"
+connections = [["J1.flange_b", "k.flange_a"], ["k.flange_b", "J2.flange_a"]]
+[components.J1]
+type = "Inertia"
+J = 0.1
+[components.k]
+type = "Stiffer"
+k = 100.0
+[components.J2]
+type = "Inertia"
+J = 0.2
+"""
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler")
+def test_a_model_file_with_a_registered_user_class_is_not_warm_started_on_a_stale_law(tmp_path, monkeypatch):
+    """The warm start skips the components; the user's source counts as a file the model read, so
+    an edit invalidates the model file's cache entry (and one not re-imported keeps it invalid)."""
+    from gearrattle.assembly.model_file import load_model
+    from gearrattle.components import COMPONENT_TYPES
+    from gearrattle.components.files import recording_reads
+    from gearrattle.simulation import Simulation
+
+    monkeypatch.setenv("GEARRATTLE_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(sys, "dont_write_bytecode", True)
+    monkeypatch.setattr(sys, "modules", dict(sys.modules))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    src = tmp_path / "usercomponent.py"
+    src.write_text(USER_MODULE.format(factor="3.0"))
+    user = importlib.import_module("usercomponent")
+    monkeypatch.setitem(COMPONENT_TYPES, "Stiffer", user.Stiffer)
+    model = tmp_path / "user.toml"
+    model.write_text(MODEL_FILE)
+
+    with recording_reads() as reads:
+        load_model(model)
+    first = reads[os.path.realpath(src)]
+    assert spring_torque(Simulation(str(model)).system) == pytest.approx(-3.0, rel=1e-12)   # cold, remembered
+    assert spring_torque(Simulation(str(model)).system) == pytest.approx(-3.0, rel=1e-12)   # warm
+
+    src.write_text(USER_MODULE.format(factor="5.0"))
+    with recording_reads() as reads:                 # not re-imported: still the digest of the 3x file
+        load_model(model)
+    assert reads[os.path.realpath(src)] == first
+    importlib.reload(user)
+    monkeypatch.setitem(COMPONENT_TYPES, "Stiffer", user.Stiffer)
+    assert spring_torque(Simulation(str(model)).system) == pytest.approx(-5.0, rel=1e-12)   # not the cached 3x
+    assert spring_torque(Simulation(str(model)).system) == pytest.approx(-5.0, rel=1e-12)
