@@ -297,6 +297,10 @@ def _from_dict(data: dict, fname: str):
         if k == "reference":
             if not isinstance(v, str) or v not in model.components:
                 raise ModelFileError(f"analysis.reference: no component named {shown(v)}")
+            if "a" not in type(model.components[v]).output_units():       # the G.I. divides by its rms
+                bodies = ", ".join(n for n, c in COMPONENT_TYPES.items() if "a" in c.output_units())
+                raise ModelFileError(f"analysis.reference: {v!r} has no acceleration output 'a': name a rigid body "
+                                     f"(a component of type {bodies})")
         elif k == "meshes":
             if not isinstance(v, list) or not all(isinstance(m, str) and "mesh" in getattr(
                     model.components.get(m), "CAPABILITIES", ()) for m in v):

@@ -271,6 +271,17 @@ def test_the_loader_builds_any_declared_constructor_with_its_units(tmp_path, mon
         load_model(f)
 
 
+def test_the_analysis_names_a_body_and_meshes_by_their_declarations(tmp_path):
+    text = (ROOT / "models" / "paper_idle.toml").read_text()
+    f = tmp_path / "a.toml"
+    f.write_text(text.replace('reference = "flywheel"', 'reference = "clutch"', 1))
+    with pytest.raises(ModelFileError, match=r"analysis\.reference: 'clutch' has no acceleration output 'a'.*Inertia"):
+        load_model(f)
+    f.write_text(text.replace('meshes = ["mesh1", "mesh2"]', 'meshes = ["mesh1", "shaft"]', 1))
+    with pytest.raises(ModelFileError, match=r"analysis\.meshes: must list gear meshes \(components of type GearMesh\)"):
+        load_model(f)
+
+
 def test_a_gear_data_table_refuses_a_parameter_the_constructor_computes(tmp_path):
     """r_P is computed from the gear data: giving it too was a TypeError traceback."""
     text = (ROOT / "models" / "paper_idle.toml").read_text().replace("z_P = 11\n", 'z_P = 11\nr_P = "12 mm"\n', 1)
