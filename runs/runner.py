@@ -116,8 +116,11 @@ def normalise_case(case: dict, *, need_model: bool = True) -> dict:
     if c["output_grid"] not in ("full", "window"):
         raise ValueError(f"case output_grid = {c['output_grid']!r}: must be 'full' or 'window'")
     if c["window"] is not None:
-        c["window"] = (None if c["window"][0] is None else float(c["window"][0]),
-                       None if c["window"][1] is None else float(c["window"][1]))
+        try:
+            start, stop = c["window"]
+            c["window"] = (None if start is None else float(start), None if stop is None else float(stop))
+        except (TypeError, ValueError):
+            raise ValueError(f"case window = {c['window']!r}: must be (start, stop) in s (None: the default)") from None
     if c["outputs"] is not None and c["outputs"] != "all":
         c["outputs"] = [str(n) for n in c["outputs"]]
     c["psd_bands"] = [float(f) for f in c["psd_bands"]]
@@ -158,15 +161,19 @@ def cached(key: tuple, build: Callable[[], Any]) -> tuple[Any, float]:
 def assembled_file(model: str, formulation: str | None):
     """The cached AssembledModel of a model file or shipped model (keyed by its resolved path, its
     bytes and the formulation: an edited file is another model) and the seconds spent building it."""
+    from ..system.numeric import read_file
     from .assembled import AssembledModel, find_model_file
     path = find_model_file(model).resolve()
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
 
     def build():
         am = AssembledModel(path, formulation=formulation)
         load_library(am.system)
         return am
-    return cached(("file", str(path), digest, formulation), build)
+    data = read_file(path)          # bounded; None: not a plain file of sane size, the loader says why
+    if data is None:
+        t = time.perf_counter()
+        return build(), time.perf_counter() - t
+    return cached(("file", str(path), hashlib.sha256(data).hexdigest(), formulation), build)
 
 
 def load_library(system) -> None:
