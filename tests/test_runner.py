@@ -5,6 +5,11 @@ sweep case function's ensemble equal to the runner's members."""
 from __future__ import annotations
 
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -155,3 +160,47 @@ def test_the_sweep_case_function_runs_the_runners_members(tmp_path):
         assert out[f"gi_{m}"] == stats[m].mean and out[f"gi_{m}_sem"] == stats[m].sem
         rates = [r["impacts"][m]["drive"]["rate"] + r["impacts"][m]["coast"]["rate"] for r in rows]
         assert out[f"impact_rate_{m}"] == pytest.approx(np.mean(rates), rel=1e-12)
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every process below ``pid`` (Linux /proc)."""
+    children: dict[int, list[int]] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                stat = open(f"/proc/{d}/stat").read()
+            except OSError:
+                continue
+            children.setdefault(int(stat.rsplit(")", 1)[1].split()[1]), []).append(int(d))
+    out, todo = set(), [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            out.add(c)
+            todo.append(c)
+    return out
+
+
+@needs_cc
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="walks /proc for the worker processes")
+def test_ctrl_c_stops_a_parallel_ensemble_and_its_workers():
+    Simulation("paper_idle").solve(1e-3)          # assembled and compiled: the CLI below starts warm
+    p = subprocess.Popen([sys.executable, "-m", "gearrattle.cli", "simulate", "paper_idle", "--t-end", "60",
+                          "--ensemble", "4", "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while len(_descendants(p.pid)) < 4 and time.monotonic() < deadline:   # fork server, tracker, 2 workers
+            time.sleep(0.2)
+        time.sleep(1.0)
+        workers = _descendants(p.pid)
+        assert len(workers) >= 4 and p.poll() is None
+        os.killpg(p.pid, signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130 and err.strip().splitlines()[-1] == "gearrattle simulate: interrupted"
+    end = time.monotonic() + 30
+    while any(os.path.exists(f"/proc/{w}") for w in workers) and time.monotonic() < end:
+        time.sleep(0.2)
+    assert not [w for w in workers if os.path.exists(f"/proc/{w}")]
