@@ -507,11 +507,12 @@ def ensemble_cases(specs: Sequence[dict], n: int = 8, *, perturbation: float = 1
 # ---------------------------------------------------------------------------------------------
 # Ensembles of one system and parameter vector (Simulation.ensemble, simulate --ensemble)
 # ---------------------------------------------------------------------------------------------
-def _member_task(system, p, case: dict, keep_result: bool) -> dict:
+def _member_task(system, p, case: dict, keep_result: bool, in_worker: bool) -> dict:
     """A worker's part of run_ensemble: never raises for the member (the parent decides).  Solutions
     travel without their system (the parent puts its own back)."""
     from ..solver.base import SolveError
-    system = _worker_system(system)
+    if in_worker:
+        system = _worker_system(system)
     try:
         out = {"ok": True, **run_member(system, p, case, keep_result=keep_result)}
     except (SolveError, ValueError, KeyError) as e:
@@ -548,8 +549,9 @@ def run_ensemble(system, p, n: int, *, workers: int | None = None, keep: str = "
     if unknown:
         raise TypeError(f"unknown ensemble option {unknown[0]!r} (known: {', '.join(MEMBER_KEYS)})")
     base = _member_case(options)
-    tasks = [(system, p, {**base, "member": k}, keep == "all" or (keep == "first" and k == 0)) for k in range(n)]
     workers = _pool_size(workers, n) if _picklable(system) else 0
+    tasks = [(system, p, {**base, "member": k}, keep == "all" or (keep == "first" and k == 0), workers > 0)
+             for k in range(n)]
 
     def lost(i, message):
         return {"ok": False, "error": RuntimeError(f"ensemble member {i}: {message}")}
