@@ -237,11 +237,30 @@ static const double *u_ptr(const fmu_instance *in) { return FMU_NU > 0 ? in->c.u
         return fmi2Error;                                                                     \
     }
 
+static fmi2Status null_argument(fmu_instance *in, const char *fname, const char *arg)
+{
+    flog(in, fmi2Error, "%s: argument %s is NULL", fname, arg);
+    return fmi2Error;
+}
+
 #define REQUIRE_PTR(p, fname)                                                                 \
-    if (!(p)) {                                                                               \
-        flog(in, fmi2Error, "%s: argument %s is NULL", fname, #p);                            \
-        return fmi2Error;                                                                     \
-    }
+    if (!(p)) return null_argument(in, fname, #p);
+
+/* An array of `n` entries where the FMU has `have` of `what`: 1 (logged) on a mismatch. */
+static int count_mismatch(fmu_instance *in, const char *fname, const char *n_name, size_t n, int have,
+                          const char *what)
+{
+    if (n == (size_t)have) return 0;
+    flog(in, fmi2Error, "%s: %s=%lu, the FMU has %d %s", fname, n_name, (unsigned long)n, have, what);
+    return 1;
+}
+
+/* The array argument `p` of `n` entries: a count mismatch is an Error, and an empty array
+ * (n = 0, then p may be NULL) is all done. */
+#define REQUIRE_ARRAY(p, n, have, fname, what)                                                \
+    if (count_mismatch(in, fname, #n, n, have, what)) return fmi2Error;                       \
+    if ((n) == 0) return fmi2OK;                                                              \
+    REQUIRE_PTR(p, fname)
 
 static void set_defaults(fmu_instance *in, int type)
 {
@@ -512,15 +531,23 @@ static int in_block(fmi2ValueReference vr, unsigned base, unsigned n)
 }
 #define IN_BLOCK(vr, base, n) in_block((vr), (unsigned)(base), (unsigned)(n))
 
+#define GET_STATES (ST_ANY & ~ST_INSTANTIATED)
+#define SET_STATES (ST_INSTANTIATED | ST_INIT | ST_EVENT | ST_CONT | ST_STEP_COMPLETE)
+
+/* fmi2Get<Type>/fmi2Set<Type> of a type the FMU has: the instance, and the vr and value arrays
+ * (an empty call, nvr = 0, is all done) */
+#define GET_VALUES_INST(c, fname, mask)                                                       \
+    GET_INST(c, fname, mask)                                                                  \
+    if (nvr == 0) return fmi2OK;                                                              \
+    REQUIRE_PTR(vr, fname)                                                                    \
+    REQUIRE_PTR(value, fname)
+
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
 {
     double dx[NX_], y[NY_];
     int have_dx = 0, have_y = 0, nonfinite = 0;
     size_t k;
-    GET_INST(c, "fmi2GetReal", ST_ANY & ~ST_INSTANTIATED)
-    if (nvr == 0) return fmi2OK;
-    REQUIRE_PTR(vr, "fmi2GetReal")
-    REQUIRE_PTR(value, "fmi2GetReal")
+    GET_VALUES_INST(c, "fmi2GetReal", GET_STATES)
     for (k = 0; k < nvr; k++) {
         fmi2ValueReference r = vr[k];
         if (IN_BLOCK(r, FMU_VR_X, FMU_NX)) value[k] = in->c.x[r - FMU_VR_X];
@@ -549,10 +576,7 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
                           fmi2Integer value[])
 {
     size_t k;
-    GET_INST(c, "fmi2GetInteger", ST_ANY & ~ST_INSTANTIATED)
-    if (nvr == 0) return fmi2OK;
-    REQUIRE_PTR(vr, "fmi2GetInteger")
-    REQUIRE_PTR(value, "fmi2GetInteger")
+    GET_VALUES_INST(c, "fmi2GetInteger", GET_STATES)
     for (k = 0; k < nvr; k++) {
         if (!IN_BLOCK(vr[k], FMU_VR_MODE, FMU_NM)) {
             flog(in, fmi2Error, "fmi2GetInteger: %u is not the value reference of an Integer variable",
@@ -581,14 +605,14 @@ static fmi2Status no_such_type(fmu_instance *in, const char *fname, const char *
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Boolean value[])
 {
-    GET_INST(c, "fmi2GetBoolean", ST_ANY & ~ST_INSTANTIATED)
+    GET_INST(c, "fmi2GetBoolean", GET_STATES)
     return no_such_type(in, "fmi2GetBoolean", "Boolean", nvr, vr, value);
 }
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                          fmi2String value[])
 {
-    GET_INST(c, "fmi2GetString", ST_ANY & ~ST_INSTANTIATED)
+    GET_INST(c, "fmi2GetString", GET_STATES)
     return no_such_type(in, "fmi2GetString", "String", nvr, vr, value);
 }
 
@@ -618,10 +642,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
                        const fmi2Real value[])
 {
     size_t k;
-    GET_INST(c, "fmi2SetReal", ST_INSTANTIATED | ST_INIT | ST_EVENT | ST_CONT | ST_STEP_COMPLETE)
-    if (nvr == 0) return fmi2OK;
-    REQUIRE_PTR(vr, "fmi2SetReal")
-    REQUIRE_PTR(value, "fmi2SetReal")
+    GET_VALUES_INST(c, "fmi2SetReal", SET_STATES)
     /* validate everything first: a rejected call changes nothing */
     for (k = 0; k < nvr; k++) {
         const char *why = settable(in, vr[k]);
@@ -649,10 +670,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[])
 {
-    GET_INST(c, "fmi2SetInteger", ST_INSTANTIATED | ST_INIT | ST_EVENT | ST_CONT | ST_STEP_COMPLETE)
-    if (nvr == 0) return fmi2OK;
-    REQUIRE_PTR(vr, "fmi2SetInteger")
-    REQUIRE_PTR(value, "fmi2SetInteger")
+    GET_VALUES_INST(c, "fmi2SetInteger", SET_STATES)
     if (IN_BLOCK(vr[0], FMU_VR_MODE, FMU_NM))
         flog(in, fmi2Error, "fmi2SetInteger: %s (value reference %u) is calculated and cannot be set",
              var_name(vr[0]), (unsigned)vr[0]);
@@ -665,14 +683,14 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Boolean value[])
 {
-    GET_INST(c, "fmi2SetBoolean", ST_INSTANTIATED | ST_INIT | ST_EVENT | ST_CONT | ST_STEP_COMPLETE)
+    GET_INST(c, "fmi2SetBoolean", SET_STATES)
     return no_such_type(in, "fmi2SetBoolean", "Boolean", nvr, vr, value);
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                          const fmi2String value[])
 {
-    GET_INST(c, "fmi2SetString", ST_INSTANTIATED | ST_INIT | ST_EVENT | ST_CONT | ST_STEP_COMPLETE)
+    GET_INST(c, "fmi2SetString", SET_STATES)
     return no_such_type(in, "fmi2SetString", "String", nvr, vr, value);
 }
 
@@ -701,26 +719,33 @@ static fmu_snapshot *get_snapshot(fmi2FMUstate s)
     return sn;
 }
 
+/* The snapshot a state is written into: the caller's own (`given`, one of this FMU's states)
+ * or, where `given` is NULL, a new one; NULL after logging why. */
+static fmu_snapshot *snapshot_to_fill(fmu_instance *in, const char *fname, fmi2FMUstate given)
+{
+    fmu_snapshot *sn;
+    if (given) {
+        sn = get_snapshot(given);
+        if (!sn) flog(in, fmi2Error, "%s: *FMUstate is neither NULL nor a state of this FMU", fname);
+        return sn;
+    }
+    sn = (fmu_snapshot *)calloc(1, sizeof *sn);
+    if (!sn) {
+        flog(in, fmi2Error, "%s: out of memory", fname);
+        return NULL;
+    }
+    sn->magic = STATE_MAGIC;
+    strncpy(sn->guid, FMU_GUID, sizeof sn->guid - 1);
+    return sn;
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
     fmu_snapshot *sn;
     GET_INST(c, "fmi2GetFMUstate", ST_ANY)
     REQUIRE_PTR(FMUstate, "fmi2GetFMUstate")
-    if (*FMUstate) {
-        sn = get_snapshot(*FMUstate);
-        if (!sn) {
-            flog(in, fmi2Error, "fmi2GetFMUstate: *FMUstate is neither NULL nor a state of this FMU");
-            return fmi2Error;
-        }
-    } else {
-        sn = (fmu_snapshot *)calloc(1, sizeof *sn);
-        if (!sn) {
-            flog(in, fmi2Error, "fmi2GetFMUstate: out of memory");
-            return fmi2Error;
-        }
-        sn->magic = STATE_MAGIC;
-        strncpy(sn->guid, FMU_GUID, sizeof sn->guid - 1);
-    }
+    sn = snapshot_to_fill(in, "fmi2GetFMUstate", *FMUstate);
+    if (!sn) return fmi2Error;
     sn->c = in->c;
     *FMUstate = (fmi2FMUstate)sn;
     return fmi2OK;
@@ -826,21 +851,8 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
         flog(in, fmi2Error, "fmi2DeSerializeFMUstate: the serialized state is inconsistent");
         return fmi2Error;
     }
-    if (*FMUstate) {
-        sn = get_snapshot(*FMUstate);
-        if (!sn) {
-            flog(in, fmi2Error, "fmi2DeSerializeFMUstate: *FMUstate is neither NULL nor a state of this FMU");
-            return fmi2Error;
-        }
-    } else {
-        sn = (fmu_snapshot *)calloc(1, sizeof *sn);
-        if (!sn) {
-            flog(in, fmi2Error, "fmi2DeSerializeFMUstate: out of memory");
-            return fmi2Error;
-        }
-        sn->magic = STATE_MAGIC;
-        strncpy(sn->guid, FMU_GUID, sizeof sn->guid - 1);
-    }
+    sn = snapshot_to_fill(in, "fmi2DeSerializeFMUstate", *FMUstate);
+    if (!sn) return fmi2Error;
     sn->c = core;
     *FMUstate = (fmi2FMUstate)sn;
     return fmi2OK;
@@ -944,13 +956,7 @@ fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time)
 fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx)
 {
     GET_INST_TYPED(c, "fmi2SetContinuousStates", ST_CONT, fmi2ModelExchange)
-    if (nx != (size_t)FMU_NX) {
-        flog(in, fmi2Error, "fmi2SetContinuousStates: nx=%lu, the FMU has %d states",
-             (unsigned long)nx, FMU_NX);
-        return fmi2Error;
-    }
-    if (nx == 0) return fmi2OK;
-    REQUIRE_PTR(x, "fmi2SetContinuousStates")
+    REQUIRE_ARRAY(x, nx, FMU_NX, "fmi2SetContinuousStates", "states")
     if (!finite_all(x, FMU_NX)) {
         flog(in, fmi2Error, "fmi2SetContinuousStates: non-finite state values");
         return fmi2Error;
@@ -961,54 +967,48 @@ fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t n
 
 #define ME_EVAL_STATES (ST_INIT | ST_EVENT | ST_CONT | ST_TERMINATED | ST_ERROR)
 
+/* What fmi2GetDerivatives and fmi2GetEventIndicators hand out: the `have` values `eval` computes,
+ * `label` in messages; the names of the caller's array and its length argument. */
+typedef struct {
+    const char *fname, *out_name, *n_name, *what, *label;
+    int have;
+    void (*eval)(fmu_instance *, double *);
+} model_values;
+
+static const model_values DERIVATIVES = {
+    "fmi2GetDerivatives", "derivatives", "nx", "states", "derivatives", FMU_NX, eval_dx};
+static const model_values EVENT_INDICATORS = {
+    "fmi2GetEventIndicators", "eventIndicators", "ni", "event indicators", "event indicators", FMU_NG, eval_g};
+
+/* Copies the values to the caller's array (`n` entries): Discard where one is not finite. */
+static fmi2Status get_model_values(fmi2Component c, const model_values *q, fmi2Real out[], size_t n)
+{
+    double v[NX_ > NG_ ? NX_ : NG_];
+    GET_INST_TYPED(c, q->fname, ME_EVAL_STATES, fmi2ModelExchange)
+    if (count_mismatch(in, q->fname, q->n_name, n, q->have, q->what)) return fmi2Error;
+    if (n == 0) return fmi2OK;
+    if (!out) return null_argument(in, q->fname, q->out_name);
+    q->eval(in, v);
+    memcpy(out, v, sizeof(double) * (size_t)q->have);
+    if (finite_all(v, q->have)) return fmi2OK;
+    flog(in, fmi2Discard, "%s: non-finite %s at t=%g", q->fname, q->label, in->c.t);
+    return fmi2Discard;
+}
+
 fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx)
 {
-    double dx[NX_];
-    GET_INST_TYPED(c, "fmi2GetDerivatives", ME_EVAL_STATES, fmi2ModelExchange)
-    if (nx != (size_t)FMU_NX) {
-        flog(in, fmi2Error, "fmi2GetDerivatives: nx=%lu, the FMU has %d states", (unsigned long)nx, FMU_NX);
-        return fmi2Error;
-    }
-    if (nx == 0) return fmi2OK;
-    REQUIRE_PTR(derivatives, "fmi2GetDerivatives")
-    eval_dx(in, dx);
-    memcpy(derivatives, dx, sizeof(double) * (size_t)FMU_NX);
-    if (!finite_all(dx, FMU_NX)) {
-        flog(in, fmi2Discard, "fmi2GetDerivatives: non-finite derivatives at t=%g", in->c.t);
-        return fmi2Discard;
-    }
-    return fmi2OK;
+    return get_model_values(c, &DERIVATIVES, derivatives, nx);
 }
 
 fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni)
 {
-    double g[NG_];
-    GET_INST_TYPED(c, "fmi2GetEventIndicators", ME_EVAL_STATES, fmi2ModelExchange)
-    if (ni != (size_t)FMU_NG) {
-        flog(in, fmi2Error, "fmi2GetEventIndicators: ni=%lu, the FMU has %d event indicators",
-             (unsigned long)ni, FMU_NG);
-        return fmi2Error;
-    }
-    if (ni == 0) return fmi2OK;
-    REQUIRE_PTR(eventIndicators, "fmi2GetEventIndicators")
-    eval_g(in, g);
-    memcpy(eventIndicators, g, sizeof(double) * (size_t)FMU_NG);
-    if (!finite_all(g, FMU_NG)) {
-        flog(in, fmi2Discard, "fmi2GetEventIndicators: non-finite event indicators at t=%g", in->c.t);
-        return fmi2Discard;
-    }
-    return fmi2OK;
+    return get_model_values(c, &EVENT_INDICATORS, eventIndicators, ni);
 }
 
 fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx)
 {
     GET_INST_TYPED(c, "fmi2GetContinuousStates", ME_EVAL_STATES, fmi2ModelExchange)
-    if (nx != (size_t)FMU_NX) {
-        flog(in, fmi2Error, "fmi2GetContinuousStates: nx=%lu, the FMU has %d states", (unsigned long)nx, FMU_NX);
-        return fmi2Error;
-    }
-    if (nx == 0) return fmi2OK;
-    REQUIRE_PTR(x, "fmi2GetContinuousStates")
+    REQUIRE_ARRAY(x, nx, FMU_NX, "fmi2GetContinuousStates", "states")
     memcpy(x, in->c.x, sizeof(double) * (size_t)FMU_NX);
     return fmi2OK;
 }
@@ -1016,13 +1016,7 @@ fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx)
 fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx)
 {
     GET_INST_TYPED(c, "fmi2GetNominalsOfContinuousStates", ST_INSTANTIATED | ME_EVAL_STATES, fmi2ModelExchange)
-    if (nx != (size_t)FMU_NX) {
-        flog(in, fmi2Error, "fmi2GetNominalsOfContinuousStates: nx=%lu, the FMU has %d states",
-             (unsigned long)nx, FMU_NX);
-        return fmi2Error;
-    }
-    if (nx == 0) return fmi2OK;
-    REQUIRE_PTR(x_nominal, "fmi2GetNominalsOfContinuousStates")
+    REQUIRE_ARRAY(x_nominal, nx, FMU_NX, "fmi2GetNominalsOfContinuousStates", "states")
     memcpy(x_nominal, FMU_X_NOMINAL, sizeof(double) * (size_t)FMU_NX);
     return fmi2OK;
 }
@@ -1078,6 +1072,20 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
     return fmi2Error;
 }
 
+/* A step that reached t_end (of size h): the inputs move on along their derivatives, which are
+ * used up. */
+static void step_completed(fmu_instance *in, double t_end, double h)
+{
+    int k;
+    in->c.t = t_end;
+    for (k = 0; k < FMU_NU; k++) {
+        in->c.u[k] += in->c.du[k] * h;
+        in->c.du[k] = 0.0;
+    }
+    in->c.last_step_status = fmi2OK;
+    in->c.last_successful_time = t_end;
+}
+
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
@@ -1109,13 +1117,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         return fmi2Error;
     }
     if (FMU_NX == 0) {   /* nothing to integrate (the integrators need nx > 0) */
-        in->c.t = t_end;
-        for (k = 0; k < FMU_NU; k++) {
-            in->c.u[k] += in->c.du[k] * h;
-            in->c.du[k] = 0.0;
-        }
-        in->c.last_step_status = fmi2OK;
-        in->c.last_successful_time = t_end;
+        step_completed(in, t_end, h);
         return fmi2OK;
     }
     if (!ensure_integrator(in)) {
@@ -1136,13 +1138,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         if (xs && finite_all(xs, FMU_NX)) {
             memcpy(in->c.x, xs, sizeof(double) * (size_t)FMU_NX);
             if (ms && FMU_NM > 0) memcpy(in->c.mode, ms, sizeof(int) * (size_t)FMU_NM);
-            in->c.t = t_end;
-            for (k = 0; k < FMU_NU; k++) {
-                in->c.u[k] += in->c.du[k] * h;
-                in->c.du[k] = 0.0;
-            }
-            in->c.last_step_status = fmi2OK;
-            in->c.last_successful_time = t_end;
+            step_completed(in, t_end, h);
             if (in->log_all)
                 flog(in, fmi2OK, "fmi2DoStep: t=%.17g, %ld steps, %ld rejected, %ld events",
                      t_end, st ? st->steps : -1L, st ? st->rejected : -1L, st ? st->events : -1L);
@@ -1184,57 +1180,38 @@ fmi2Status fmi2CancelStep(fmi2Component c)
 
 #define CS_STATUS_STATES (ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED | ST_ERROR)
 
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
-{
-    GET_INST_TYPED(c, "fmi2GetStatus", CS_STATUS_STATES, fmi2CoSimulation)
-    REQUIRE_PTR(value, "fmi2GetStatus")
-    if (s == fmi2DoStepStatus) {
-        *value = (fmi2Status)in->c.last_step_status;
-        return fmi2OK;
+/* One body for the fmi2Get<Type>Status functions: a status kind is answered (`answer`) where
+ * `known` holds for it, else Discard. */
+#define STATUS_GETTER(fname, T, known, answer)                                                \
+    fmi2Status fname(fmi2Component c, const fmi2StatusKind s, T *value)                      \
+    {                                                                                         \
+        GET_INST_TYPED(c, #fname, CS_STATUS_STATES, fmi2CoSimulation)                         \
+        REQUIRE_PTR(value, #fname)                                                            \
+        if (known) {                                                                          \
+            *value = (answer);                                                                \
+            return fmi2OK;                                                                    \
+        }                                                                                     \
+        return status_unavailable(in, #fname, s);                                             \
     }
-    flog(in, fmi2Discard, "fmi2GetStatus: status kind %d is not available", (int)s);
+
+static fmi2Status status_unavailable(fmu_instance *in, const char *fname, fmi2StatusKind s)
+{
+    flog(in, fmi2Discard, "%s: status kind %d is not available", fname, (int)s);
     return fmi2Discard;
 }
 
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
-{
-    GET_INST_TYPED(c, "fmi2GetRealStatus", CS_STATUS_STATES, fmi2CoSimulation)
-    REQUIRE_PTR(value, "fmi2GetRealStatus")
-    if (s == fmi2LastSuccessfulTime) {
-        *value = in->c.last_successful_time;
-        return fmi2OK;
-    }
-    flog(in, fmi2Discard, "fmi2GetRealStatus: status kind %d is not available", (int)s);
-    return fmi2Discard;
-}
-
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
-{
-    GET_INST_TYPED(c, "fmi2GetIntegerStatus", CS_STATUS_STATES, fmi2CoSimulation)
-    REQUIRE_PTR(value, "fmi2GetIntegerStatus")
-    flog(in, fmi2Discard, "fmi2GetIntegerStatus: status kind %d is not available", (int)s);
-    return fmi2Discard;
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
-{
-    GET_INST_TYPED(c, "fmi2GetBooleanStatus", CS_STATUS_STATES, fmi2CoSimulation)
-    REQUIRE_PTR(value, "fmi2GetBooleanStatus")
-    if (s == fmi2Terminated) {
-        /* after a failed step the slave cannot go on from where it is (the master may still
-         * restore an earlier FMU state) */
-        *value = (in->c.state & (ST_STEP_FAILED | ST_TERMINATED | ST_ERROR)) ? fmi2True : fmi2False;
-        return fmi2OK;
-    }
-    flog(in, fmi2Discard, "fmi2GetBooleanStatus: status kind %d is not available", (int)s);
-    return fmi2Discard;
-}
+STATUS_GETTER(fmi2GetStatus, fmi2Status, s == fmi2DoStepStatus, (fmi2Status)in->c.last_step_status)
+STATUS_GETTER(fmi2GetRealStatus, fmi2Real, s == fmi2LastSuccessfulTime, in->c.last_successful_time)
+/* after a failed step the slave cannot go on from where it is (the master may still restore an
+ * earlier FMU state) */
+STATUS_GETTER(fmi2GetBooleanStatus, fmi2Boolean, s == fmi2Terminated,
+              (in->c.state & (ST_STEP_FAILED | ST_TERMINATED | ST_ERROR)) ? fmi2True : fmi2False)
+STATUS_GETTER(fmi2GetIntegerStatus, fmi2Integer, 0, 0)   /* no integer status kind */
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
 {
     GET_INST_TYPED(c, "fmi2GetStringStatus", CS_STATUS_STATES, fmi2CoSimulation)
     REQUIRE_PTR(value, "fmi2GetStringStatus")
-    *value = "";
-    flog(in, fmi2Discard, "fmi2GetStringStatus: status kind %d is not available", (int)s);
-    return fmi2Discard;
+    *value = "";   /* no string status kind; an empty string, never a dangling pointer */
+    return status_unavailable(in, "fmi2GetStringStatus", s);
 }
