@@ -57,13 +57,19 @@ def _check_float(v: Any, what: str) -> float:
 
 
 @dataclass(frozen=True)
-class StateVar:
-    """A continuous state x[i]."""
+class _ValuedVar:
+    """The fields every variable with a start value has, in the order tuples give them."""
 
     name: str
     unit: str = ""
     start: float = 0.0
     description: str = ""
+
+
+@dataclass(frozen=True)
+class StateVar(_ValuedVar):
+    """A continuous state x[i]."""
+
     derivative: str | None = None       #: name of the derivative variable, default "der(<name>)"
     derivative_unit: str | None = None  #: default: unit + "/s"
     nominal: float | None = None        #: default: model atol[i] / default tolerance
@@ -89,23 +95,14 @@ class OutputVar:
 
 
 @dataclass(frozen=True)
-class InputVar:
+class InputVar(_ValuedVar):
     """An input u[i]."""
-
-    name: str
-    unit: str = ""
-    start: float = 0.0
-    description: str = ""
 
 
 @dataclass(frozen=True)
-class ParameterVar:
+class ParameterVar(_ValuedVar):
     """A parameter p[i]; ``tunable`` ones may change during the simulation (event mode / between steps)."""
 
-    name: str
-    unit: str = ""
-    start: float = 0.0
-    description: str = ""
     tunable: bool = False
 
 
@@ -160,6 +157,12 @@ def _coerce(cls, entry: Any, what: str):
     return obj
 
 
+#: the variable lists of FmuMetadata: field, entry type, what a message calls an entry
+_VARIABLE_LISTS = (("states", StateVar, "state"), ("outputs", OutputVar, "output"), ("inputs", InputVar, "input"),
+                   ("parameters", ParameterVar, "parameter"), ("modes", ModeVar, "mode"))
+_VARIABLE_KEYS = tuple(key for key, _, _ in _VARIABLE_LISTS)
+
+
 @dataclass
 class FmuMetadata:
     """Names, units, start values and descriptions of the model arrays, in array order."""
@@ -173,11 +176,8 @@ class FmuMetadata:
     description: str = ""
 
     def __post_init__(self) -> None:
-        self.states = [_coerce(StateVar, e, f"state {i}") for i, e in enumerate(self.states)]
-        self.outputs = [_coerce(OutputVar, e, f"output {i}") for i, e in enumerate(self.outputs)]
-        self.inputs = [_coerce(InputVar, e, f"input {i}") for i, e in enumerate(self.inputs)]
-        self.parameters = [_coerce(ParameterVar, e, f"parameter {i}") for i, e in enumerate(self.parameters)]
-        self.modes = [_coerce(ModeVar, e, f"mode {i}") for i, e in enumerate(self.modes)]
+        for key, cls, what in _VARIABLE_LISTS:
+            setattr(self, key, [_coerce(cls, e, f"{what} {i}") for i, e in enumerate(getattr(self, key))])
         names = self.variable_names(len(self.modes))
         seen: set[str] = set()
         for n in names:
@@ -191,7 +191,7 @@ class FmuMetadata:
         unknown = set(d) - allowed
         if unknown:
             raise ValueError(f"metadata: unknown key(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
-        return cls(**{k: (list(v) if k in ("states", "outputs", "inputs", "parameters", "modes") else v)
+        return cls(**{k: (list(v) if k in _VARIABLE_KEYS else v)
                       for k, v in d.items()})
 
     def to_dict(self) -> dict[str, Any]:

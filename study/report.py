@@ -154,6 +154,19 @@ CHECK_UNITS = {"pair_order": "cases (lubrication × H_1 × H_2)", "falls_with_h1
                "minimum_at": "lubrication × pair"}
 
 
+def _section(heading: str, *paragraphs: str) -> list[str]:
+    """The lines that open a report section: the heading, then each paragraph and a blank line."""
+    L = ["", heading, ""]
+    for paragraph in paragraphs:
+        L += [paragraph, ""]
+    return L
+
+
+def _check_label(ch: TrendCheck, kind: str = "") -> str:
+    """A check's name in the report, with the kind of instance where its instances have kinds."""
+    return CHECK_LABELS.get(ch.key, ch.key) + (f" ({kind})" if kind else "")
+
+
 def _intro(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
     """The heading, how it was made, the timing, the method and failed cases."""
     L: list[str] = []
@@ -199,9 +212,8 @@ def _intro(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str
 
 def _paper_values(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
     """1. The reproduced G.I. beside the paper's, and the ratios to Fig. 7."""
-    L: list[str] = []
     meshes = study.meshes
-    L += ["", "## 1. Gear index: reproduced beside the paper", ""]
+    L = _section("## 1. Gear index: reproduced beside the paper")
     rows = []
     ref = None
     ratio_rows = []
@@ -234,9 +246,8 @@ def _paper_values(study: Study, checks: Sequence[TrendCheck], figures: Mapping[s
 
 def _fig6(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
     """2. Fig. 6 and the G.I. of every case."""
-    L: list[str] = []
     meshes = study.meshes
-    L += ["", "## 2. Fig. 6: G.I. versus the clutch hysteresis", ""]
+    L = _section("## 2. Fig. 6: G.I. versus the clutch hysteresis")
     if "fig06" in figures:
         L.append(f"![Fig. 6]({figures['fig06']})")
         L.append("")
@@ -258,13 +269,11 @@ def _fig6(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]
 
 def _observations(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
     """2. The paper's observations, checked (one row per observation)."""
-    L: list[str] = []
-    L += ["", "### The paper's observations, checked", ""]
-    L.append("The paper: *\"Apart from a few exceptions, probably of a numerical nature\"*, (1) the G.I. of the "
-             "second pair is always greater than the first one; (2) for the same H_2, increasing H_1 reduces the "
-             "G.I.; (3) for the same H_1, increasing H_2 first reduces and then increases the G.I.; (4) oil always "
-             "lowers the G.I. And (Figs. 9–10) (H_1, H_2) = (0.2, 1) gives the minimum G.I.")
-    L.append("")
+    L = _section("### The paper's observations, checked",
+                 "The paper: *\"Apart from a few exceptions, probably of a numerical nature\"*, (1) the G.I. of the "
+                 "second pair is always greater than the first one; (2) for the same H_2, increasing H_1 reduces the "
+                 "G.I.; (3) for the same H_1, increasing H_2 first reduces and then increases the G.I.; (4) oil always "
+                 "lowers the G.I. And (Figs. 9–10) (H_1, H_2) = (0.2, 1) gives the minimum G.I.")
     trows = []
     for ch in checks:
         if ch.key == "falls_with_h1":
@@ -301,18 +310,16 @@ def _observations(study: Study, checks: Sequence[TrendCheck], figures: Mapping[s
 
 def _exceptions(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
     """2. The apparent exceptions, and how many chance alone explains."""
-    L: list[str] = []
-    L += ["", "### The apparent exceptions", ""]
-    L.append("Every instance whose mean goes against the statement. *Within the spread* means it is what the "
-             "paper's \"exceptions of a numerical nature\" look like: not distinguishable from the trend at this "
-             "ensemble size. *Contradicted* means a real exception, beyond the spread.")
-    L.append("")
+    L = _section("### The apparent exceptions",
+                 "Every instance whose mean goes against the statement. *Within the spread* means it is what the "
+                 "paper's \"exceptions of a numerical nature\" look like: not distinguishable from the trend at this "
+                 "ensemble size. *Contradicted* means a real exception, beyond the spread.")
     erows = []
     for ch in checks:
         if ch.key == "minimum_at":
             continue
         for c in ch.exceptions():
-            erows.append((CHECK_LABELS.get(ch.key, ch.key) + (f" ({c.kind})" if ch.key == "falls_with_h1" else ""),
+            erows.append((_check_label(ch, c.kind),
                           c.where, f"{c.diff:+.3f} ± {c.se:.3f}", f"{c.z:+.1f}" if math.isfinite(c.z) else "—",
                           c.verdict))
     if erows:
@@ -327,7 +334,7 @@ def _exceptions(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str
                 c = ch.counts(kind)
                 tot = sum(c.values())
                 if c[CONTRADICTED] and tot:
-                    chance.append(f"{CHECK_LABELS.get(ch.key, ch.key)}{' (' + kind + ')' if len(ch.kinds()) > 1 else ''}: "
+                    chance.append(f"{_check_label(ch, kind)}: "
                                   f"{c[CONTRADICTED]} of {tot} contradicted, chance alone "
                                   f"~{CHANCE_BEYOND * tot:.1f}")
         if chance:
@@ -343,9 +350,8 @@ def _exceptions(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str
 
 def _time_histories(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
     """3. Figs. 7-10."""
-    L: list[str] = []
     meshes = study.meshes
-    L += ["", "## 3. Figs. 7–10: relative motion of the teeth", ""]
+    L = _section("## 3. Figs. 7–10: relative motion of the teeth")
     L.append(f"s = r_S·Δθ of run 0 over the analysis window, with the flanks at ±b "
              f"(b = {', '.join(f'{study.b[m] * 1e6:.0f} µm' for m in meshes)}); titles: ensemble G.I. "
              f"and that of the run shown.")
@@ -357,14 +363,12 @@ def _time_histories(study: Study, checks: Sequence[TrendCheck], figures: Mapping
 
 def _spectra(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
     """4. Figs. 11-12 and the shares of power at 25 and 50 Hz."""
-    L: list[str] = []
     o = study.options
     n = int(o.get("ensemble", 1))
     meshes = study.meshes
-    L += ["", "## 4. Figs. 11–12: power spectra of the relative motion", ""]
-    L.append(f"Welch PSD of s over the {o.get('t_end') - o.get('transient'):g} s window (1 Hz resolution), mean "
-             f"over the {n} runs; dotted lines at 25 Hz (firing) and 50 Hz. Share of the power within ±2 Hz:")
-    L.append("")
+    L = _section("## 4. Figs. 11–12: power spectra of the relative motion",
+                 f"Welch PSD of s over the {o.get('t_end') - o.get('transient'):g} s window (1 Hz resolution), mean "
+                 f"over the {n} runs; dotted lines at 25 Hz (firing) and 50 Hz. Share of the power within ±2 Hz:")
     prow = []
     for key, lub, h1, h2, title in PSD_CASES:
         c = study.case(lub, h1, h2)
@@ -395,9 +399,8 @@ def _spectra(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, s
 
 def _engine(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
     """5. The engine excitation's orders."""
-    L: list[str] = []
     _, cycle = engine_cycle_of(study.sim)
-    L += ["", "## 5. The engine excitation", ""]
+    L = _section("## 5. The engine excitation")
     if cycle is None:
         L.append("The model's excitation is not an engine cycle; no harmonic content to show.")
     else:
@@ -419,10 +422,9 @@ def _engine(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, st
 
 def _impacts(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
     """6. Impacts per flank, the paper's claims on them, rank correlation with the G.I."""
-    L: list[str] = []
     o = study.options
     meshes = study.meshes
-    L += ["", "## 6. Beyond the paper: impacts per flank", ""]
+    L = _section("## 6. Beyond the paper: impacts per flank")
     fs_imp = float(study.sim.system.info.get("experiment", {}).get("sample_rate", 1e4)) * int(
         o.get("impact_oversample", 1))
     L.append("Impacts are contact entries on each flank (s crossing −b: drive flanks, +b: coast flanks), found in "
@@ -489,19 +491,16 @@ def _impacts(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, s
 
 def _parameters(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
     """7. What the paper leaves open."""
-    L: list[str] = []
-    L += ["", "## 7. What the paper leaves open, and the values used", ""]
-    L.append(f"Read from `{study.model_path}` and the assembled system (docs/model_notes.md, \"What the paper "
-             f"leaves open, and what we chose\").")
-    L.append("")
+    L = _section("## 7. What the paper leaves open, and the values used",
+                 f"Read from `{study.model_path}` and the assembled system (docs/model_notes.md, \"What the paper "
+                 f"leaves open, and what we chose\").")
     L.append(_table(["quantity", "the paper", "used here"], open_parameters(study)))
     return L
 
 
 def _run_statistics(study: Study, checks: Sequence[TrendCheck], figures: Mapping[str, str]) -> list[str]:
     """8. Steps, events and times per case."""
-    L: list[str] = []
-    L += ["", "## 8. Run statistics", ""]
+    L = _section("## 8. Run statistics")
     srows = []
     for c in study.cases:
         if c.ok:
