@@ -1,7 +1,9 @@
 """The `gearrattle` command line. User mistakes (and compiler problems) give one line on stderr and
 exit code 2; a failed solve gives exit code 3 and keeps the partial result (with --out); stdout
-closed early (`| head`) ends quietly with exit code 1.  Every subcommand maps exceptions to exit
-codes through one table (:func:`_error_table`, :func:`run_command`)."""
+closed early (`| head`) ends quietly with exit code 1; any other exception is a bug: one line, exit 1,
+the traceback with `gearrattle --debug ...`.  Every subcommand maps exceptions to exit codes through
+one table (:data:`ERROR_TABLE`, :func:`run_command`); user errors derive from
+:class:`gearrattle.components.errors.UserError`."""
 from __future__ import annotations
 
 import argparse
@@ -11,6 +13,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from .components.errors import ParameterError, UserError
 
 #: exit codes: user (or user-environment) error, failed solve, stdout closed early (Python's own
 #: code for EPIPE), Ctrl-C
@@ -61,8 +64,11 @@ ERROR_TABLE = (
     (("gearrattle.fmu_export.errors:FmuBuildError",), EXIT_USER, "building the FMU failed", True),
     (("gearrattle.solver.build:BuildError", "gearrattle.solver.build:CompilerNotFoundError"), EXIT_USER, "error",
      True),
-    (("builtins:ValueError", "builtins:KeyError", "builtins:OSError"), EXIT_USER, "error", False),
+    (("gearrattle.components.errors:UserError", "builtins:OSError"), EXIT_USER, "error", False),
 )
+#: Any other exception is a bug: exit 1 with one line, the traceback with --debug (or GEARRATTLE_DEBUG=1).
+EXIT_INTERNAL = 1
+DEBUG = os.environ.get("GEARRATTLE_DEBUG", "") not in ("", "0")
 
 
 def _loaded_class(ref: str):
@@ -124,9 +130,13 @@ def run_command(prog: str, func, *args) -> int:
         return EXIT_INTERRUPTED
     except Exception as e:
         rc = report_error(prog, e)
-        if rc is None:
+        if rc is not None:
+            return rc
+        if DEBUG:
             raise
-        return rc
+        print(f"{prog}: internal error: {type(e).__name__}: {error_message(e, True)} (a bug in gearrattle: "
+              f"rerun with --debug for the traceback and report it)", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 def _parse_set(items) -> dict[str, tuple[float, str | None]]:
@@ -136,14 +146,14 @@ def _parse_set(items) -> dict[str, tuple[float, str | None]]:
     for it in items or []:
         key, sep, val = it.partition("=")
         if not sep or not key.strip():
-            raise ValueError(f"--set {it!r}: write component.parameter=value [unit], e.g. clutch.H_1=0.2 N*m")
+            raise UserError(f"--set {it!r}: write component.parameter=value [unit], e.g. clutch.H_1=0.2 N*m")
         number, _, unit = val.strip().partition(" ")
         try:
             v = float(number)
         except ValueError:
-            raise ValueError(f"--set {it!r}: value {val!r} is not a number (with an optional unit)") from None
+            raise UserError(f"--set {it!r}: value {val!r} is not a number (with an optional unit)") from None
         if not math.isfinite(v):
-            raise ValueError(f"--set {it!r}: value must be finite")
+            raise UserError(f"--set {it!r}: value must be finite")
         out[key.strip()] = (v, unit.strip() or None)
     return out
 
@@ -151,7 +161,7 @@ def _parse_set(items) -> dict[str, tuple[float, str | None]]:
 def _override_error(model, key: str) -> ValueError:
     """Why ``key`` of a declared Model cannot be set at run time (System.configure's message)."""
     from .system.numeric import parameter_table, refusal
-    return ValueError(refusal(parameter_table(model.components.values()), key, model.source or model.name))
+    return ParameterError(refusal(parameter_table(model.components.values()), key, model.source or model.name))
 
 
 def _runtime_units(model) -> dict[str, str]:
@@ -172,7 +182,7 @@ def _si_values(raw: dict, units: dict[str, str], refuse) -> dict[str, float]:
             try:
                 v = to_si(v, unit, units[key] if units[key] not in ("", "-") else "1")
             except UnitError as e:
-                raise ValueError(f"--set {key}: {e} (the unit of {key})") from None
+                raise UserError(f"--set {key}: {e} (the unit of {key})") from None
         out[key] = v
     return out
 
@@ -197,7 +207,7 @@ def _configured_simulation(args, **kwargs):
         sim = simulation()
         system = sim.system
         si = _si_values(raw, dict(zip(system.param_names, system.param_units)),
-                        lambda key: ValueError(system.refusal(key, sim.source)))
+                        lambda key: ParameterError(system.refusal(key, sim.source)))
     return simulation(si)
 
 
@@ -214,11 +224,11 @@ def check_output(path, option: str) -> None:
     p = Path(path)
     folder = p.parent if str(p.parent) else Path(".")
     if p.is_dir():
-        raise ValueError(f"{option} {path}: is a directory")
+        raise UserError(f"{option} {path}: is a directory")
     if not folder.is_dir():
-        raise ValueError(f"{option} {path}: {folder} is not an existing folder")
+        raise UserError(f"{option} {path}: {folder} is not an existing folder")
     if not os.access(folder, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
-        raise ValueError(f"{option} {path}: not writable")
+        raise UserError(f"{option} {path}: not writable")
 
 
 def _check_transient(transient, t_end, system) -> None:
@@ -227,7 +237,7 @@ def _check_transient(transient, t_end, system) -> None:
         return
     t_end = system.info.get("experiment", {}).get("t_end", 1.0) if t_end is None else t_end
     if not 0 <= transient < t_end:
-        raise ValueError(f"--transient {transient:g}: must be >= 0 and below the simulated time ({t_end:g} s)")
+        raise UserError(f"--transient {transient:g}: must be >= 0 and below the simulated time ({t_end:g} s)")
 
 
 def _solve(sim, args, opts):
@@ -364,6 +374,8 @@ def _add_case_options(p, t_end_help="simulated time [s] (default: the model's)")
 
 def build_parser():
     ap = ArgumentParser(prog="gearrattle", description="Driveline torsional dynamics and gear rattle.")
+    ap.add_argument("--debug", action="store_true",
+                    help="show the traceback of an internal error (exit 1; also GEARRATTLE_DEBUG=1)")
     sub = ap.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("simulate", help="simulate a model file and print the gear index of each mesh")
@@ -419,7 +431,10 @@ PASSTHROUGH = {
 
 
 def main(argv=None) -> int:
+    global DEBUG
     argv = sys.argv[1:] if argv is None else list(argv)
+    if "--debug" in argv[:1]:                  # before the subcommand: tracebacks of internal errors
+        DEBUG, argv = True, argv[1:]
     if argv and argv[0] in PASSTHROUGH:        # argparse would swallow their leading options
         module, func, _ = PASSTHROUGH[argv[0]]
         return run_command(f"gearrattle {argv[0]}", _passthrough(module, func), argv[1:])

@@ -15,6 +15,7 @@ from .results import Result
 from .solver import solve
 from .runs.assembled import find_model_file, set_formulation  # also gearrattle.simulation.find_model_file
 from .system.numeric import NumericSystem, model_entry, read_file, store_model_entry
+from .components.errors import UserError
 
 
 class Simulation:
@@ -145,7 +146,7 @@ class Simulation:
         EnsembleStats}, [Result]).  Runs through gearrattle.runs.runner.run_ensemble."""
         from .runs.runner import run_ensemble
         if results not in ("all", "first"):
-            raise ValueError(f"results = {results!r}: must be 'all' or 'first'")
+            raise UserError(f"results = {results!r}: must be 'all' or 'first'")
         stats, rows = run_ensemble(self.system, self.p, n, workers=workers, keep=results, progress=progress,
                                    perturbation=perturbation, seed=seed, t_end=t_end,
                                    window=None if transient is None else (transient, None), **solve_options)

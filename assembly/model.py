@@ -10,9 +10,10 @@ import re
 import networkx as nx
 
 from ..components.base import Component, ParameterError, Port, check_component_name, shown
+from ..components.errors import UserError
 
 
-class ModelError(ValueError):
+class ModelError(UserError):
     """A wiring error: the message names the components and ports involved."""
 
 

@@ -30,9 +30,10 @@ from ..components.base import ParameterError
 from ..components.files import MODEL_FILE_LIMIT, FileReadError, note_read, read_bounded, shown, shown_key
 from ..components.units import UnitError, to_si
 from .model import Model, ModelError
+from ..components.errors import UserError
 
 
-class ModelFileError(ValueError):
+class ModelFileError(UserError):
     """A problem in a model file; str() is one line: 'file: key: problem'."""
 
 

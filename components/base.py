@@ -21,11 +21,11 @@ from typing import Any, ClassVar
 
 import sympy as sp
 
+from .errors import ParameterError  # noqa: F401  (re-exported: gearrattle.components.base.ParameterError)
+
 from .files import shown
 
 
-class ParameterError(ValueError):
-    """An unphysical or malformed component parameter (the message names component and parameter)."""
 
 
 #: A component name forms the signal keys "name.param" and appears in generated code: an ASCII
@@ -219,6 +219,8 @@ CAPABILITIES = {
                  "speed holds at w0", "periodic_torque"),
     "smoothing": ("it has a smoothed formulation (xi with a large sigma): a model using it is stiff, "
                   "solved with an implicit method", "smoothed"),
+    "periodic_motion": ("an imposed periodic motion: the speed is a sum of orders of w_c (the uncoupled "
+                        "analysis expands in those orders)", "periodic_speed"),
     "mesh": ("a gear pair with backlash: the rattle analysis rates it (analysis.meshes, gear index)", None),
     "cut": ("its motion comes from inputs (a co-simulation cut): the assembler adds the torque on it and "
             "its linearization", "motion_inputs"),
@@ -313,6 +315,10 @@ class Component:
 
     def periodic_torque(self) -> tuple[float, list[tuple[float, float, float]]] | None:
         """(w_c, [(order k, amplitude A, phase)]) of the torque sum A cos(k w_c t + phase) it applies."""
+        return None
+
+    def periodic_speed(self) -> tuple[float, list[tuple[float, float, float]]] | None:
+        """(w_c, [(order k, amplitude dw, phase)]) of the speed fluctuation sum dw sin(k w_c t + phase) it imposes."""
         return None
 
     def smoothed(self) -> bool:

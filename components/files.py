@@ -25,6 +25,7 @@ import hashlib
 import os
 import reprlib
 import stat
+from .errors import UserError
 
 __all__ = ["CSV_LIMIT", "FileReadError", "MODEL_FILE_LIMIT", "SWEEP_FILE_LIMIT", "note_read", "read_bounded",
            "recording_reads", "shown", "shown_key"]
@@ -37,7 +38,7 @@ CSV_LIMIT = 64 << 20
 SHOWN_LIMIT = 40
 
 
-class FileReadError(ValueError):
+class FileReadError(UserError):
     """A user-named file that is not read: not a regular file, or larger than its limit.
     str() is one line naming the file.  (Failures of open() itself stay OSError.)"""
 

@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import cumulative_simpson
 
+from .errors import UserError
 from .source_pressure_trace import (CYCLE_DEG, PressureTrace, PressureTraceError, load_pressure_csv,
                                     write_pressure_csv)
 
@@ -95,11 +96,11 @@ class CrankGeometry:
         for name in ("bore_m", "stroke_m", "conrod_m", "reciprocating_mass_kg"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
-                raise ValueError(f"CrankGeometry.{name} must be finite and > 0, got {v!r}")
+                raise UserError(f"CrankGeometry.{name} must be finite and > 0, got {v!r}")
         if not self.conrod_m > 0.5 * self.stroke_m:
-            raise ValueError("CrankGeometry: conrod_m must exceed the crank radius stroke_m/2")
+            raise UserError("CrankGeometry: conrod_m must exceed the crank radius stroke_m/2")
         if not (math.isfinite(self.compression_ratio) and self.compression_ratio > 1.0):
-            raise ValueError(f"CrankGeometry.compression_ratio must be > 1, got {self.compression_ratio!r}")
+            raise UserError(f"CrankGeometry.compression_ratio must be > 1, got {self.compression_ratio!r}")
 
     # derived quantities ---------------------------------------------------------------------
     @property
@@ -256,19 +257,19 @@ class DieselCycle:
         for name in pos:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
-                raise ValueError(f"DieselCycle.{name} must be finite and > 0, got {v!r}")
+                raise UserError(f"DieselCycle.{name} must be finite and > 0, got {v!r}")
         if not (self.fuel_mass_kg >= 0.0 and math.isfinite(self.fuel_mass_kg)):
-            raise ValueError(f"DieselCycle.fuel_mass_kg must be >= 0, got {self.fuel_mass_kg!r}")
+            raise UserError(f"DieselCycle.fuel_mass_kg must be >= 0, got {self.fuel_mass_kg!r}")
         if not 0.0 <= self.apparent_heat_fraction <= 1.0:
-            raise ValueError("DieselCycle.apparent_heat_fraction must be in [0, 1]")
+            raise UserError("DieselCycle.apparent_heat_fraction must be in [0, 1]")
         if not (self.polytropic_exponent > 1.0 and self.wiebe_m >= 0.0):
-            raise ValueError("DieselCycle: need polytropic_exponent > 1 and wiebe_m >= 0")
+            raise UserError("DieselCycle: need polytropic_exponent > 1 and wiebe_m >= 0")
         if not (-180.0 < self.combustion_start_deg < self.exhaust_opening_deg < 180.0):
-            raise ValueError("DieselCycle: need -180 < combustion_start_deg < exhaust_opening_deg < 180")
+            raise UserError("DieselCycle: need -180 < combustion_start_deg < exhaust_opening_deg < 180")
         if self.exhaust_opening_deg + self.blowdown_deg > 360.0 - 0.5 * self.overlap_deg:
-            raise ValueError("DieselCycle: blow-down must end before the gas-exchange overlap")
+            raise UserError("DieselCycle: blow-down must end before the gas-exchange overlap")
         if self.overlap_deg >= 360.0:
-            raise ValueError("DieselCycle.overlap_deg must be < 360")
+            raise UserError("DieselCycle.overlap_deg must be < 360")
 
     @property
     def heat_release_J(self) -> float:
@@ -288,7 +289,7 @@ class DieselCycle:
         """Absolute pressure on a uniform local-angle grid (0..720 deg, ``step_deg``), Pa."""
         n_pts = int(round(CYCLE_DEG / step_deg))
         if n_pts < 720 or abs(n_pts * step_deg - CYCLE_DEG) > 1e-9:
-            raise ValueError("step_deg must divide 720 and be <= 1 deg")
+            raise UserError("step_deg must divide 720 and be <= 1 deg")
         phi = -180.0 + step_deg * np.arange(n_pts)  # BDC before firing TDC .. 540 deg
         th = np.radians(phi)
         n = self.polytropic_exponent
@@ -336,7 +337,7 @@ def _fourier(samples: np.ndarray, n_orders: float) -> OrderSpectrum:
     n = samples.shape[-1]
     m_max = int(round(2 * n_orders))
     if m_max >= n // 2:
-        raise ValueError(f"n_orders={n_orders} needs more than {n} samples per cycle")
+        raise UserError(f"n_orders={n_orders} needs more than {n} samples per cycle")
     c = np.fft.rfft(samples) / n
     cm = c[1:m_max + 1]
     amp = 2.0 * np.abs(cm)
@@ -381,9 +382,9 @@ class EngineCycle:
 
     def __post_init__(self):
         if not (math.isfinite(self.speed_rpm) and self.speed_rpm >= 0.0):
-            raise ValueError(f"EngineCycle.speed_rpm must be >= 0, got {self.speed_rpm!r}")
+            raise UserError(f"EngineCycle.speed_rpm must be >= 0, got {self.speed_rpm!r}")
         if not (math.isfinite(self.crankcase_pressure_Pa) and self.crankcase_pressure_Pa >= 0.0):
-            raise ValueError("EngineCycle.crankcase_pressure_Pa must be >= 0")
+            raise UserError("EngineCycle.crankcase_pressure_Pa must be >= 0")
         pr = self.pressure
         if pr is None:
             traces = (self.combustion.pressure_trace(self.geometry),) * 4
@@ -392,7 +393,7 @@ class EngineCycle:
         else:
             traces = tuple(pr)
             if len(traces) != 4 or not all(isinstance(t, PressureTrace) for t in traces):
-                raise ValueError("EngineCycle.pressure: give one PressureTrace or four (cylinders 1..4)")
+                raise UserError("EngineCycle.pressure: give one PressureTrace or four (cylinders 1..4)")
         object.__setattr__(self, "pressure", pr if pr is None or isinstance(pr, PressureTrace) else traces)
         object.__setattr__(self, "_traces", traces)
 
@@ -458,7 +459,7 @@ class EngineCycle:
     def cycle_grid(n_samples: int = 8192) -> np.ndarray:
         """Uniform crank angles 4 pi j / n over one cycle, rad (n a multiple of 4)."""
         if n_samples % 4 or n_samples < 16:
-            raise ValueError("n_samples must be a multiple of 4 and >= 16")
+            raise UserError("n_samples must be a multiple of 4 and >= 16")
         return CYCLE_RAD * np.arange(n_samples) / n_samples
 
     def orders(self, n_orders: float = 24, *, n_samples: int = 8192, which: str = "total") -> OrderSpectrum:

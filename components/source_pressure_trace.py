@@ -18,6 +18,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from .files import CSV_LIMIT, FileReadError, read_bounded, shown
+from .errors import UserError
 
 __all__ = ["CYCLE_DEG", "PressureTrace", "PressureTraceError", "load_pressure_csv", "write_pressure_csv"]
 
@@ -25,7 +26,7 @@ __all__ = ["CYCLE_DEG", "PressureTrace", "PressureTraceError", "load_pressure_cs
 CYCLE_DEG = 720.0
 
 
-class PressureTraceError(ValueError):
+class PressureTraceError(UserError):
     """A malformed pressure trace; the message is one line naming the file and the row."""
 
 

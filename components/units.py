@@ -10,6 +10,7 @@ import math
 import re
 
 from .files import shown
+from .errors import UserError
 
 # dimension vector: (kg, m, s); rad is dimensionless (but "deg" scales by pi/180)
 _BASE = {
@@ -26,7 +27,7 @@ _BASE = {
 }
 
 
-class UnitError(ValueError):
+class UnitError(UserError):
     """A unit string that cannot be parsed or does not match the expected dimension."""
 
 

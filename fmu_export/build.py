@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Sequence
 
 from ..solver.build import COMPILE_TIMEOUT, check_compiler
-from .errors import FmuBuildError
+from .errors import ExportError, FmuBuildError
 from .metadata import FmuLayout, FmuMetadata
 
 __all__ = ["Toolchain", "host_toolchain", "copy_sources", "compile_objects", "probe_model", "check_sizes",
@@ -213,7 +213,7 @@ def check_sizes(info: dict, meta: FmuMetadata) -> FmuLayout:
     if ny > 0 and not info["outputs"]:
         problems.append("GR_MODEL.outputs is NULL but ny > 0")
     if problems:
-        raise ValueError("metadata does not match the compiled model: " + "; ".join(problems))
+        raise ExportError("metadata does not match the compiled model: " + "; ".join(problems))
     return FmuLayout(nx=nx, ny=ny, nu=nu, np=np_, nm=nm)
 
 

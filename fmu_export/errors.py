@@ -1,6 +1,9 @@
 """The exceptions of FMU export and co-simulation, in a module that imports nothing: the CLI's
-exit-code table names them without loading the exporter (a usage error answers at once)."""
+exit-code table names them without loading the exporter (a usage error answers at once).
+User errors derive from components.errors.UserError (imports nothing either)."""
 from __future__ import annotations
+
+from ..components.errors import UserError
 
 __all__ = ["FmuBuildError", "ExportError", "CosimError", "CosimUserError"]
 
@@ -9,7 +12,7 @@ class FmuBuildError(RuntimeError):
     """Compiling or checking the FMU failed (the message carries the compiler output)."""
 
 
-class ExportError(ValueError):
+class ExportError(UserError):
     """A user error in an export request (one line, names the file/component/parameter)."""
 
 
@@ -17,5 +20,5 @@ class CosimError(RuntimeError):
     """A co-simulation failed (an FMU step failed, the master was given inconsistent data)."""
 
 
-class CosimUserError(ValueError):
+class CosimUserError(UserError):
     """A user mistake in a co-simulation request (bad pairing, unknown variable, bad step)."""

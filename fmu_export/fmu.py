@@ -35,7 +35,7 @@ from typing import Any, Mapping, Sequence
 from ..runs.progress import Progress
 from .build import (CS_METHODS, check_sizes, cflags, compile_objects, copy_sources, host_toolchain, link,
                     probe_model, source_files, write_layout_header)
-from .errors import FmuBuildError
+from .errors import ExportError, FmuBuildError
 from .metadata import FmuLayout, FmuMetadata, InputVar, ModeVar, OutputVar, ParameterVar, StateVar
 from .model_description import LOG_CATEGORIES, model_description, xml_text
 from .package import build_root, replacing, write_archive
@@ -122,26 +122,26 @@ def build_fmu(
 
 def _check_request(c_model_source, model_identifier, max_steps_per_do_step, cs_method) -> None:
     if not isinstance(c_model_source, str) or "GR_MODEL" not in c_model_source:
-        raise ValueError("c_model_source must be C source text defining `const gr_model GR_MODEL`")
+        raise ExportError("c_model_source must be C source text defining `const gr_model GR_MODEL`")
     if not isinstance(model_identifier, str) or not _IDENT_RE.match(model_identifier):
-        raise ValueError(f"model_identifier {model_identifier!r} must be a C identifier")
+        raise ExportError(f"model_identifier {model_identifier!r} must be a C identifier")
     if len(model_identifier) > MAX_IDENTIFIER:
-        raise ValueError(f"model_identifier {model_identifier[:20]!r}...: longer than {MAX_IDENTIFIER} characters")
+        raise ExportError(f"model_identifier {model_identifier[:20]!r}...: longer than {MAX_IDENTIFIER} characters")
     if not isinstance(max_steps_per_do_step, int) or max_steps_per_do_step < 1:
-        raise ValueError("max_steps_per_do_step must be a positive integer")
+        raise ExportError("max_steps_per_do_step must be a positive integer")
     if cs_method not in CS_METHODS:
-        raise ValueError(f"cs_method must be one of {sorted(CS_METHODS)}, got {cs_method!r}")
+        raise ExportError(f"cs_method must be one of {sorted(CS_METHODS)}, got {cs_method!r}")
 
 
 def _experiment(default_experiment) -> tuple[float, float, float, float]:
     try:
         t_start, t_stop, step, tol = (float(v) for v in default_experiment)
     except (TypeError, ValueError):
-        raise ValueError("default_experiment must be (start, stop, step, tolerance)") from None
+        raise ExportError("default_experiment must be (start, stop, step, tolerance)") from None
     if not all(math.isfinite(v) for v in (t_start, t_stop, step, tol)) or not (
         t_stop > t_start and step > 0 and 0 < tol < 1
     ):
-        raise ValueError(f"invalid default_experiment {default_experiment!r}")
+        raise ExportError(f"invalid default_experiment {default_experiment!r}")
     return t_start, t_stop, step, tol
 
 

@@ -9,6 +9,8 @@ import uuid
 import zipfile
 from pathlib import Path
 
+from .errors import ExportError
+
 __all__ = ["replacing", "build_root", "write_archive", "check_out_path"]
 
 
@@ -16,7 +18,7 @@ def build_root(build_dir: str | os.PathLike) -> Path:
     """build_dir made ready for a build tree: created, or existing and empty (never cleared)."""
     root = Path(build_dir).absolute()
     if root.exists() and (not root.is_dir() or any(root.iterdir())):
-        raise ValueError(f"build_dir {str(root)!r}: exists and is not an empty directory "
+        raise ExportError(f"build_dir {str(root)!r}: exists and is not an empty directory "
                          "(the build tree is kept there: give a new or empty directory)")
     root.mkdir(parents=True, exist_ok=True)
     return root
@@ -30,7 +32,7 @@ def _missing_parents(path: Path) -> list[Path]:
 def check_out_path(out_path: Path) -> None:
     """Refuse an output path that names a directory (before any work is done)."""
     if Path(out_path).is_dir():
-        raise ValueError(f"{str(out_path)!r} is a directory, not a file name")
+        raise ExportError(f"{str(out_path)!r} is a directory, not a file name")
 
 
 def _reserve_output(out_path: Path) -> Path:

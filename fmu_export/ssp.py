@@ -48,6 +48,8 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
+from .errors import ExportError
+
 __all__ = ["write_ssp", "SSD_NS", "SSC_NS"]
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -88,30 +90,30 @@ def write_ssp(path, fmus: dict, connections, *, name: str = "driveline", stop_ti
     conns = plain_pairing(load_pairing(connections))
     path = Path(path)
     if not fmus:
-        raise ValueError("write_ssp: no FMUs given")
+        raise ExportError("write_ssp: no FMUs given")
     info = {}
     for comp, f in fmus.items():
         if not _COMPONENT_RE.match(check_name(comp, "write_ssp: component")):   # it names a file in the archive
-            raise ValueError(f"write_ssp: component name {comp!r}: use letters, digits, '_', '-' and '.'")
+            raise ExportError(f"write_ssp: component name {comp!r}: use letters, digits, '_', '-' and '.'")
         if not Path(f).is_file():
-            raise ValueError(f"write_ssp: {f}: no such FMU (component {comp!r})")
+            raise ExportError(f"write_ssp: {f}: no such FMU (component {comp!r})")
         info[comp] = _variables(f)
     # connectors per component: (name, kind, unit)
     connectors = {c: {} for c in fmus}
 
     def add(comp, var, kind):
         if comp not in fmus:
-            raise ValueError(f"write_ssp: connection refers to unknown component {comp!r} (components: {', '.join(fmus)})")
+            raise ExportError(f"write_ssp: connection refers to unknown component {comp!r} (components: {', '.join(fmus)})")
         v = info[comp][0].get(var)
         if v is None:
-            raise ValueError(f"write_ssp: FMU {fmus[comp]} (component {comp!r}) has no variable {var!r}")
+            raise ExportError(f"write_ssp: FMU {fmus[comp]} (component {comp!r}) has no variable {var!r}")
         if v.causality != kind:
-            raise ValueError(f"write_ssp: {comp}.{var} is {v.causality}, not an {kind}")
+            raise ExportError(f"write_ssp: {comp}.{var} is {v.causality}, not an {kind}")
         connectors[comp][var] = (kind, fmi_unit(v.unit or "") if v.unit else "")
 
     for c in conns:
         if c.factor != 1.0 and not allow_transformations:
-            raise ValueError(f"write_ssp: {c}: factor {c.factor:g} would be a LinearTransformation, which fmpy's SSP "
+            raise ExportError(f"write_ssp: {c}: factor {c.factor:g} would be a LinearTransformation, which fmpy's SSP "
                              f"runner ignores (pass allow_transformations=True to write it anyway)")
         add(c.source, c.output, "output")
         add(c.target, c.input, "input")
@@ -148,7 +150,7 @@ def write_ssp(path, fmus: dict, connections, *, name: str = "driveline", stop_ti
             pars = ET.SubElement(ps, q(SSV_NS, "Parameters"))
             for var, val in sv.items():
                 if var not in info[comp][0]:
-                    raise ValueError(f"write_ssp: start value for unknown variable {comp}.{var}")
+                    raise ExportError(f"write_ssp: start value for unknown variable {comp}.{var}")
                 p = ET.SubElement(pars, q(SSV_NS, "Parameter"), {"name": var})
                 ET.SubElement(p, q(SSV_NS, "Real"), {"value": repr(float(val))})
     ce = ET.SubElement(system, q(SSD_NS, "Connections"))

@@ -23,6 +23,7 @@ import zipfile
 
 import numpy as np
 
+from ..components.errors import UnknownNameError, UserError
 from ..solver.base import MAX_OUTPUT_BYTES
 from ..solver.solution import Layout, Solution
 
@@ -34,7 +35,7 @@ LOAD_LIMIT = MAX_OUTPUT_BYTES + (64 << 20)
 _RESERVED = ("t", "mode", "p", "meta")
 
 
-class ResultFileError(ValueError):
+class ResultFileError(UserError):
     """A file that is not a readable gearrattle result (one line naming the file)."""
 
 
@@ -56,7 +57,7 @@ class Result(Solution):
         if name not in self._columns:
             hits = [f"{part}.{name}" for part in self.info.get("parts", ()) if f"{part}.{name}" in self._columns]
             if len(hits) > 1:
-                raise KeyError(f"{name!r} is ambiguous: {', '.join(hits)}")
+                raise UnknownNameError(f"{name!r} is ambiguous: {', '.join(hits)}")
             name = hits[0] if hits else name
         return super().__getitem__(name)
 

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from .sweep_spec import SweepError, SweepSpec, one_line, utcnow
+from ..components.errors import UserError
 
 __all__ = ["DEFAULT_CASE_FN", "CaseOutputError", "case_fn_ref", "execute_case", "resolve_case_fn", "split_result"]
 
@@ -115,7 +116,7 @@ def case_fn_ref(case_fn: Callable | str) -> tuple[str | Callable, Callable]:
     return case_fn, case_fn
 
 
-class CaseOutputError(ValueError):
+class CaseOutputError(UserError):
     """The case function's return value does not fit the sweep's outputs."""
 
 

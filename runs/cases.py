@@ -102,6 +102,7 @@ from typing import Any
 
 import numpy as np
 
+from ..components.errors import UserError
 from .runner import FLANKS, cached, equivalent_mass, load_library, run_member, wheel_of
 
 __all__ = ["run_case", "OPTION_DEFAULTS", "equivalent_mass", "wheel_of", "simulation_for", "verified_model"]
@@ -185,22 +186,22 @@ def _options(spec) -> dict:
     where = f"{spec.path.name if getattr(spec, 'path', None) else 'sweep'}: options"
     unknown = sorted(set(raw) - set(OPTION_DEFAULTS))
     if unknown:
-        raise ValueError(f"{where}.{unknown[0]}: unknown option of run_case (known: {', '.join(OPTION_DEFAULTS)})")
+        raise UserError(f"{where}.{unknown[0]}: unknown option of run_case (known: {', '.join(OPTION_DEFAULTS)})")
     opts.update(raw)
     n = opts["ensemble"]
     if isinstance(n, bool) or not isinstance(n, (int, float)) or n != int(n) or int(n) < 1:
-        raise ValueError(f"{where}.ensemble = {n!r}: must be a positive integer")
+        raise UserError(f"{where}.ensemble = {n!r}: must be a positive integer")
     opts["ensemble"] = int(n)
     for k in ("t_end", "transient", "sample_rate"):
         v = opts[k]
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0):
-            raise ValueError(f"{where}.{k} = {v!r}: must be a non-negative number")
+            raise UserError(f"{where}.{k} = {v!r}: must be a non-negative number")
     if not isinstance(opts["histories"], (list, tuple)) or not all(isinstance(s, str) for s in opts["histories"]):
-        raise ValueError(f"{where}.histories: must be a list of signal names")
+        raise UserError(f"{where}.histories: must be a list of signal names")
     bands = opts["psd_bands"]
     if not isinstance(bands, (list, tuple)) or not all(
             isinstance(f, (int, float)) and not isinstance(f, bool) and math.isfinite(f) and f > 0 for f in bands):
-        raise ValueError(f"{where}.psd_bands: must be a list of positive frequencies in Hz")
+        raise UserError(f"{where}.psd_bands: must be a list of positive frequencies in Hz")
     return opts
 
 
@@ -224,7 +225,7 @@ def _check_wanted(spec, opts) -> None:
     if opts["ensemble"] < 2:
         for name in spec.outputs or ():
             if name.endswith("_sem"):
-                raise ValueError(f"output {name!r} needs options.ensemble >= 2 (a single run has no standard error)")
+                raise UserError(f"output {name!r} needs options.ensemble >= 2 (a single run has no standard error)")
 
 
 def run_case(case: dict, spec) -> dict:
@@ -260,25 +261,25 @@ def _member_options(sim, opts) -> tuple[dict, list]:
     where = sim.source
     meshes = list(system.info.get("analysis", {}).get("meshes", []))
     if not meshes:
-        raise ValueError(f"{where}: no [analysis] meshes: nothing to measure")
+        raise UserError(f"{where}: no [analysis] meshes: nothing to measure")
     if system.info.get("analysis", {}).get("reference") is None:
-        raise ValueError(f"{where}: no [analysis] reference inertia for the G.I.")
+        raise UserError(f"{where}: no [analysis] reference inertia for the G.I.")
     exp = system.info.get("experiment", {})
     t_end = float(opts["t_end"] if opts["t_end"] is not None else exp.get("t_end", 1.0))
     transient = float(opts["transient"] if opts["transient"] is not None else exp.get("transient", 0.0))
     if transient >= t_end:
-        raise ValueError(f"options.transient = {transient:g} s must be before t_end = {t_end:g} s")
+        raise UserError(f"options.transient = {transient:g} s must be before t_end = {t_end:g} s")
     over = opts["impact_oversample"]
     if isinstance(over, bool) or not isinstance(over, (int, float)) or over != int(over) or int(over) < 1:
-        raise ValueError(f"options.impact_oversample = {over!r}: must be a positive integer")
+        raise UserError(f"options.impact_oversample = {over!r}: must be a positive integer")
     if opts["output_grid"] not in ("full", "window"):
-        raise ValueError(f"options.output_grid = {opts['output_grid']!r}: must be 'full' or 'window'")
+        raise UserError(f"options.output_grid = {opts['output_grid']!r}: must be 'full' or 'window'")
     fs = float(opts["sample_rate"] if opts["sample_rate"] is not None else exp.get("sample_rate", 1e4))
     if not (math.isfinite(fs) and fs > 0):
-        raise ValueError(f"options.sample_rate = {fs!r}: must be positive")
+        raise UserError(f"options.sample_rate = {fs!r}: must be positive")
     for name in opts["histories"]:
         if name not in system.state_names and name not in system.output_names:
-            raise ValueError(f"options.histories: no signal {name!r} in model {system.name}")
+            raise UserError(f"options.histories: no signal {name!r} in model {system.name}")
     member = {"method": opts["method"], "rtol": float(opts["rtol"]), "atol_scale": float(opts["atol_scale"]),
               "t_end": t_end, "sample_rate": fs, "window": (transient, t_end), "output_grid": opts["output_grid"],
               "oversample": int(over), "perturbation": float(opts["perturbation"]), "seed": int(opts["seed"]),

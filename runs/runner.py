@@ -61,6 +61,8 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
+from ..components.errors import UserError
+
 __all__ = ["CASE_DEFAULTS", "CaseError", "cached", "default_workers", "ensemble_cases", "equivalent_mass",
            "load_library", "normalise_case", "run_case", "run_cases", "run_ensemble", "run_member", "wheel_of"]
 
@@ -97,14 +99,14 @@ class CaseError(RuntimeError):
 def normalise_case(case: dict, *, need_model: bool = True) -> dict:
     """The case with every key present (defaults filled in); ValueError naming a bad key."""
     if not isinstance(case, dict):
-        raise ValueError(f"a case must be a dict, got {type(case).__name__}")
+        raise UserError(f"a case must be a dict, got {type(case).__name__}")
     unknown = sorted(set(case) - set(CASE_DEFAULTS))
     if unknown:
-        raise ValueError(f"case key {unknown[0]!r} is unknown (known: {', '.join(CASE_DEFAULTS)})")
+        raise UserError(f"case key {unknown[0]!r} is unknown (known: {', '.join(CASE_DEFAULTS)})")
     c = {**CASE_DEFAULTS, **case}
     if need_model:
         if not c["model"]:
-            raise ValueError("a case needs 'model' (a model file path or a shipped model name)")
+            raise UserError("a case needs 'model' (a model file path or a shipped model name)")
         c["model"] = str(c["model"])
     c["parameters"] = dict(c["parameters"] or {})
     for k in ("rtol", "atol_scale", "perturbation", "psd_band_width", "psd_fmax"):
@@ -112,15 +114,15 @@ def normalise_case(case: dict, *, need_model: bool = True) -> dict:
     for k in ("member", "seed", "oversample"):
         c[k] = _integer(c[k], k)
     if c["member"] < 0 or c["oversample"] < 1:
-        raise ValueError(f"case member = {c['member']}, oversample = {c['oversample']}: must be >= 0 and >= 1")
+        raise UserError(f"case member = {c['member']}, oversample = {c['oversample']}: must be >= 0 and >= 1")
     if c["output_grid"] not in ("full", "window"):
-        raise ValueError(f"case output_grid = {c['output_grid']!r}: must be 'full' or 'window'")
+        raise UserError(f"case output_grid = {c['output_grid']!r}: must be 'full' or 'window'")
     if c["window"] is not None:
         try:
             start, stop = c["window"]
             c["window"] = (None if start is None else float(start), None if stop is None else float(stop))
         except (TypeError, ValueError):
-            raise ValueError(f"case window = {c['window']!r}: must be (start, stop) in s (None: the default)") from None
+            raise UserError(f"case window = {c['window']!r}: must be (start, stop) in s (None: the default)") from None
     if c["outputs"] is not None and c["outputs"] != "all":
         c["outputs"] = [str(n) for n in c["outputs"]]
     c["psd_bands"] = [float(f) for f in c["psd_bands"]]
@@ -130,7 +132,7 @@ def normalise_case(case: dict, *, need_model: bool = True) -> dict:
 
 def _integer(v, name: str) -> int:
     if isinstance(v, bool) or not isinstance(v, (int, float)) or v != int(v):
-        raise ValueError(f"case {name} = {v!r}: must be an integer")
+        raise UserError(f"case {name} = {v!r}: must be an integer")
     return int(v)
 
 
@@ -238,7 +240,7 @@ def _times(system, c: dict):
     t_end = float(c["t_end"] if c["t_end"] is not None else exp.get("t_end", 1.0))
     fs = float(c["sample_rate"] if c["sample_rate"] is not None else exp.get("sample_rate", 1e4))
     if not (math.isfinite(fs) and fs > 0):
-        raise ValueError(f"{system.name}: sample_rate = {fs!r}: must be positive")
+        raise UserError(f"{system.name}: sample_rate = {fs!r}: must be positive")
     start, stop = c["window"] if c["window"] is not None else (None, None)
     stop = t_end if stop is None else stop
     if start is None:                       # Solution.window's rule: the transient, or the second half
@@ -246,13 +248,13 @@ def _times(system, c: dict):
         if start >= t_end:
             start = t_end / 2
     if not start < stop:
-        raise ValueError(f"{system.name}: analysis window [{start:g}, {stop:g}] s is empty")
+        raise UserError(f"{system.name}: analysis window [{start:g}, {stop:g}] s is empty")
     over = c["oversample"]
     if over == 1 and c["output_grid"] == "full":
         return t_end, fs, (start, stop), None
     n_win = int(round((stop - start) * fs))
     if n_win < 1:
-        raise ValueError(f"{system.name}: analysis window [{start:g}, {stop:g}] s holds fewer than two samples")
+        raise UserError(f"{system.name}: analysis window [{start:g}, {stop:g}] s holds fewer than two samples")
     fine = start + np.arange(n_win * over + 1) / (fs * over)
     if c["output_grid"] == "window":
         pre = np.array([0.0]) if start > 0 else np.zeros(0)
@@ -278,13 +280,13 @@ def summarise(system, res, p, c: dict, m_eq: dict | None = None) -> dict:
     meshes, reference = list(analysis.get("meshes", [])), analysis.get("reference")
     fine = np.flatnonzero(res.window(start, stop))
     if fine.size < 2:
-        raise ValueError(f"{system.name}: analysis window [{start:g}, {stop:g}] s holds fewer than two samples")
+        raise UserError(f"{system.name}: analysis window [{start:g}, {stop:g}] s holds fewer than two samples")
     idx = fine[::c["oversample"]]            # the sample_rate grid: G.I., stick fraction, PSD, histories
     tf = res.t[fine]
     out: dict[str, Any] = {"gi": {}, "impacts": {}, "psd_share": {}, "stick_fraction": math.nan,
                            "window": float(tf[-1] - tf[0])}
     if meshes and reference is None:
-        raise ValueError(f"{system.name}: no [analysis] reference inertia for the G.I.")
+        raise UserError(f"{system.name}: no [analysis] reference inertia for the G.I.")
     fs_fine = (len(tf) - 1) / (tf[-1] - tf[0])
     spectra = {}
     for m in meshes:
@@ -491,9 +493,9 @@ def ensemble_cases(specs: Sequence[dict], n: int = 8, *, perturbation: float = 1
     from ..analysis.rattle import ensemble_stats
     n = int(n)
     if n < 1:
-        raise ValueError(f"ensemble size n = {n}: must be >= 1")
+        raise UserError(f"ensemble size n = {n}: must be >= 1")
     if any("member" in s for s in specs):
-        raise ValueError("an ensemble spec must not set 'member' (the ensemble sets it)")
+        raise UserError("an ensemble spec must not set 'member' (the ensemble sets it)")
     cases = [{**s, "member": k, "perturbation": perturbation, "seed": seed} for s in specs for k in range(n)]
     rows = run_cases(cases, workers=workers, progress=progress, desc=desc)
     per_spec = [rows[k * n:(k + 1) * n] for k in range(len(specs))]
@@ -542,9 +544,9 @@ def run_ensemble(system, p, n: int, *, workers: int | None = None, keep: str = "
     from ..analysis.rattle import ensemble_stats
     n = int(n)
     if n < 1:
-        raise ValueError(f"ensemble size n = {n}: must be >= 1")
+        raise UserError(f"ensemble size n = {n}: must be >= 1")
     if keep not in ("all", "first", "none"):
-        raise ValueError(f"keep = {keep!r}: must be 'all', 'first' or 'none'")
+        raise UserError(f"keep = {keep!r}: must be 'all', 'first' or 'none'")
     unknown = sorted(set(options) - set(MEMBER_KEYS) - {"member"})
     if unknown:
         raise TypeError(f"unknown ensemble option {unknown[0]!r} (known: {', '.join(MEMBER_KEYS)})")

@@ -44,6 +44,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+from ..components.errors import UserError
 
 __all__ = [
     "CASE_TIMEOUT_PER_SECOND",
@@ -78,7 +79,7 @@ class SweepError(Exception):
     """
 
 
-class SweepSpecError(SweepError, ValueError):
+class SweepSpecError(SweepError, UserError):
     """A malformed sweep file; the message names the file and the key."""
 
 

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .solution import Solution
+from ..components.errors import UserError
 
 
 @dataclass
@@ -81,7 +82,7 @@ def _budget(name: str, value, default) -> float:
     except (TypeError, ValueError):
         v = math.nan
     if isinstance(value, bool) or not v >= 0:
-        raise ValueError(f"{name} = {value!r}: must be a positive number (0 or None: the default; "
+        raise UserError(f"{name} = {value!r}: must be a positive number (0 or None: the default; "
                          f"math.inf: no budget)")
     return default if v == 0 else v
 
@@ -101,9 +102,9 @@ def check_output_size(what: str, n_rows: float, values_per_row: int, fix: str) -
     need = float(n_rows) * (1 + values_per_row) * 8
     limit = f"the {MAX_OUTPUT_BYTES / 2**30:g} GiB output limit"
     if not math.isfinite(need):
-        raise ValueError(f"{what}: an unbounded number of output rows, more than {limit}; {fix}")
+        raise UserError(f"{what}: an unbounded number of output rows, more than {limit}; {fix}")
     if need > MAX_OUTPUT_BYTES:
-        raise ValueError(f"{what}: {float(n_rows):.4g} output rows x {1 + values_per_row} values = "
+        raise UserError(f"{what}: {float(n_rows):.4g} output rows x {1 + values_per_row} values = "
                          f"{need / 2**30:.3g} GiB, more than {limit}; {fix}")
     return int(n_rows)
 
@@ -158,9 +159,9 @@ def _sample_times(system, t_end, sample_rate, t0) -> np.ndarray:
     t_end = float(exp.get("t_end", 1.0) if t_end is None else t_end)
     fs = float(exp.get("sample_rate", 1e4) if sample_rate is None else sample_rate)
     if not (math.isfinite(t_end) and t_end > t0):
-        raise ValueError(f"{system.name}: t_end = {t_end!r}: must be a finite time after t0 = {t0}")
+        raise UserError(f"{system.name}: t_end = {t_end!r}: must be a finite time after t0 = {t0}")
     if not (math.isfinite(fs) and fs > 0):
-        raise ValueError(f"{system.name}: sample_rate = {fs!r}: must be a positive, finite rate [Hz]")
+        raise UserError(f"{system.name}: sample_rate = {fs!r}: must be a positive, finite rate [Hz]")
     n = check_output_size(f"{system.name}: t_end = {t_end:g} s at sample_rate = {fs:g} Hz",
                           round((t_end - t0) * fs) + 1 if math.isfinite((t_end - t0) * fs) else math.inf,
                           _row_values(system), "shorten t_end (--t-end) or lower sample_rate")
@@ -218,28 +219,28 @@ def solve(system, t_end=None, *, sample_rate=None, t_out=None, method="auto", x0
     Ctrl-C during a compiled solve stops it within one step and raises KeyboardInterrupt.
     """
     if not math.isfinite(t0):
-        raise ValueError(f"{system.name}: t0 = {t0!r}: must be finite")
+        raise UserError(f"{system.name}: t0 = {t0!r}: must be finite")
     if t_out is None:
         t_out = _sample_times(system, t_end, sample_rate, float(t0))
     t_out = np.asarray(t_out, dtype=float)
     if t_out.ndim != 1 or len(t_out) < 1 or not np.all(np.isfinite(t_out)) or np.any(np.diff(t_out) <= 0):
-        raise ValueError(f"{system.name}: t_out must be a non-empty, finite, strictly increasing 1-D array")
+        raise UserError(f"{system.name}: t_out must be a non-empty, finite, strictly increasing 1-D array")
     check_output_size(f"{system.name}: t_out", len(t_out), _row_values(system), "pass fewer output times")
     if not (math.isfinite(rtol) and rtol > 0):
-        raise ValueError(f"{system.name}: rtol = {rtol!r}: must be a positive, finite tolerance")
+        raise UserError(f"{system.name}: rtol = {rtol!r}: must be a positive, finite tolerance")
     if not (math.isfinite(atol_scale) and atol_scale > 0):
-        raise ValueError(f"{system.name}: atol_scale = {atol_scale!r}: must be positive and finite")
+        raise UserError(f"{system.name}: atol_scale = {atol_scale!r}: must be positive and finite")
     auto = method == "auto"
     if auto:
         method = default_method(system)
     if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; available: {', '.join(available_methods())}")
+        raise UserError(f"unknown method {method!r}; available: {', '.join(available_methods())}")
     p = system.p0 if p is None else np.asarray(p, dtype=float)
     x0 = system.x0 if x0 is None else np.asarray(x0, dtype=float)
     u = system.u0 if u is None else np.asarray(u, dtype=float)
     for name, arr in (("x0", x0), ("p", p), ("u", u)):
         if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} contains non-finite values")
+            raise UserError(f"{name} contains non-finite values")
     budgets = resolve_budgets(max_steps, max_wall, float(t_out[-1] - t_out[0]), len(t_out))
     atol = system.atol * atol_scale
     res, raw = _run(system, method, t_out, x0, p, u, rtol, atol, budgets)

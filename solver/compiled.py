@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .base import check_output_size, resolve_budgets
+from ..components.errors import UserError
 
 __all__ = [
     "BuildError",
@@ -159,7 +160,7 @@ def _method_code(method: str) -> int:
     try:
         return METHODS[method]
     except KeyError:
-        raise ValueError(f"unknown compiled method {method!r}; choose one of {sorted(METHODS)}") from None
+        raise UserError(f"unknown compiled method {method!r}; choose one of {sorted(METHODS)}") from None
 
 
 _C_LONG_MAX = 2 ** (8 * ctypes.sizeof(ctypes.c_long) - 1) - 1
@@ -324,15 +325,15 @@ class CompiledModel:
         if atol is not None:
             atol_arr = np.ascontiguousarray(np.broadcast_to(np.asarray(atol, dtype=float), (self.nx,)))
             if not np.all((atol_arr > 0) & np.isfinite(atol_arr)):
-                raise ValueError("atol must be positive and finite")
+                raise UserError("atol must be positive and finite")
         for name, v, low in (("rtol", rtol, 0.0), ("atol_scale", atol_scale, 0.0)):
             if not (math.isfinite(v) and v > low):
-                raise ValueError(f"{name} = {v!r}: must be positive and finite")
+                raise UserError(f"{name} = {v!r}: must be positive and finite")
         for name, v in (("h0", h0), ("hmax", hmax), ("max_wall", max_wall)):
             if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} = {v!r}: must be finite and >= 0 (0: automatic / none)")
+                raise UserError(f"{name} = {v!r}: must be finite and >= 0 (0: automatic / none)")
         if not 0 <= max_steps <= _C_LONG_MAX:
-            raise ValueError(f"max_steps = {max_steps!r}: must be >= 0 (0: none)")
+            raise UserError(f"max_steps = {max_steps!r}: must be >= 0 (0: none)")
         opt = _GrOptions(code, float(rtol), _dptr(atol_arr), float(atol_scale), float(h0),
                          float(hmax), int(max_steps), float(max_wall), ctypes.pointer(cancel))
         return opt, (atol_arr, cancel)   # keep both alive while opt is used
@@ -358,7 +359,7 @@ class CompiledModel:
         t_out = np.ascontiguousarray(np.asarray(t_out, dtype=float).reshape(-1))
         n = t_out.size
         if isinstance(max_events, bool) or not isinstance(max_events, (int, np.integer)) or max_events < 0:
-            raise ValueError(f"max_events = {max_events!r}: must be an integer >= 0")
+            raise UserError(f"max_events = {max_events!r}: must be an integer >= 0")
         cap = int(max_events)
         check_output_size("CompiledModel.solve: t_out", n, 2 * self.nx + self.ny + self.nm,
                           "pass fewer output times")

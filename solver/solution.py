@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from ..components.errors import UnknownNameError, UserError
 
 
 def _as_1d(x, name: str) -> np.ndarray:
@@ -122,7 +123,7 @@ class Solution:
     def __getitem__(self, name) -> np.ndarray:
         where = self._columns.get(name)
         if where is None:
-            raise KeyError(f"no signal {name!r}; see Result.names")
+            raise UnknownNameError(f"no signal {name!r}; see Result.names")
         kind, j = where
         return (self.y if kind == "y" else self.x)[:, j]
 
@@ -139,7 +140,7 @@ class Solution:
         """G.I. = rms(relative acceleration of the mesh) / rms(acceleration of the reference inertia)."""
         reference = reference or self.info.get("analysis", {}).get("reference")
         if reference is None:
-            raise KeyError("gear_index needs the reference inertia (model analysis.reference)")
+            raise UserError("gear_index needs the reference inertia (model analysis.reference)")
         w = self.window(start, stop)
         return float(gear_index(self[f"{mesh}.a_rel"][w], self[f"{reference}.a"][w]))
 

@@ -32,6 +32,7 @@ import numpy as np
 
 from ..components.files import shown, shown_key
 from .cache import _read_regular, read_verified, store_verified, writable_cache_dir
+from ..components.errors import ParameterError, UnknownNameError
 
 FORMAT = 2          # 2: the parameter table in the numeric form, no ranges in the model index
 #: Largest model file or referenced file the warm start reads [bytes]; a larger one takes the slow
@@ -93,7 +94,7 @@ class SystemBase:
         try:
             return table.index(name)
         except ValueError:
-            raise KeyError(f"{self.name}: no {kind} named {name!r}") from None
+            raise UnknownNameError(f"{self.name}: no {kind} named {name!r}") from None
 
     # --- parameters -------------------------------------------------------------------------
     def parameter_vector(self, overrides: dict | None = None, base=None) -> np.ndarray:
@@ -103,7 +104,6 @@ class SystemBase:
             i = self.index("param", k)
             v = float(v)
             if not math.isfinite(v):
-                from ..components.base import ParameterError
                 raise ParameterError(f"{self.name}: parameter {k} = {v!r} must be finite")
             p[i] = v
         return self.resolve_parameters(p)
@@ -135,7 +135,6 @@ class SystemBase:
         loss = y[self.index("output", "total.loss_power")]
         for name, w in zip(self.balance_names, self._balance_speeds(x_ref, p)):
             if w == 0:
-                from ..components.base import ParameterError
                 raise ParameterError(f"{self.name}: {name}.mean = 'balance' needs a non-zero start speed (w0)")
             p[self.index("param", f"{name}.mean")] = loss / w / len(self.balance_names)
         return p
@@ -268,7 +267,6 @@ def _range_text(bounds) -> str:
 
 
 def _refuse(message: str):
-    from ..components.base import ParameterError       # on the error path only: it loads sympy
     raise ParameterError(message)
 
 

@@ -312,7 +312,9 @@ def test_argument_errors_are_one_line_exit_2(argv, fragment, capsys):
     assert line.startswith(f"gearrattle {argv[0]}") and fragment in line
 
 
-def test_one_table_maps_exceptions_to_exit_codes(capsys):
+def test_one_table_maps_exceptions_to_exit_codes(capsys, monkeypatch):
+    import gearrattle.cli as cli
+    from gearrattle.components.errors import UnknownNameError
     from gearrattle.fmu_export.cosim import CosimError
     from gearrattle.solver import SolveError
     from gearrattle.solver.compiled import BuildError, CompilerNotFoundError
@@ -326,13 +328,15 @@ def test_one_table_maps_exceptions_to_exit_codes(capsys):
              (BuildError("compiling m.c failed (exit 1):\ncc ...\nm.c:1: error"), EXIT_USER),
              (CompilerNotFoundError("no C compiler"), EXIT_USER),
              (FmuBuildError("linking failed (cc ...):\nld: error"), EXIT_USER),
-             (PermissionError(13, "Permission denied", "/x.fmu"), EXIT_USER), (KeyError("nope"), EXIT_USER),
-             (KeyboardInterrupt(), 130)]
+             (PermissionError(13, "Permission denied", "/x.fmu"), EXIT_USER),
+             (UnknownNameError("no signal 'nope'"), EXIT_USER), (KeyboardInterrupt(), 130),
+             (KeyError("nope"), 1), (ValueError("operands could not be broadcast"), 1)]   # bare: a bug
     for e, code in cases:
         assert run_command("gearrattle t", raising(e)) == code, e
         line = one_line(capsys.readouterr().err)
         assert line.startswith("gearrattle t: ")
-    with pytest.raises(ZeroDivisionError):      # a bug is not a user error: its traceback stays
+    monkeypatch.setattr(cli, "DEBUG", True)     # a bug is not a user error: --debug shows its traceback
+    with pytest.raises(ZeroDivisionError):
         run_command("gearrattle t", raising(ZeroDivisionError()))
 
 
