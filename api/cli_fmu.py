@@ -28,6 +28,17 @@ def set_values(model, items) -> dict[str, float]:
     return _si_overrides(_load_model(model), raw)
 
 
+def _add_model_options(ap: argparse.ArgumentParser, model_help: str, *, cut_default, cut_help: str, keep_help: str,
+                       optional: bool = False) -> None:
+    """The options export-fmu and cosim share: the model, where it is cut and which side keeps the
+    cut component, its preset and --set overrides."""
+    ap.add_argument("model", nargs="?" if optional else None, help=model_help)
+    ap.add_argument("--cut", default=cut_default, help=cut_help)
+    ap.add_argument("--keep", choices=("a", "b"), default="a", help=keep_help)
+    ap.add_argument("--preset", default=None, help="parameter preset of the model file (e.g. starved, full)")
+    ap.add_argument("--set", action="append", metavar="COMP.PARAM=VALUE", help=SET_HELP)
+
+
 # ----------------------------------------------------------------------------------------------
 # export-fmu
 
@@ -38,16 +49,14 @@ def build_export_parser() -> argparse.ArgumentParser:
                     "FMI 2.0 FMU (Model Exchange + Co-Simulation, linux64 binary + sources).",
         epilog="example: gearrattle export-fmu models/paper_idle.toml --out Gearbox.fmu --cut clutch "
                "--side gearbox --preset full")
-    ap.add_argument("model", help="model file (TOML) or the name of a shipped model, e.g. paper_idle")
+    _add_model_options(ap, "model file (TOML) or the name of a shipped model, e.g. paper_idle",
+                       cut_default=None, cut_help="cut at this compliant component (e.g. clutch) or connection "
+                                                  "'comp.port--comp.port'",
+                       keep_help="with --cut at a component: keep it with the side of its flange_a (default) or "
+                                 "flange_b")
     ap.add_argument("--out", required=True, help="the .fmu file to write")
-    ap.add_argument("--cut", default=None, help="cut at this compliant component (e.g. clutch) or connection "
-                                                "'comp.port--comp.port'")
     ap.add_argument("--side", default="gearbox", help="with --cut: the part to export, gearbox or engine "
                                                       "(default gearbox)")
-    ap.add_argument("--keep", default="a", choices=("a", "b"),
-                    help="with --cut at a component: keep it with the side of its flange_a (default) or flange_b")
-    ap.add_argument("--preset", default=None, help="parameter preset of the model file (e.g. starved, full)")
-    ap.add_argument("--set", action="append", metavar="COMP.PARAM=VALUE", help=SET_HELP)
     ap.add_argument("--formulation", choices=("smooth", "stickslip"), default=None, help="clutch friction law")
     ap.add_argument("--model-identifier", default=None, help="C identifier of the FMU (default: the model name)")
     ap.add_argument("--cs-method", choices=("dopri5", "rodas4"), default=None,
@@ -105,16 +114,13 @@ def build_cosim_parser() -> argparse.ArgumentParser:
         epilog="examples:\n  gearrattle cosim models/paper_idle.toml --cut clutch --t-end 3 --step 1e-4 --ensemble 8 "
                "--compare\n  gearrattle cosim --fmus Engine.fmu Gearbox.fmu --pairing pairing.json --t-end 3",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("model", nargs="?", help="model file (TOML) or shipped model name (exports the two FMUs)")
-    ap.add_argument("--cut", default="clutch", help="component or connection to cut at (default clutch)")
-    ap.add_argument("--keep", choices=("a", "b"), default="a",
-                    help="which side keeps the cut component: a = its flange_a side (default: the engine keeps the "
-                         "clutch), b = its flange_b side (the gearbox keeps the clutch and receives the flywheel's "
-                         "motion; slow with hysteresis)")
+    _add_model_options(ap, "model file (TOML) or shipped model name (exports the two FMUs)", optional=True,
+                       cut_default="clutch", cut_help="component or connection to cut at (default clutch)",
+                       keep_help="which side keeps the cut component: a = its flange_a side (default: the engine "
+                                 "keeps the clutch), b = its flange_b side (the gearbox keeps the clutch and receives "
+                                 "the flywheel's motion; slow with hysteresis)")
     ap.add_argument("--fmus", nargs=2, metavar=("ENGINE_FMU", "GEARBOX_FMU"), help="use these FMUs instead of a model")
     ap.add_argument("--pairing", default=None, help="with --fmus: the pairing JSON written by export-fmu --pairing")
-    ap.add_argument("--preset", default=None, help="parameter preset of the model file (e.g. starved, full)")
-    ap.add_argument("--set", action="append", metavar="COMP.PARAM=VALUE", help=SET_HELP)
     ap.add_argument("--t-end", type=float, default=None, help="simulated time [s] (default: the model's, or 3 s)")
     ap.add_argument("--step", type=float, default=1e-4,
                     help="communication step [s] (default 1e-4: converged with the linearized clutch interface and "
@@ -146,13 +152,14 @@ def cosim_main(argv=None) -> int:
 
 def _check_cosim_arguments(args) -> None:
     """The combinations of options that cannot work, before anything is loaded (one line, exit 2)."""
+    from .fmu_export.errors import CosimUserError
     if (args.model is None) == (args.fmus is None):
-        raise ValueError("give either a model file or --fmus ENGINE_FMU GEARBOX_FMU (with --pairing)")
+        raise CosimUserError("give either a model file or --fmus ENGINE_FMU GEARBOX_FMU (with --pairing)")
     if args.fmus:
         if not args.pairing:
-            raise ValueError("--fmus needs --pairing FILE.json (from gearrattle export-fmu --cut ... --pairing)")
+            raise CosimUserError("--fmus needs --pairing FILE.json (from gearrattle export-fmu --cut ... --pairing)")
         if args.ensemble > 1 or args.compare or args.preset or args.set:
-            raise ValueError("--ensemble, --compare, --preset and --set need a model file, not --fmus")
+            raise CosimUserError("--ensemble, --compare, --preset and --set need a model file, not --fmus")
 
 
 def _cosim_command(args) -> int:

@@ -22,6 +22,12 @@ class PrescribedSpeed(PartialRigid):
         "phases": ParamSpec("rad", [], "phase of each order", structural=True, kind=list),
     }
     OUTPUTS = {"power": "W"}
+    CAPABILITIES = frozenset({"periodic_motion"})
+
+    def periodic_speed(self):
+        v = self.values
+        phases = v["phases"] or [0.0] * len(v["orders"])
+        return v["w_c"], list(zip(v["orders"], v["amplitudes"], phases))
 
     def validate(self):
         v = self.values

@@ -62,9 +62,10 @@ What the cut changes, and why
       the gearbox starts resting on the drive flanks at the monolithic start speed, and the
       inputs start at their monolithic values.  ``Cut.start_values(x0)`` maps any monolithic
       start (e.g. a perturbed one) to the parts.
-    * Balanced mean torque.  A HarmonicTorque with ``mean = "balance"`` takes its mean from the
-      losses of the *whole* driveline; in its part the mean is fixed to the monolithic value
-      (a plain parameter: changing e.g. a drag torque in the gearbox FMU does not re-balance it).
+    * Balanced mean torque.  A source with ``mean = "balance"`` (capability ``balance``, e.g.
+      HarmonicTorque) takes its mean from the losses of the *whole* driveline; in its part the
+      mean is fixed to the monolithic value (a plain parameter: changing e.g. a drag torque in the
+      gearbox FMU does not re-balance it).
 
 Which side should keep the clutch?  ``keep="a"`` (the default, the interface of the issue) gives
 the gearbox a torque input on its smallest inertia; the clutch's stiffness acts across the FMU
@@ -88,9 +89,8 @@ import numpy as np
 from ..assembly import Model, assemble
 from ..assembly.assembler import merge_bodies
 from ..assembly.model import ModelError
-from ..components import Inertia, MotionInput, TorqueInput
+from ..components import MotionInput, TorqueInput
 from ..components.base import PartialCompliant, PartialOneFlange
-from ..components.harmonic_torque import HarmonicTorque
 from .pairing import Interface, plain_pairing  # noqa: F401  (the pairing of a cut; re-exported)
 
 __all__ = ["Interface", "Cut", "CutError", "cut_model", "cut_points", "plain_pairing", "resolve_cut"]
@@ -403,9 +403,8 @@ def cut_model(model: Model, at, *, keep: str = "a", system=None, p=None, paramet
                 notes.append(f"{part}: {cname} uses formulation='smooth' (stick/slip friction on an edge to the "
                              f"input-driven boundary {motion_input} cannot be a mode: its constraint torque would "
                              f"need the boundary's acceleration)")
-            if isinstance(c, HarmonicTorque) and c.balance:
-                c.balance = False
-                c.values["mean"] = 0.0
+            if c.balanced():   # capability 'balance': built again with a plain mean (its value goes in ov)
+                c = type(c)(cname, **dict(c.values, mean=0.0))
                 ov[f"{cname}.mean"] = float(p_mono[system.index("param", f"{cname}.mean")])
                 notes.append(f"{part}: {cname}.mean fixed to the monolithic balanced value "
                              f"{ov[f'{cname}.mean']:.6g} N*m")

@@ -32,21 +32,24 @@ import numpy as np
 
 from ..analysis.rattle import ensemble_stats, gear_index, rms
 from ..assembly.model import Model, ModelError
-from ..components import HarmonicTorque, IdealGear, Inertia, PrescribedSpeed
-from ..components.gear_mesh import GearMesh
+from ..components import IdealGear, PrescribedSpeed
 
 __all__ = ["OrderFit", "PairModel", "UncoupledComparison", "compare", "excitation_frequency", "fit_orders",
            "loaded_path", "pair_model", "unloaded_meshes", "unloaded_side", "with_contact_damping"]
 
 
 # --- model surgery ---------------------------------------------------------------------------
+def _is_mesh(component) -> bool:
+    return "mesh" in type(component).CAPABILITIES
+
+
 def _meshes(model: Model, meshes=None) -> list[str]:
     names = list(meshes if meshes is not None else model.analysis.get("meshes", []))
     if not names:
         raise ModelError(f"{model.name}: no meshes to analyse (give meshes= or [analysis] meshes)")
     for m in names:
-        if not isinstance(model.components.get(m), GearMesh):
-            raise ModelError(f"{model.name}: {m!r} is not a GearMesh of the model")
+        if m not in model.components or not _is_mesh(model.components[m]):
+            raise ModelError(f"{model.name}: {m!r} is not a gear mesh of the model (capability 'mesh')")
     return names
 
 
@@ -75,17 +78,19 @@ def unloaded_side(model: Model, mesh: str) -> list[str]:
         seen.add(c.name)
         stack += [n for n, _ in _neighbours(model, c.name)]
     pinion_side = {c.name for c, _ in _neighbours(model, mesh, "flange_a")}
-    if seen & pinion_side or any(isinstance(model.components[n], GearMesh) for n in seen):
+    if seen & pinion_side or any(_is_mesh(model.components[n]) for n in seen):
         raise ModelError(f"{model.name}: the wheel side of {mesh} leads back to the loaded path "
                          f"({', '.join(sorted(seen))}); it is not an unloaded pair")
     return sorted(seen)
 
 
 def _pinion_inertia(model: Model, mesh: str) -> str:
+    """The rigid body (output 'a') with two flanges on the mesh's flange_a: the pinion."""
     for c, _ in _neighbours(model, mesh, "flange_a"):
-        if isinstance(c, Inertia):
+        if "a" in type(c).output_units() and {"flange_a", "flange_b"} <= set(c.PORTS):
             return c.name
-    raise ModelError(f"{model.name}: {mesh}.flange_a is not connected to an Inertia (the pinion)")
+    raise ModelError(f"{model.name}: {mesh}.flange_a is not connected to a rigid body with flange_a and flange_b "
+                     f"(the pinion)")
 
 
 def _copy(model: Model, name: str, keep, extra=(), connections=()) -> Model:
@@ -106,10 +111,10 @@ def _copy(model: Model, name: str, keep, extra=(), connections=()) -> Model:
 
 
 def unloaded_meshes(model: Model) -> list[str]:
-    """Every GearMesh of the model whose wheel side is an unloaded pair (see :func:`unloaded_side`)."""
+    """Every gear mesh (capability 'mesh') of the model whose wheel side is an unloaded pair (see :func:`unloaded_side`)."""
     out = []
     for c in model.components.values():
-        if isinstance(c, GearMesh):
+        if _is_mesh(c):
             try:
                 unloaded_side(model, c.name)
             except ModelError:
@@ -156,7 +161,7 @@ def with_contact_damping(model: Model, d_contact: float, *, meshes=None) -> Mode
     names = set(_meshes(model, meshes))
     new = Model(model.name)
     for c in model.components.values():
-        new.add(GearMesh(c.name, **dict(c.values, d_contact=float(d_contact))) if c.name in names else c)
+        new.add(type(c)(c.name, **dict(c.values, d_contact=float(d_contact))) if c.name in names else c)
     for a, b in model.port_connections():
         new.connect(a.path, b.path)
     new.analysis = dict(model.analysis)
@@ -167,14 +172,17 @@ def with_contact_damping(model: Model, d_contact: float, *, meshes=None) -> Mode
 
 # --- order fit -------------------------------------------------------------------------------
 def excitation_frequency(model: Model) -> float:
-    """Fundamental angular frequency of the model's periodic sources [rad/s] (HarmonicTorque or
-    PrescribedSpeed): gcd of their orders times the crank speed w_c."""
+    """Fundamental angular frequency of the model's periodic sources [rad/s] (capabilities 'periodic',
+    e.g. HarmonicTorque, and 'periodic_motion', e.g. PrescribedSpeed): gcd of their orders times the
+    crank speed w_c."""
     terms = []
     for c in model.components.values():
-        if isinstance(c, (HarmonicTorque, PrescribedSpeed)) and c.values["orders"]:
-            terms.append((c.values["w_c"], c.values["orders"]))
+        for periodic in (c.periodic_torque(), c.periodic_speed()):
+            if periodic is not None and periodic[1]:
+                terms.append((periodic[0], [k for k, _, _ in periodic[1]]))
     if not terms:
-        raise ModelError(f"{model.name}: no periodic source (HarmonicTorque, PrescribedSpeed) to expand in orders")
+        raise ModelError(f"{model.name}: no periodic source (capability 'periodic' or 'periodic_motion', e.g. "
+                         f"HarmonicTorque, PrescribedSpeed) to expand in orders")
     w_c = terms[0][0]
     if any(not math.isclose(w, w_c, rel_tol=1e-12) for w, _ in terms):
         raise ModelError(f"{model.name}: periodic sources with different crank speeds w_c; no common period")
@@ -309,10 +317,10 @@ def pair_model(model: Model, mesh: str, fit: OrderFit, *, pinion_angle_offset: f
     mc = model.components[mesh]
     pvals = {k: v for k, v in mc.values.items()}
     pvals["phase"] = pvals.get("phase", 0.0) - pinion_angle_offset
-    new_mesh = GearMesh(mesh, **pvals)
+    new_mesh = type(mc)(mesh, **pvals)
     drv = PrescribedSpeed(f"{pinion}_motion", w0=fit.w0, w_c=fit.omega, orders=list(fit.harmonics),
                           amplitudes=list(fit.amplitudes), phases=list(fit.phases))
-    pin = Inertia(pinion, J=model.components[pinion].values["J"])
+    pin = model.components[pinion]
     new = _copy(model, f"{model.name}_{mesh}_uncoupled", set(side), [drv, pin, new_mesh],
                 [(f"{drv.name}.flange", f"{pinion}.flange_a"), (f"{pinion}.flange_b", f"{mesh}.flange_a")])
     for a, b in model.port_connections():      # the mesh's wheel-side connection(s)
