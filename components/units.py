@@ -31,8 +31,9 @@ class UnitError(UserError):
     """A unit string that cannot be parsed or does not match the expected dimension."""
 
 
-# "N.m", "kg.m2", "s-1": the Modelica/FMI spelling ("." multiplies, a bare integer is a power)
-_TOKEN = re.compile(r"\s*([A-Za-zµ]+|-?\d+|\(|\)|\*|/|\.|\^-?\d+|\*\*-?\d+|·)\s*")
+# "N.m", "kg.m2", "s-1": the Modelica/FMI spelling ("." multiplies, a bare integer is a power);
+# "**2" before "*" (alternatives are tried in order)
+_TOKEN = re.compile(r"\s*([A-Za-zµ]+|-?\d+|\(|\)|\*\*-?\d+|\*|/|\.|\^-?\d+|·)\s*")
 
 
 def _parse(unit: str, table=_BASE):
