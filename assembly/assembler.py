@@ -418,6 +418,9 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     check_unique_signals(model.name, states=names, outputs=[o[0] for o in outputs], parameters=[p[0] for p in params],
                          inputs=[i[0] for i in inputs], events=[e[0] for e in events],
                          symbols=[s.name for s in [t, *xs, *p_syms, *usyms.values(), *modes]])
+    exprs = [*rhs, *(e for _, e, _ in outputs), *(e for _, e in events), *start_exprs, *bal_speed.values(),
+             *(x for f in friction_elems for x in (f.Fstar, f.limit, f.F_expr, *f.impulse))]
+    used = {sym.name for e in exprs for sym in sp.sympify(e).free_symbols}
     return System(
         structure_key=structure_key(model, energy),
         name=model.name, t=t, n_dof=len(pos), state_roles=roles, states=xs, state_names=names, state_units=units,
@@ -427,7 +430,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
         inputs=inputs, input_symbols=[usyms[n] for n, _, _ in inputs],
         rhs=rhs, outputs=[(n, final(e), u) for n, e, u in outputs], events=[(n, final(e)) for n, e in events],
         frictions=friction_elems, balance={n: bal_speed[n] for n in balance},
-        parameter_table=parameter_table(comps.values()),
+        parameter_table=parameter_table(comps.values(), used),
         info=dict(smooth_friction=any(c.smoothed() for c in comps.values()),
                   bodies=[b.name for b in bodies], roots=[r.name for r in sel.roots],
                   tree_edges=[c.name for c, _, _ in sel.tree_edges], loop_edges=[c.name for c in sel.loop_edges],

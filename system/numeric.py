@@ -34,7 +34,7 @@ from ..components.files import shown, shown_key
 from .cache import _read_regular, read_verified, store_verified, writable_cache_dir
 from ..components.errors import ParameterError, UnknownNameError
 
-FORMAT = 2          # 2: the parameter table in the numeric form, no ranges in the model index
+FORMAT = 3          # 3: the parameter table lists the parameters no equation uses; 2: the table, no ranges in the index
 #: Largest model file or referenced file the warm start reads [bytes]; a larger one takes the slow
 #: path, whose own limits (components/files.py) give the message.
 READ_BOUND = 64 << 20
@@ -160,18 +160,22 @@ class SystemBase:
         if preset is not None:
             if preset not in presets:
                 _refuse(f"{where}: no preset {shown_key(preset)!r} (available: {', '.join(sorted(presets)) or 'none'})")
-            out.update({k: self._checked(k, v, where) for k, v in presets[preset].items()})
+            # a preset may name a parameter that only another formulation uses: no refusal for that
+            out.update({k: self._checked(k, v, where, in_preset=True) for k, v in presets[preset].items()})
         out.update({k: self._checked(k, v, where) for k, v in (overrides or {}).items()})
         return out
 
-    def refusal(self, key, source: str | None = None) -> str | None:
-        """Why ``key`` cannot be set at run time (one line), or None if it is a runtime parameter."""
+    def refusal(self, key, source: str | None = None, *, in_preset: bool = False) -> str | None:
+        """Why ``key`` cannot be set at run time (one line), or None if it is a runtime parameter
+        (one that no equation uses is refused too, except in a preset)."""
         if key in self.param_names:
-            return None
-        return refusal(self.parameter_table, key, source or self.name)
+            cname, _, par = key.partition(".")
+            if in_preset or par not in self.parameter_table.get(cname, {}).get("unused", ()):
+                return None
+        return refusal(self.parameter_table, key, source or self.name, in_preset=in_preset)
 
-    def _checked(self, key, value, where: str) -> float:
-        why = self.refusal(key, where)
+    def _checked(self, key, value, where: str, *, in_preset: bool = False) -> float:
+        why = self.refusal(key, where, in_preset=in_preset)
         if why is not None:
             _refuse(why)
         cname, _, par = key.partition(".")
@@ -205,10 +209,12 @@ class SystemBase:
 # ---------------------------------------------------------------------------------------------
 # The parameter table: what configure knows of each component (JSON, cached with the numeric form)
 # ---------------------------------------------------------------------------------------------
-def parameter_table(components) -> dict:
+def parameter_table(components, used: set[str] | None = None) -> dict:
     """{component: {"type": class name, "runtime": {parameter: [lo, hi, lo_open, hi_open]},
-    "fixed": [parameters fixed at assembly]}} of a model's components (None: unbounded).  The
-    runtime ones are those of the parameter vector (``Component.runtime_parameters``)."""
+    "fixed": [parameters fixed at assembly], "unused": [runtime parameters no equation uses]}} of a
+    model's components (None: unbounded).  The runtime ones are those of the parameter vector
+    (``Component.runtime_parameters``); ``used``: the "component.parameter" names the assembled
+    equations depend on (None: all)."""
     table = {}
     for c in components:
         runtime, fixed = {}, []
@@ -217,7 +223,8 @@ def parameter_table(components) -> dict:
                 fixed.append(name)
             else:
                 runtime[name] = [_bound(spec.lo), _bound(spec.hi), bool(spec.lo_open), bool(spec.hi_open)]
-        table[c.name] = {"type": type(c).__name__, "runtime": runtime, "fixed": fixed}
+        unused = [] if used is None else sorted(k for k in runtime if f"{c.name}.{k}" not in used)
+        table[c.name] = {"type": type(c).__name__, "runtime": runtime, "fixed": fixed, "unused": unused}
     return table
 
 
@@ -225,16 +232,20 @@ def _bound(v):
     return float(v) if v is not None and math.isfinite(v) else None
 
 
-def refusal(table: dict, key, where: str) -> str | None:
+def refusal(table: dict, key, where: str, *, in_preset: bool = False) -> str | None:
     """Why ``key`` is not a runtime parameter of the components in ``table`` (one line naming
-    ``where``, the component and the parameter), None if it is one."""
+    ``where``, the component and the parameter), None if it is one.  A runtime parameter that no
+    equation uses is refused (setting it would silently change nothing), except in a preset."""
     text = shown_key(key)
     cname, _, par = key.partition(".") if isinstance(key, str) else ("", "", "")
     entry = table.get(cname)
     if entry is None:
         return f"{where}: no parameter {text!r}: no component {shown_key(cname)!r} (components: {', '.join(sorted(table))})"
     if par in entry["runtime"]:
-        return None
+        if in_preset or par not in entry.get("unused", ()):
+            return None
+        return (f"{where}: {text} has no effect in this model: no equation of {entry['type']} {cname} uses it "
+                f"(it belongs to another formulation or setting of the component; see gearrattle components)")
     if par in entry["fixed"]:
         hint = " (or choose the clutch law with the formulation option)" if par == "formulation" else ""
         return (f"{where}: {text} is a structural parameter of {entry['type']} (it changes the equations, fixed at "
