@@ -339,7 +339,7 @@ def cut_model(model: Model, at, *, keep: str = "a", system=None, p=None, paramet
     (default) or flange_b.  ``system``/``p``: the monolithic System and parameter vector if already
     assembled (default: assembled here, with ``parameters`` applied).  ``motion_input`` /
     ``torque_input``: names of the interface components (defaults: "input_shaft" when the element
-    is a Clutch, else "<element>_motion"; "<element>_torque").
+    is a friction element (capability 'friction': the clutch), else "<element>_motion"; "<element>_torque").
     """
     comps = model.components
     conns = model.port_connections()
@@ -374,8 +374,8 @@ def cut_model(model: Model, at, *, keep: str = "a", system=None, p=None, paramet
         names = {"e": "engine", "t": "gearbox"}
     else:
         names = {"e": "gearbox", "t": "engine"}
-    is_clutch = type(elem).__name__ == "Clutch"
-    motion_input = motion_input or ("input_shaft" if is_clutch else f"{elem.name}_motion")
+    at_clutch = "friction" in type(elem).CAPABILITIES      # a friction element at the cut: the clutch
+    motion_input = motion_input or ("input_shaft" if at_clutch else f"{elem.name}_motion")
     torque_input = torque_input or f"{elem.name}_torque"
     for n in (motion_input, torque_input):
         if n in comps:
