@@ -427,6 +427,7 @@ PASSTHROUGH = {
     "sweep": ("cli_sweep", "sweep_main", "run a parameter sweep file (local pool or Dask)"),
     "export-fmu": ("cli_fmu", "export_main", "export a model or subsystem as an FMI 2.0 FMU"),
     "cosim": ("cli_fmu", "cosim_main", "co-simulate FMUs in fmpy"),
+    "modes": ("cli_nvh", "modes_main", "natural frequencies, damping ratios and mode shapes (linearised)"),
 }
 
 
