@@ -38,6 +38,8 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
+from ..components.errors import UserError
+
 __all__ = ["plan", "FULL", "QUICK", "run_study"]
 
 CASE_FN = "gearrattle.runs.cases:run_case"
@@ -196,7 +198,7 @@ def run_study(args, argv_text: str) -> int:
     if args.t_end is not None and args.transient is None and transient >= t_end:
         transient = max(0.0, t_end - 1.0)
     if not (0.0 <= transient < t_end):
-        raise ValueError(f"--transient {transient:g} s must be >= 0 and before --t-end {t_end:g} s")
+        raise UserError(f"--transient {transient:g} s must be >= 0 and before --t-end {t_end:g} s")
     try:  # compile (or find in the cache) once here rather than in every worker at the same time
         from ..solver.compiled_methods import compiled_model
         compiled_model(sim.system)
@@ -220,7 +222,7 @@ def run_study(args, argv_text: str) -> int:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise ValueError(f"--out {out}: cannot create the directory ({exc.strerror or exc})") from None
+        raise UserError(f"--out {out}: cannot create the directory ({exc.strerror or exc})") from None
     results = out / "reproduce.sqlite"
     if args.fresh:
         for p in (results, results.with_name(results.name + "-wal"), results.with_name(results.name + "-shm")):

@@ -32,6 +32,7 @@ import numpy as np
 
 from ..analysis.rattle import ensemble_stats, gear_index, rms
 from ..assembly.model import Model, ModelError
+from ..components.errors import UserError
 from ..components import IdealGear, PrescribedSpeed
 
 __all__ = ["OrderFit", "PairModel", "UncoupledComparison", "compare", "excitation_frequency", "fit_orders",
@@ -131,7 +132,7 @@ def loaded_path(model: Model, *, wheels: str = "reflected") -> Model:
     drag ride rigidly on the pinion; ``"none"``: the wheel side is dropped.
     """
     if wheels not in ("reflected", "none"):
-        raise ValueError(f"wheels = {wheels!r}: must be 'reflected' or 'none'")
+        raise UserError(f"wheels = {wheels!r}: must be 'reflected' or 'none'")
     names = unloaded_meshes(model)
     if not names:
         raise ModelError(f"{model.name}: no unloaded gear pair to take out of the loaded path")
@@ -236,12 +237,12 @@ def _fit_one(t, w, omega, n_harmonics, i0, amplitude_cut, period_multiple):
     per = 2 * math.pi / omega
     spp = per / dt
     if abs(spp - round(spp)) > 1e-6 * spp:
-        raise ValueError(f"the period {per:g} s is not a whole number of samples ({spp:g}); "
+        raise UserError(f"the period {per:g} s is not a whole number of samples ({spp:g}); "
                          f"choose a sample rate that is a multiple of {1 / per:g} Hz")
     spp = int(round(spp))
     periods = (t.size - i0) // spp
     if periods < 1:
-        raise ValueError(f"the record after t = {t[i0]:g} s is shorter than one period ({per:g} s)")
+        raise UserError(f"the record after t = {t[i0]:g} s is shorter than one period ({per:g} s)")
     n = periods * spp
     seg, ts = w[i0:i0 + n], t[i0]
     kmax = min(n_harmonics, spp // 2 - 1)
@@ -275,9 +276,9 @@ def fit_orders(t, w, omega: float, *, n_harmonics: int = 60, t_start: float | No
     t = np.asarray(t, dtype=float)
     w = np.asarray(w, dtype=float)
     if t.ndim != 1 or t.shape != w.shape or t.size < 4:
-        raise ValueError("t and w must be 1-D arrays of the same length (>= 4 samples)")
+        raise UserError("t and w must be 1-D arrays of the same length (>= 4 samples)")
     if not (math.isfinite(omega) and omega > 0):
-        raise ValueError(f"omega = {omega!r}: must be a positive angular frequency")
+        raise UserError(f"omega = {omega!r}: must be a positive angular frequency")
     dt = (t[-1] - t[0]) / (t.size - 1)
     i0 = 0 if t_start is None else int(np.searchsorted(t, t_start - 0.5 * dt))
     fits = []
@@ -288,7 +289,7 @@ def fit_orders(t, w, omega: float, *, n_harmonics: int = 60, t_start: float | No
             if not fits and m == period_multiples[-1]:
                 raise
     if not fits:
-        raise ValueError("no period fits into the record")
+        raise UserError("no period fits into the record")
     best = min(f.residual_rms for f in fits)
     for f in fits:
         if f.residual_rms <= 1.1 * best or f.residual_rms - best <= 2e-3 * f.fluctuation_rms:
