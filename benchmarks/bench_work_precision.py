@@ -163,7 +163,7 @@ def case_name(c) -> str:
     return f"{lub} ({h1:g}, {h2:g})"
 
 
-def table(rows, ref, budget: float) -> str:
+def table(rows, ref, budget: float, n_ens: int) -> str:
     out = ["| method | rtol | atol × | case | G.I. error (SE) | G.I. error % | CPU s / case | steps | rhs evals |",
            "|---|---:|---:|---|---:|---:|---:|---:|---:|"]
     for r in rows:
@@ -175,15 +175,21 @@ def table(rows, ref, budget: float) -> str:
             out.append(f"{head} {r['status']} (> {budget:g} s wall) | | | | |" if "budget" in r["status"]
                        else f"{head} {r['status']} | | | | |")
     out.append("")
-    out.append("| case | reference G.I. 1 (± SE) | reference G.I. 2 (± SE) |")
-    out.append("|---|---:|---:|")
+    out.append(f"| case | reference G.I. 1 (± SE) | reference G.I. 2 (± SE) | 1 SE of a {n_ens}-run ensemble, % |")
+    out.append("|---|---:|---:|---:|")
     for c, st in ref.items():
         vals = " | ".join(f"{s.mean:.3f} ± {s.sem:.3f}" for s in st.values())
-        out.append(f"| {case_name(c)} | {vals} |")
+        out.append(f"| {case_name(c)} | {vals} | {noise_floor_pct(st, n_ens):.2f} |")
     return "\n".join(out)
 
 
-def plot(rows, path: Path) -> None:
+def noise_floor_pct(ref: dict, n_ens: int) -> float:
+    """One combined standard error of an ``n_ens``-run ensemble against ``ref`` ({mesh: EnsembleStats}),
+    in % of the reference, worst mesh: errors below it are statistical noise, not the solver's."""
+    return max(100.0 * s.std * math.sqrt(1.0 / n_ens + 1.0 / s.n) / abs(s.mean) for s in ref.values())
+
+
+def plot(rows, ref, n_ens: int, path: Path) -> None:
     from gearrattle.analysis.plots import GRID_ALPHA, PANEL_HEIGHT, legend_below, new_figure, save_figure
     cases = list(dict.fromkeys(r["case"] for r in rows))
     labels = list(dict.fromkeys(r["method"] for r in rows))
@@ -200,6 +206,8 @@ def plot(rows, path: Path) -> None:
                 (h,) = ax.loglog([max(p[0], 1e-3) for p in pts], [p[1] for p in pts], "o-", color=f"C{j}",
                                  label=label)
                 handles[label] = h
+        h = ax.axvline(noise_floor_pct(ref[c], n_ens), color="0.5", ls="--", lw=1)
+        handles["1 SE: statistical floor"] = h
         ax.set_title(case_name(c), fontsize=9)
         ax.set_xlabel("G.I. error, % (worst mesh)")
         ax.set_ylabel("CPU s per case")
@@ -231,11 +239,11 @@ def main(argv=None) -> int:
     head = (f"Work-precision, {mode}: {MODEL}, {args.t_end:g} s per run, ensembles of {args.ensemble} against "
             f"{args.reference}-run references, budget {args.budget:g} s wall per run, {args.workers} workers, "
             f"{time.time() - t0:.0f} s wall in all.\nMachine at start: {start}.\nMachine at end: {end}.\n")
-    text = head + "\n" + table(rows, ref, args.budget) + "\n"
+    text = head + "\n" + table(rows, ref, args.budget, args.ensemble) + "\n"
     print(text)
     args.out_dir.mkdir(parents=True, exist_ok=True)
     (args.out_dir / "work_precision.md").write_text(text)
-    plot(rows, args.out_dir / "work_precision.png")
+    plot(rows, ref, args.ensemble, args.out_dir / "work_precision.png")
     print(f"# wrote {args.out_dir / 'work_precision.md'} and work_precision.png", file=sys.stderr)
     return 0
 

@@ -48,3 +48,9 @@ def test_members_are_the_ensemble_starts(wp):
     ms = wp.members({"model": "paper_idle"}, range(3))
     assert [m["member"] for m in ms] == [0, 1, 2]
     assert all(m["perturbation"] == 1e-9 and m["seed"] == 0 for m in ms)
+
+
+def test_noise_floor_by_hand(wp):
+    ref = {"m1": ensemble_stats([9.0, 11.0]), "m2": ensemble_stats([1.0, 1.0])}   # m1: mean 10, std sqrt(2)
+    # sqrt(2) * sqrt(1/4 + 1/2) / 10 * 100
+    assert wp.noise_floor_pct(ref, 4) == pytest.approx(100.0 * math.sqrt(2.0) * math.sqrt(0.75) / 10.0)
