@@ -5,6 +5,7 @@ SI in (s, m, m/s, m^2/Hz, N*m), display units on the axes (µm, mm/s, ms).  Figu
 ``plot_*`` function writes its file through :func:`save_figure` and returns the figure.
 
 Single runs
+    :func:`plot_result` (a Result's signals, one panel each, the meshes' flanks at ±b),
     :func:`plot_time_history` (s(t) with the flanks at ±b), :func:`plot_psd`,
     :func:`plot_impact_histogram`, :func:`plot_time_history_comparison` (several traces of one mesh).
 Several meshes of one case
@@ -24,11 +25,14 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from ..components.errors import UserError
+
 __all__ = [
     "DPI", "TRACE_SIZE", "SINGLE_SIZE", "PANEL_WIDTH", "PANEL_HEIGHT", "FRAME_HEIGHT", "FLANK_COLOUR", "MARK_COLOUR", "SERIES_STYLE", "new_figure", "save_figure",
     "plot_time_history", "plot_psd", "plot_impact_histogram", "plot_time_history_comparison",
     "plot_mesh_histories", "plot_mesh_psds", "plot_impact_speed_histograms",
-    "plot_gi_vs_h1", "plot_heatmaps", "plot_engine_torque", "plot_harmonics",
+    "plot_gi_vs_h1", "plot_heatmaps", "plot_engine_torque", "plot_harmonics", "plot_result", "default_signals",
+    "backlash_of", "check_figure_path",
 ]
 
 # --------------------------------------------------------------------------------------------
@@ -422,3 +426,79 @@ def plot_harmonics(cycle, path, *, n_orders: float = 24, title: str | None = Non
     return plot_engine_torque(np.degrees(th), cycle.cylinder_torques(th), cycle.torque(th), spec.order,
                               spec.amplitude, path, n_orders=n_orders, title=title)
 
+
+
+# --------------------------------------------------------------------------------------------
+# One run's signals (a Result; gearrattle simulate --plot, gearrattle plot)
+# --------------------------------------------------------------------------------------------
+#: SI unit -> (display unit, factor) on the axes of :func:`plot_result`
+DISPLAY_UNITS = {"m": ("µm", UM), "m/s": ("mm/s", MM)}
+#: the most panels one figure of :func:`plot_result` holds
+MAX_SIGNALS = 12
+#: the formats :func:`plot_result` writes (from the file's suffix)
+FIGURE_FORMATS = ("png", "svg", "pdf")
+
+
+def default_signals(result) -> list[str]:
+    """What :func:`plot_result` shows without ``signals``: each declared mesh's s, else the first
+    angle and speed states."""
+    meshes = [f"{m}.s" for m in result.info.get("analysis", {}).get("meshes", []) if f"{m}.s" in result.names]
+    return meshes or list(result.names[:2])
+
+
+def backlash_of(result, signal: str) -> float | None:
+    """The flank position of ``signal`` (its SI unit) when it is a declared mesh's s [m] or relative
+    angle [rad]: b, or b / r_S, from the run's own parameters; else None."""
+    params = result.parameters
+    for m in result.info.get("analysis", {}).get("meshes", []):
+        b = params.get(f"{m}.b")
+        if b is None:
+            continue
+        if signal == f"{m}.s":
+            return b
+        if signal == f"{m}.phi_rel" and params.get(f"{m}.r_S"):
+            return b / params[f"{m}.r_S"]
+    return None
+
+
+def check_figure_path(path) -> None:
+    fmt = Path(path).suffix[1:].lower()
+    if fmt not in FIGURE_FORMATS:
+        raise UserError(f"{path}: write a figure as {', '.join('.' + f for f in FIGURE_FORMATS)}")
+
+
+def plot_result(result, signals: Sequence[str] | None = None, path=None):
+    """One panel per signal of ``result`` (a :class:`gearrattle.results.Result`) over time, in the
+    order given (default :func:`default_signals`), each y axis labelled with its name and display
+    unit (m as µm, m/s as mm/s, else SI); a declared mesh's s (or relative angle) gets its flanks at
+    ±b from the run's parameters.  Written to ``path`` (.png, .svg, .pdf) when given; returns the figure.
+    Unknown signals raise the Result's one-line UnknownNameError; more than :data:`MAX_SIGNALS` or
+    another suffix a UserError (a ValueError)."""
+    signals = list(signals) if signals else default_signals(result)
+    if not 1 <= len(signals) <= MAX_SIGNALS:
+        raise UserError(f"plot {len(signals)} signals: give 1 to {MAX_SIGNALS} per figure")
+    if path is not None:
+        check_figure_path(path)
+    data = [np.asarray(result[n], dtype=float) for n in signals]       # unknown names fail before drawing
+    units = result.units
+    t = _arr(result.t)
+    fig = new_figure((PANEL_WIDTH, PANEL_HEIGHT * len(signals) + FRAME_HEIGHT))
+    axes = fig.subplots(len(signals), 1, squeeze=False, sharex=True)[:, 0]
+    for ax, name, y in zip(axes, signals, data):
+        unit = units.get(name, "") or "1"
+        shown, factor = DISPLAY_UNITS.get(unit, (unit, 1.0))
+        ax.plot(t, y * factor, lw=0.6, color="C0")
+        b = backlash_of(result, name)
+        if b is not None:
+            _flank_lines(ax, b * factor / UM)                          # drawn at ±b in display units
+            legend_right(ax)
+        ax.set_ylabel(f"{name} [{shown}]")
+        ax.grid(True, alpha=GRID_ALPHA)
+    if t.size > 1:
+        axes[0].set_xlim(t[0], t[-1])
+    axes[-1].set_xlabel("time [s]")
+    fig.suptitle(f"{result.layout.name}: {result.method}" if result.method else result.layout.name)
+    if path is None:
+        fig.tight_layout()
+        return fig
+    return save_figure(fig, path)

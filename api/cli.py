@@ -273,6 +273,9 @@ def cmd_simulate(args):
     from .solver import SolveError
     check_output(args.out, "--out")
     sim = _configured_simulation(args)
+    if args.plot is not None:
+        from .cli_nvh import check_plot_options
+        check_plot_options(args.plot, args.signals, sim.system)
     _check_transient(args.transient, args.t_end, sim.system)
     t0 = time.perf_counter()
     try:
@@ -296,6 +299,10 @@ def cmd_simulate(args):
     if args.out:
         Result.of(res).to_npz(args.out)
         print(f"  time histories written to {args.out}")
+    if args.plot:
+        from .cli_nvh import plot_signals
+        plot_signals(Result.of(res), args.plot, args.signals)
+        print(f"  figure written to {args.plot}")
     if args.json:
         print(_simulate_json(res, ens, args.transient))
     return 0
@@ -391,6 +398,10 @@ def build_parser():
     s.add_argument("--out", default=None, help="write the time histories to this .npz file")
     s.add_argument("--json", action="store_true",
                    help="also print a JSON line (with --ensemble: mean and standard error per mesh)")
+    s.add_argument("--plot", default=None, metavar="FILE.png",
+                   help="plot the time histories (.png, .svg, .pdf; meshes with their flanks at ±b)")
+    s.add_argument("--signals", default=None, metavar="A,B,...",
+                   help="with --plot: signals to plot, comma separated (default: each mesh's s)")
     s.set_defaults(func=cmd_simulate)
 
     i = sub.add_parser("info", help="show the assembled system: states, parameters, bodies")
@@ -428,6 +439,7 @@ PASSTHROUGH = {
     "export-fmu": ("cli_fmu", "export_main", "export a model or subsystem as an FMI 2.0 FMU"),
     "cosim": ("cli_fmu", "cosim_main", "co-simulate FMUs in fmpy"),
     "modes": ("cli_nvh", "modes_main", "natural frequencies, damping ratios and mode shapes (linearised)"),
+    "plot": ("cli_nvh", "plot_main", "plot the time histories of a saved run (.npz)"),
 }
 
 

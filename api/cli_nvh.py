@@ -50,3 +50,65 @@ def cmd_modes(args) -> int:
 def modes_main(argv=None) -> int:
     ap = build_modes_parser()
     return run_command("gearrattle modes", lambda: cmd_modes(ap.parse_args(argv)))
+
+
+# ----------------------------------------------------------------------------------------------
+# plots of one run: gearrattle simulate --plot, gearrattle plot
+
+def signal_list(text: str | None) -> list[str] | None:
+    """--signals a,b,... -> the names (None: the default signals)."""
+    if text is None:
+        return None
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        from .components.errors import UserError
+        raise UserError(f"--signals {text!r}: give signal names separated by commas, e.g. mesh1.s,flywheel.w")
+    return names
+
+
+def plot_signals(result, path, signals_text: str | None = None) -> None:
+    """The figure of ``result`` (gearrattle.analysis.plots.plot_result) written to ``path``."""
+    from .analysis.plots import plot_result
+    plot_result(result, signal_list(signals_text), path)
+
+
+def check_plot_options(path, signals_text, system=None, option: str = "--plot") -> None:
+    """The figure file and --signals (names of ``system``'s states and outputs, when given) refused
+    before the work when they cannot be honoured."""
+    from .analysis.plots import check_figure_path
+    from .components.errors import UnknownNameError
+    check_output(path, option)
+    check_figure_path(path)
+    names = signal_list(signals_text) or []
+    if system is not None:
+        known = set(system.state_names) | set(system.output_names)
+        unknown = [n for n in names if n not in known]
+        if unknown:
+            raise UnknownNameError(f"--signals: {system.name} has no signal {unknown[0]!r} "
+                                   f"(gearrattle info MODEL --outputs lists them)")
+
+
+def build_plot_parser() -> ArgumentParser:
+    ap = ArgumentParser(
+        prog="gearrattle plot",
+        description="Time histories of a saved run (gearrattle simulate --out RUN.npz): one panel per signal, "
+                    "units on the axes, each mesh's flanks at ±b from the run's parameters.",
+        epilog="example: gearrattle plot run.npz --out run.png --signals mesh1.s,mesh2.s,flywheel.w")
+    ap.add_argument("result", help="a result file written by gearrattle simulate --out (.npz)")
+    ap.add_argument("--out", required=True, help="the figure to write (.png, .svg or .pdf)")
+    ap.add_argument("--signals", default=None, metavar="A,B,...",
+                    help="signals to plot, comma separated (default: each mesh's s)")
+    return ap
+
+
+def cmd_plot(args) -> int:
+    from .results import Result
+    check_plot_options(args.out, args.signals, option="--out")
+    plot_signals(Result.load(args.result), args.out, args.signals)
+    print(f"figure written to {args.out}")
+    return 0
+
+
+def plot_main(argv=None) -> int:
+    ap = build_plot_parser()
+    return run_command("gearrattle plot", lambda: cmd_plot(ap.parse_args(argv)))
