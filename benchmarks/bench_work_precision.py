@@ -10,15 +10,17 @@ times ``atol_scale``):
 
 * default: stick/slip clutch + DOPRI5 with located events (``method="auto"``);
 * smooth + RODAS4 (``formulation="smooth"``, analytic Jacobian);
-* the paper's method: smoothed law + explicit DOPRI5 at ordinary tolerances (``atol_scale=10``: the
-  slip speed gets 1e-6 rad/s like every other speed, not the model's 0.1/sigma = 1e-7 that the
-  smooth formulation asks for by default);
+* the paper's method: smoothed law + explicit DOPRI5 at ordinary tolerances: atol grows with rtol
+  (``atol_scale`` 1000, 100, 10 at rtol 1e-3, 1e-4, 1e-5: positions 1e-6..1e-8 rad, speeds
+  1e-3..1e-5 rad/s), not the model's tight vector with the slip speed at 0.1/sigma = 1e-7 rad/s
+  (with it the stick phases hold the step at ~4e-9 s);
 * scipy LSODA and Radau on the numeric (Python) right-hand side, if registered.
 
 Error: ensemble mean G.I. minus the reference's (24 runs, default method, rtol 10x tighter than the
 tightest above), in combined standard errors sqrt(se_ens^2 + se_ref^2) and in % of the reference;
 the worst of the two meshes.  An error of ~1 standard error is the statistical floor of an 8-run
-ensemble: below it the solver's error cannot be seen.  CPU: ``time.process_time`` of each solve
+ensemble: below it the solver's error cannot be seen.  DOPRI5 runs with the solver's default step
+budget and so with its stiffness stop (reported as "stiff stop").  CPU: ``time.process_time`` of each solve
 (the case runner's ``cpu``), averaged over the members.  Every run has a wall budget (``--budget``);
 member 0 runs first, and a configuration whose member 0 fails is reported ("over budget", "stiff
 stop") without running the rest.  Output: a markdown table (printed and written to
@@ -38,14 +40,16 @@ MODEL = "paper_idle"
 H_CASES = ((0.0, 0.0), (0.2, 1.0), (0.0, 10.0))
 OUT_DIR = Path(__file__).resolve().parent / "results"
 
-#: (label, case keys, full rtols, quick rtols, scipy)
+#: (label, case keys, full (rtol, atol_scale)s, quick ones, scipy)
 METHOD_SPECS = (
-    ("default: stick/slip + dopri5", {"method": "auto"}, (1e-5, 1e-6, 1e-7), (1e-5, 1e-6), False),
-    ("smooth + rodas4", {"formulation": "smooth", "method": "rodas4"}, (1e-5, 1e-6, 1e-7), (1e-6,), False),
-    ("paper: smooth + dopri5", {"formulation": "smooth", "method": "dopri5", "atol_scale": 10.0},
-     (1e-4, 1e-5, 1e-6), (1e-4, 1e-5), False),
-    ("scipy-LSODA (stick/slip)", {"method": "scipy-LSODA"}, (1e-6,), (1e-6,), True),
-    ("scipy-Radau (stick/slip)", {"method": "scipy-Radau"}, (1e-6,), (1e-6,), True),
+    ("default: stick/slip + dopri5", {"method": "auto"}, ((1e-5, 1), (1e-6, 1), (1e-7, 1)), ((1e-5, 1), (1e-6, 1)), False),
+    ("smooth + rodas4", {"formulation": "smooth", "method": "rodas4"}, ((1e-5, 1), (1e-6, 1), (1e-7, 1)),
+     ((1e-6, 1),), False),
+    # ordinary tolerances: atol grows with rtol (positions 1e-6..1e-8 rad, speeds 1e-3..1e-5 rad/s)
+    ("paper: smooth + dopri5", {"formulation": "smooth", "method": "dopri5"},
+     ((1e-3, 1000), (1e-4, 100), (1e-5, 10)), ((1e-3, 1000), (1e-4, 100)), False),
+    ("scipy-LSODA (stick/slip)", {"method": "scipy-LSODA"}, ((1e-6, 1),), ((1e-6, 1),), True),
+    ("scipy-Radau (stick/slip)", {"method": "scipy-Radau"}, ((1e-6, 1),), ((1e-6, 1),), True),
 )
 
 
@@ -79,10 +83,10 @@ def worst_error(ens: dict, ref: dict) -> tuple[float, float]:
 
 def failure_kind(error: str) -> str:
     """A failed run's one line reduced to what the table says."""
+    if "stiff" in error:               # before "budget": the stiffness stop names the step budget
+        return "stiff stop"
     if "budget" in error:
         return "over budget"
-    if "stiff" in error:
-        return "stiff stop"
     return "failed: " + error.split(": ", 1)[-1][:100]
 
 
@@ -98,8 +102,8 @@ def configurations(quick: bool):
         if keys["method"] != "auto" and keys["method"] not in have:
             print(f"# {label}: method {keys['method']!r} not registered, skipped", file=sys.stderr)
             continue
-        for rtol in (short if quick else full):
-            yield label, keys, rtol
+        for rtol, atol_scale in (short if quick else full):
+            yield label, {**keys, "atol_scale": float(atol_scale)}, rtol
 
 
 def run(args) -> tuple[list[dict], dict]:

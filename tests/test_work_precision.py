@@ -40,7 +40,10 @@ def test_worst_error_takes_each_maximum_over_meshes(wp):
 
 def test_failure_kinds(wp):
     assert wp.failure_kind("m: solve failed at t = 1 s (wall-time budget of 15 s exceeded); ...") == "over budget"
-    assert wp.failure_kind("m: the problem is stiff: use method='rodas4'") == "stiff stop"
+    # the solver's stiffness stop names the step budget too: it is still a stiff stop
+    stiff = ("m: solve failed at t = 9.3e-06 s (stiff: DOPRI5 is held at h=4.26e-09 by stability and the step "
+             "budget cannot reach the end (t=9.3e-06)); the problem is stiff: use method='rodas4'")
+    assert wp.failure_kind(stiff) == "stiff stop"
     assert wp.failure_kind("m: something else").startswith("failed: ")
 
 
