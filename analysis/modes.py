@@ -14,7 +14,7 @@ Only the mechanical states (angles and speeds) enter; the energy quadratures are
 Eigenvalues ``lambda`` in complex pairs are the modes: natural frequency ``|lambda| / 2 pi``,
 damping ratio ``-Re(lambda) / |lambda|``.  Real eigenvalues are rigid-body (``|lambda|`` below
 :data:`RIGID_TOL` times the largest) or overdamped/first-order motions; both are left out of the
-modes and listed in ``real_eigenvalues``.
+modes and listed in ``real_eigenvalues``.  :func:`campbell` repeats this over engine speeds.
 """
 from __future__ import annotations
 
@@ -102,15 +102,18 @@ def meshes_of(system) -> list[str]:
     return list(system.info.get("analysis", {}).get("meshes", []))
 
 
-def operating_point(system, p=None, *, contact: str = "drive", stage: int = 1) -> np.ndarray:
+def operating_point(system, p=None, *, contact: str = "drive", stage: int = 1, mean_speed: bool = False) -> np.ndarray:
     """The start state for ``p`` with the meshes held on the drive flank or open and the staged
-    clutches (friction elements with a transition angle ``phi``) in ``stage`` 1 or 2."""
+    clutches (friction elements with a transition angle ``phi``) in ``stage`` 1 or 2; ``mean_speed``:
+    every body at the reference speed ``w0`` times its ratio (the start's periodic speed offset dropped)."""
     if contact not in CONTACTS:
         raise UserError(f"contact {contact!r}: choose one of {', '.join(CONTACTS)}")
     if stage not in (1, 2):
         raise UserError(f"clutch stage {stage!r}: choose 1 or 2")
     p = system.p0 if p is None else np.asarray(p, dtype=float)
     x = np.array(system.start_state(p), dtype=float)
+    if mean_speed:
+        x[system.n_dof:2 * system.n_dof] = 0.0
     for mesh in meshes_of(system):
         i = _state(system, mesh, "phi_rel")
         if i is None:
@@ -184,3 +187,72 @@ def linear_modes(system, p=None, *, contact: str = "drive", stage: int = 1) -> L
     names = [r[0] for r in system.state_roles[:system.n_dof]]
     modes, real = modes_of_matrix(A, names)
     return LinearModes(system.name, contact, stage, modes, real, x, A)
+
+
+# ----------------------------------------------------------------------------------------------
+# Campbell diagram: the modes against engine speed, the engine orders crossing them
+
+#: the engine orders of a four-stroke four-cylinder engine drawn by default (firing order 2 and harmonics)
+ENGINE_ORDERS = (2, 4, 6)
+#: the most speeds one Campbell diagram linearises at
+MAX_SPEEDS = 1000
+
+
+@dataclass
+class Campbell:
+    """Natural frequencies [Hz] per engine speed [rev/min] (rows; NaN where a speed has fewer modes)
+    and where each engine order (f = order * speed / 60) crosses each mode."""
+    model: str
+    speeds_rpm: np.ndarray
+    frequencies_hz: np.ndarray
+    orders: tuple
+    crossings: list[dict]
+
+    def to_json(self) -> dict:
+        rows = [[None if not math.isfinite(f) else float(f) for f in row] for row in self.frequencies_hz]
+        return {"model": self.model, "speeds_rpm": [float(v) for v in self.speeds_rpm], "frequencies_hz": rows,
+                "orders": list(self.orders), "crossings": self.crossings}
+
+
+def order_crossings(speeds_rpm, frequencies_hz, orders) -> list[dict]:
+    """Where f = order * speed / 60 meets each mode's frequency line (linear between the speeds):
+    [{"order", "mode" (1-based, ascending), "speed_rpm", "frequency_hz"}] by speed."""
+    n = np.asarray(speeds_rpm, dtype=float)
+    F = np.asarray(frequencies_hz, dtype=float).reshape(len(n), -1)
+    out = []
+    for order in orders:
+        for k in range(F.shape[1]):
+            g = F[:, k] - order * n / 60.0
+            for i in range(len(n) - 1):
+                if not (np.isfinite(g[i]) and np.isfinite(g[i + 1])) or g[i] * g[i + 1] > 0 or g[i + 1] == 0:
+                    continue
+                w = g[i] / (g[i] - g[i + 1]) if g[i] != g[i + 1] else 0.0
+                speed = float(n[i] + w * (n[i + 1] - n[i]))
+                out.append({"order": order, "mode": k + 1, "speed_rpm": speed, "frequency_hz": order * speed / 60.0})
+    return sorted(out, key=lambda c: c["speed_rpm"])
+
+
+def campbell(system, p=None, speeds_rpm=None, *, orders=ENGINE_ORDERS, contact: str = "drive",
+             stage: int = 1) -> Campbell:
+    """The modes of :func:`linear_modes` at each engine speed (the reference speed ``w0``, every body
+    at its mean speed) and the engine orders' crossings."""
+    speeds = np.asarray(speeds_rpm, dtype=float).ravel()
+    if not 2 <= speeds.size <= MAX_SPEEDS or not np.all(np.isfinite(speeds)) or np.any(speeds <= 0) \
+            or np.any(np.diff(speeds) <= 0):
+        raise UserError(f"campbell: give 2 to {MAX_SPEEDS} increasing positive speeds")
+    if not orders or any(not (isinstance(o, (int, float)) and math.isfinite(o) and o > 0) for o in orders):
+        raise UserError(f"campbell: engine orders must be positive numbers, got {orders!r}")
+    if "w0" not in system.param_names:
+        raise UserError(f"{system.name}: no reference speed w0 to vary")
+    p = system.p0 if p is None else np.asarray(p, dtype=float)
+    names = [r[0] for r in system.state_roles[:system.n_dof]]
+    rows = []
+    for n in speeds:
+        pn = system.parameter_vector({"w0": n * math.pi / 30.0}, base=p)
+        x = operating_point(system, pn, contact=contact, stage=stage, mean_speed=True)
+        rows.append([m.frequency_hz for m in modes_of_matrix(jacobian(system, pn, x), names)[0]])
+    width = max(map(len, rows))
+    F = np.full((len(speeds), width), np.nan)
+    for i, r in enumerate(rows):
+        F[i, :len(r)] = r
+    return Campbell(system.name, speeds, F, tuple(orders), order_crossings(speeds, F, orders))

@@ -14,11 +14,14 @@ A grid of cases ``(lubrication, H_1, H_2)``
     :func:`plot_gi_vs_h1` (the seed paper's Fig. 6), :func:`plot_heatmaps`.
 The engine excitation
     :func:`plot_engine_torque` (arrays), :func:`plot_harmonics` (samples an ``EngineCycle``).
+Linear analysis
+    :func:`plot_campbell` (natural frequencies against engine speed, the engine orders, crossings).
 
 matplotlib is imported on first use, so importing this module costs nothing.
 """
 from __future__ import annotations
 
+import itertools
 import os
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -32,7 +35,7 @@ __all__ = [
     "plot_time_history", "plot_psd", "plot_impact_histogram", "plot_time_history_comparison",
     "plot_mesh_histories", "plot_mesh_psds", "plot_impact_speed_histograms",
     "plot_gi_vs_h1", "plot_heatmaps", "plot_engine_torque", "plot_harmonics", "plot_result", "default_signals",
-    "backlash_of", "check_figure_path",
+    "backlash_of", "check_figure_path", "plot_campbell",
 ]
 
 # --------------------------------------------------------------------------------------------
@@ -501,4 +504,51 @@ def plot_result(result, signals: Sequence[str] | None = None, path=None):
     if path is None:
         fig.tight_layout()
         return fig
+    return save_figure(fig, path)
+
+
+# --------------------------------------------------------------------------------------------
+# Campbell diagram (gearrattle campbell)
+# --------------------------------------------------------------------------------------------
+#: the colour of the engine-order lines and of the crossings
+ORDER_COLOUR = "0.45"
+CROSSING_COLOUR = "C3"
+ORDER_DASHES = ("--", "-.", ":")
+
+
+def plot_campbell(speeds_rpm, frequencies_hz, orders, crossings, path, *, fmax: float | None = None,
+                  title: str = ""):
+    """Natural frequencies (Hz; rows per speed, columns per mode, NaN where absent) against engine
+    speed (rev/min), each engine order as a dashed line f = order * speed / 60 labelled at its end,
+    ``crossings`` (records with ``speed_rpm`` and ``frequency_hz``) marked and labelled with their
+    speed.  The frequency axis ends at ``fmax`` (default 1.15 times the highest order's frequency at
+    the top speed); the modes above it are counted in the title."""
+    n = _arr(speeds_rpm)
+    F = np.asarray(frequencies_hz, dtype=float).reshape(len(n), -1)
+    top = fmax if fmax is not None else 1.15 * max(orders) * n[-1] / 60.0
+    fig = new_figure(SINGLE_SIZE)
+    ax = fig.subplots()
+    shown = [k for k in range(F.shape[1]) if np.nanmin(F[:, k]) <= top]
+    for k in shown:
+        ax.plot(n, F[:, k], lw=1.6, color="C0", label="natural frequencies" if k == shown[0] else None)
+    for order, dash in zip(orders, itertools.cycle(ORDER_DASHES)):
+        ax.plot(n, order * n / 60.0, ls=dash, lw=0.9, color=ORDER_COLOUR, label=f"order {order:g}")
+        end = min(n[-1], top * 60.0 / order)
+        ax.text(end, order * end / 60.0, f" {order:g}", color=ORDER_COLOUR, fontsize=8, va="bottom", ha="right")
+    cross = [c for c in crossings if c["frequency_hz"] <= top]
+    if cross:
+        ax.plot([c["speed_rpm"] for c in cross], [c["frequency_hz"] for c in cross], "o", ms=6, mfc="none",
+                mec=CROSSING_COLOUR, mew=1.4, label="crossings")
+        for c in cross:
+            ax.annotate(f"{c['speed_rpm']:.0f}", (c["speed_rpm"], c["frequency_hz"]), xytext=(4, -10),
+                        textcoords="offset points", fontsize=7, color=CROSSING_COLOUR)
+    ax.set_xlim(n[0], n[-1])
+    ax.set_ylim(0.0, top)
+    ax.set_xlabel("engine speed [rev/min]")
+    ax.set_ylabel("frequency [Hz]")
+    ax.grid(True, alpha=GRID_ALPHA)
+    legend_right(ax)
+    hidden = F.shape[1] - len(shown)
+    ax.set_title(title + (f" ({hidden} mode{'s' if hidden != 1 else ''} above {top:.0f} Hz not shown)"
+                          if hidden else ""), fontsize=10)
     return save_figure(fig, path)

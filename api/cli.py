@@ -440,6 +440,7 @@ PASSTHROUGH = {
     "cosim": ("cli_fmu", "cosim_main", "co-simulate FMUs in fmpy"),
     "modes": ("cli_nvh", "modes_main", "natural frequencies, damping ratios and mode shapes (linearised)"),
     "plot": ("cli_nvh", "plot_main", "plot the time histories of a saved run (.npz)"),
+    "campbell": ("cli_nvh", "campbell_main", "Campbell diagram: natural frequencies against engine speed, orders"),
 }
 
 

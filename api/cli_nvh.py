@@ -1,4 +1,4 @@
-"""``gearrattle modes`` and ``gearrattle plot``: the NVH command lines (gearrattle.analysis.modes,
+"""``gearrattle modes``, ``gearrattle campbell`` and ``gearrattle plot``: the NVH command lines (gearrattle.analysis.modes,
 gearrattle.analysis.plots).  ``--preset`` and ``--set`` mean what they mean for ``gearrattle simulate``."""
 from __future__ import annotations
 
@@ -6,7 +6,8 @@ import json
 
 from .cli import ArgumentParser, _configured_simulation, check_output, run_command
 
-__all__ = ["build_modes_parser", "modes_main", "build_plot_parser", "plot_main", "plot_signals"]
+__all__ = ["build_modes_parser", "modes_main", "build_plot_parser", "plot_main", "plot_signals",
+           "build_campbell_parser", "campbell_main", "check_plot_options"]
 
 SET_HELP = "override a runtime parameter: a number in SI, or a number and a unit (\"clutch.k_c1=0.1 N*m/deg\")"
 
@@ -112,3 +113,66 @@ def cmd_plot(args) -> int:
 def plot_main(argv=None) -> int:
     ap = build_plot_parser()
     return run_command("gearrattle plot", lambda: cmd_plot(ap.parse_args(argv)))
+
+
+# ----------------------------------------------------------------------------------------------
+# campbell
+
+def _orders(text: str) -> tuple[float, ...]:
+    import argparse
+    try:
+        orders = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give engine orders separated by commas, e.g. 2,4,6") from None
+    if not orders or any(not (0 < o < 1e3) for o in orders):
+        raise argparse.ArgumentTypeError(f"{text!r}: engine orders must be above 0 and below 1000")
+    return tuple(int(o) if o.is_integer() else o for o in orders)
+
+
+def build_campbell_parser() -> ArgumentParser:
+    from .cli import positive_int
+    ap = ArgumentParser(
+        prog="gearrattle campbell",
+        description="Campbell diagram: the natural frequencies of gearrattle modes against engine speed (the "
+                    "reference speed w0, every body at its mean speed), the engine orders as lines, their "
+                    "crossings marked.",
+        epilog="example: gearrattle campbell paper_idle --out campbell.png --from 200 --to 3000")
+    _add_model_options(ap)
+    ap.add_argument("--out", required=True, help="the figure to write (.png, .svg or .pdf)")
+    ap.add_argument("--from", dest="n_from", type=float, default=200.0, help="lowest engine speed [rev/min] (default 200)")
+    ap.add_argument("--to", dest="n_to", type=float, default=3000.0, help="highest engine speed [rev/min] (default 3000)")
+    ap.add_argument("--speeds", type=positive_int, default=57, help="speeds linearised at (default 57: every 50 rev/min)")
+    ap.add_argument("--orders", type=_orders, default=(2, 4, 6), help="engine orders drawn (default 2,4,6)")
+    ap.add_argument("--contact", choices=("drive", "open"), default="drive",
+                    help="meshes held on the drive flank (default) or open")
+    ap.add_argument("--stage", type=int, choices=(1, 2), default=1, help="clutch stage (default 1)")
+    ap.add_argument("--json", action="store_true",
+                    help='also print one JSON line ("speeds_rpm", "frequencies_hz" per speed, "crossings")')
+    return ap
+
+
+def cmd_campbell(args) -> int:
+    import numpy as np
+    from .analysis.modes import campbell
+    from .analysis.plots import plot_campbell
+    from .components.errors import UserError
+    check_plot_options(args.out, None, option="--out")
+    if not 0 < args.n_from < args.n_to < 1e5 or args.speeds < 2:
+        raise UserError(f"--from {args.n_from:g} --to {args.n_to:g} --speeds {args.speeds}: need "
+                        f"0 < from < to < 100000 rev/min and at least 2 speeds")
+    sim = _configured_simulation(args)
+    c = campbell(sim.system, sim.p, np.linspace(args.n_from, args.n_to, args.speeds), orders=args.orders,
+                 contact=args.contact, stage=args.stage)
+    plot_campbell(c.speeds_rpm, c.frequencies_hz, c.orders, c.crossings, args.out,
+                  title=f"{c.model}: meshes {args.contact}, clutch stage {args.stage}")
+    for x in c.crossings:
+        print(f"order {x['order']:g} crosses mode {x['mode']} ({x['frequency_hz']:.4g} Hz) at {x['speed_rpm']:.0f} rev/min")
+    print(f"figure written to {args.out}")
+    if args.json:
+        print(json.dumps(c.to_json()))
+    return 0
+
+
+def campbell_main(argv=None) -> int:
+    ap = build_campbell_parser()
+    return run_command("gearrattle campbell", lambda: cmd_campbell(ap.parse_args(argv)))
