@@ -10,7 +10,7 @@ import math
 import re
 
 import sympy as sp
-from sympy.printing.c import C99CodePrinter
+from sympy.printing.c import C99CodePrinter, get_math_macros
 
 # what a symbol may print as: x[3], p[0], c12, t (every model symbol is mapped to an array element
 # before printing, so a name never reaches the C)
@@ -27,6 +27,9 @@ def comment_text(text) -> str:
 
 
 class _Printer(C99CodePrinter):
+    # pi, 1/pi, ... as gr_model.h's GR_PI, GR_1_PI (M_PI is POSIX, not C99 or MSVC)
+    math_macros = {e: "GR_" + m[2:] for e, m in get_math_macros().items()}
+
     def _print_Symbol(self, expr):
         if not _C_OPERAND.fullmatch(expr.name):
             raise ValueError(f"symbol {comment_text(expr.name)!r} is not a state, parameter, input or mode "

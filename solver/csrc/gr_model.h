@@ -26,6 +26,21 @@
 #ifndef GR_MODEL_H
 #define GR_MODEL_H
 
+/* The constants the generated C names (system/codegen.py prints GR_PI for M_PI, ...): M_PI and its
+ * kin are POSIX, not C99, and MSVC hides them behind _USE_MATH_DEFINES.  Same digits as glibc's. */
+#define GR_E        2.718281828459045235360287471352662498
+#define GR_LOG2E    1.442695040888963407359924681001892137
+#define GR_LN2      0.693147180559945309417232121458176568
+#define GR_LN10     2.302585092994045684017991454684364208
+#define GR_PI       3.141592653589793238462643383279502884
+#define GR_PI_2     1.570796326794896619231321691639751442
+#define GR_PI_4     0.785398163397448309615660845819875721
+#define GR_1_PI     0.318309886183790671537767526745028724
+#define GR_2_PI     0.636619772367581343075535053490057448
+#define GR_2_SQRTPI 1.128379167095512573896158903121545172
+#define GR_SQRT2    1.414213562373095048801688724209698079
+#define GR_SQRT1_2  0.707106781186547524400844362104849039
+
 typedef void (*gr_fun_t)(double t, const double *x, const double *p, const double *u,
                          const int *mode, double *out);
 typedef int (*gr_update_t)(double t, double *x, const double *p, const double *u, int *mode);
