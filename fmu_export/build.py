@@ -6,8 +6,11 @@ The C compiler is the project's one (solver/build.py :func:`~gearrattle.solver.b
 or broken compiler gives the same one-line message as for the compiled solver.  Every compiler run is
 bounded by solver/build.py's ``COMPILE_TIMEOUT``; the probe by :data:`PROBE_TIMEOUT`.
 
-``sources/`` holds everything needed to rebuild the binary (``<id>_model.c``, ``fmi2_wrapper.c``,
-``gr_integrators.c`` -- the translation units, :data:`SOURCE_FILES` -- and their headers);
+``sources/`` holds everything needed to rebuild the binary: two translation units
+(:func:`source_files`), ``gr_fmu.c`` (includes ``gr_integrators.c`` and ``fmi2_wrapper.c``) and
+``gr_fmu_model.c`` (includes ``<id>_model.c``), which hide every symbol but the fmi2 functions
+without any compiler flag, plus the headers.  The binary is built from exactly
+that file, in ``sources/`` with relative names (no build path reaches it: same model, same bytes).
 :class:`Toolchain` says for which platform folder and library suffix a compiler builds.
 """
 from __future__ import annotations
@@ -25,15 +28,17 @@ from ..solver.build import COMPILE_TIMEOUT, check_compiler
 from .errors import ExportError, FmuBuildError
 from .metadata import FmuLayout, FmuMetadata
 
-__all__ = ["Toolchain", "host_toolchain", "copy_sources", "compile_objects", "probe_model", "check_sizes",
-           "write_layout_header", "link", "CS_METHODS", "PROBE_TIMEOUT"]
+__all__ = ["Toolchain", "host_toolchain", "copy_sources", "probe_model", "check_sizes", "write_layout_header",
+           "build_library", "source_files", "model_source", "CS_METHODS", "PROBE_TIMEOUT", "UNITS"]
 
 #: Co-Simulation integrators of fmi2_wrapper.c
 CS_METHODS = {"dopri5": "GR_DOPRI5", "rodas4": "GR_RODAS4"}
 #: wall-time bound of the model probe [s]
 PROBE_TIMEOUT = 60.0
-#: flags of every object (hidden symbols: only the fmi2 functions are exported, see fmi2_wrapper.c)
+#: flags of the binary (gr_fmu.c hides every other symbol itself; the flag is a second guard)
 BASE_CFLAGS = ("-O2", "-fPIC", "-fvisibility=hidden")
+#: the FMU's translation units (fmu_export/csrc): integrators + wrapper, and the model
+UNITS = ("gr_fmu.c", "gr_fmu_model.c")
 
 
 @dataclass(frozen=True)
@@ -81,29 +86,33 @@ def csrc_dirs() -> tuple[Path, Path]:
     return fmu_csrc, solver_csrc
 
 
+def model_source(model_identifier: str) -> str:
+    return f"{model_identifier}_model.c"
+
+
 def source_files(model_identifier: str) -> list[str]:
     """The translation units of the FMU (listed in the model description's SourceFiles)."""
-    return [f"{model_identifier}_model.c", "fmi2_wrapper.c", "gr_integrators.c"]
+    return list(UNITS)
 
 
 def copy_sources(c_src: str, model_identifier: str, src: Path) -> None:
     """Fill ``src`` (the FMU's sources/ folder) with the model C and the shipped C files."""
     fmu_csrc, solver_csrc = csrc_dirs()
-    for f in (fmu_csrc / "fmi2_wrapper.c", solver_csrc / "gr_model.h", solver_csrc / "gr_integrators.h",
-              solver_csrc / "gr_integrators.c"):
+    for f in (fmu_csrc / "fmi2_wrapper.c", *(fmu_csrc / u for u in UNITS), solver_csrc / "gr_model.h",
+              solver_csrc / "gr_integrators.h", solver_csrc / "gr_integrators.c"):
         if not f.is_file():
             raise FmuBuildError(f"missing C source {f}")
     src.mkdir(parents=True)
-    (src / f"{model_identifier}_model.c").write_text(c_src)
+    (src / model_source(model_identifier)).write_text(c_src)
     for f in ("gr_model.h", "gr_integrators.h", "gr_integrators.c"):
-        shutil.copy2(solver_csrc / f, src / f)
-    shutil.copy2(fmu_csrc / "fmi2_wrapper.c", src / "fmi2_wrapper.c")
-    for f in sorted(fmu_csrc.glob("fmi2*.h")):
-        shutil.copy2(f, src / f.name)
+        shutil.copyfile(solver_csrc / f, src / f)
+    for f in ("fmi2_wrapper.c", *UNITS, *sorted(g.name for g in fmu_csrc.glob("fmi2*.h"))):
+        shutil.copyfile(fmu_csrc / f, src / f)
 
 
-def cflags(src: Path, extra_cflags: Sequence[str]) -> list[str]:
-    return [*BASE_CFLAGS, "-I", str(src), *extra_cflags]
+def cflags(extra_cflags: Sequence[str]) -> list[str]:
+    """Flags of a compile run in sources/ (headers found there: no build path in the command)."""
+    return [*BASE_CFLAGS, "-I.", *extra_cflags]
 
 
 def _run(cmd: list[str], cwd: Path, what: str) -> None:
@@ -114,27 +123,6 @@ def _run(cmd: list[str], cwd: Path, what: str) -> None:
         raise FmuBuildError(f"{what} did not finish within {COMPILE_TIMEOUT:g} s ({' '.join(cmd)})") from None
     if r.returncode != 0:
         raise FmuBuildError(f"{what} failed ({' '.join(cmd)}):\n{r.stdout}")
-
-
-def compile_objects(tc: Toolchain, flags: list[str], jobs: dict[str, tuple[Path, Path]], cwd: Path) -> None:
-    """Compile ``{what: (source, object)}`` in parallel; none outlives a failed build."""
-    cmds = {k: [*tc.cmd, *flags, "-c", str(s), "-o", str(o)] for k, (s, o) in jobs.items()}
-    procs = {k: subprocess.Popen(v, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                 stdin=subprocess.DEVNULL)
-             for k, v in cmds.items()}
-    try:
-        for k, p in procs.items():
-            try:
-                outp, _ = p.communicate(timeout=COMPILE_TIMEOUT)
-            except subprocess.TimeoutExpired:
-                raise FmuBuildError(f"compiling the {k} did not finish within {COMPILE_TIMEOUT:g} s") from None
-            if p.returncode != 0:
-                raise FmuBuildError(f"compiling the {k} failed ({' '.join(cmds[k])}):\n{outp}")
-    finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.kill()
-                p.wait()
 
 
 _PROBE_C = r"""
@@ -178,12 +166,13 @@ int main(void) {
 
 
 
-def probe_model(tc: Toolchain, flags: list[str], model_o: Path, obj: Path, cwd: Path) -> dict:
+def probe_model(tc: Toolchain, extra_cflags: Sequence[str], model_c: Path, obj: Path) -> dict:
     """Sizes, callbacks, content hash and atol of the compiled GR_MODEL, read by running a probe
-    linked with it (a host program: the toolchain must build for this machine)."""
+    built with it (unoptimized: it only reads constants; a host program: ``tc`` builds for this
+    machine)."""
     (obj / "probe.c").write_text(_PROBE_C)
-    _run([*tc.cmd, *flags, str(obj / "probe.c"), str(model_o), "-o", str(obj / "probe"), "-lm"], cwd,
-         "linking the model probe")
+    _run([*tc.cmd, *cflags(extra_cflags), "-O0", "-I", str(model_c.parent), str(obj / "probe.c"), str(model_c),
+          "-o", str(obj / "probe"), "-lm"], obj, "building the model probe")
     try:
         r = subprocess.run([str(obj / "probe")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                            timeout=PROBE_TIMEOUT, stdin=subprocess.DEVNULL)
@@ -252,6 +241,8 @@ def write_layout_header(path: Path, meta: FmuMetadata, lay: FmuLayout, *, model_
         "/* fmu_layout.h -- generated by gearrattle.fmu_export.fmu.build_fmu; do not edit. */",
         "#ifndef FMU_LAYOUT_H", "#define FMU_LAYOUT_H",
         f"#define FMU_MODEL_IDENTIFIER {_c_string(model_identifier)}",
+        f"#define FMU_MODEL_SOURCE {_c_string(model_source(model_identifier))}",
+        "#ifndef FMU_LAYOUT_NAMES_ONLY",
         f"#define FMU_GUID {_c_string(guid)}",
         f"#define FMU_NX {lay.nx}", f"#define FMU_NY {lay.ny}", f"#define FMU_NU {lay.nu}",
         f"#define FMU_NP {lay.np}", f"#define FMU_NG {ng}", f"#define FMU_NM {lay.nm}",
@@ -271,11 +262,11 @@ def write_layout_header(path: Path, meta: FmuMetadata, lay: FmuLayout, *, model_
     body += _c_array("unsigned char", "FMU_P_TUNABLE", ["1" if p.tunable else "0" for p in meta.parameters],
                      "FMU_NP")
     body += _c_array("char *const", "FMU_NAMES", [_c_string(n) for n in names], "FMU_VR_END")
-    body += "#endif\n"
+    body += "#endif\n#endif\n"
     path.write_text(body)
 
 
-def link(tc: Toolchain, extra_cflags: Sequence[str], objects: list[Path], lib: Path, cwd: Path) -> None:
-    """Link the FMU's shared library from its objects."""
-    _run([*tc.cmd, "-shared", *extra_cflags, "-o", str(lib), *map(str, objects), "-lm"], cwd,
-         "linking the FMU binary")
+def build_library(tc: Toolchain, extra_cflags: Sequence[str], src: Path, lib: Path) -> None:
+    """The FMU's shared library from its translation units, compiled in ``src`` (sources/)."""
+    _run([*tc.cmd, *cflags(extra_cflags), "-shared", *UNITS, "-o", str(lib), "-lm"], src,
+         "building the FMU binary")

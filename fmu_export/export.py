@@ -206,10 +206,11 @@ def _precheck(source, cut, keep, side=None) -> None:
 
 
 def _describe(system, cut=None, side=None) -> str:
-    src = system.info.get("source") or system.name
+    """The FMU's description: from the model alone (never its path, which would make the same
+    model exported from another folder a different FMU)."""
     if cut is None:
-        return f"gearrattle model {system.name} ({src})"
-    return (f"gearrattle model {src}, part {side!r} of the cut at {cut.element}; pairing: "
+        return f"gearrattle model {system.name}"
+    return (f"gearrattle model {cut.model.name}, part {side!r} of the cut at {cut.element}; pairing: "
             + "; ".join(str(c) for c in cut.pairing))
 
 

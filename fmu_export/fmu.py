@@ -4,17 +4,18 @@
 ``solver/csrc/gr_model.h``) and the variable metadata, and writes an ``.fmu`` archive::
 
     modelDescription.xml
-    binaries/linux64/<modelIdentifier>.so      model + fmi2_wrapper.c + gr_integrators.c
+    binaries/linux64/<modelIdentifier>.so      built from the <SourceFiles> alone
     sources/                                   everything needed to rebuild the binary
-        <modelIdentifier>_model.c, fmi2_wrapper.c, gr_integrators.c   (listed in <SourceFiles>)
+        gr_fmu.c, gr_fmu_model.c (<SourceFiles>; they include the three below, export only fmi2*)
+        <modelIdentifier>_model.c, fmi2_wrapper.c, gr_integrators.c
         fmu_layout.h, gr_model.h, gr_integrators.h, fmi2*.h
 
 The FMU needs no Python at run time.  The jobs are in separate modules:
 
 * fmu_export/metadata.py -- the variables (:class:`FmuMetadata`, value references :class:`FmuLayout`,
   units in the FMI spelling, their SI base units from components/units.py);
-* fmu_export/build.py -- the sources tree, compiling (solver/build.py's compiler), the model probe,
-  ``fmu_layout.h`` (the one place user names become C literals), linking;
+* fmu_export/build.py -- the sources tree, the model probe, ``fmu_layout.h`` (the one place user
+  names become C literals), compiling the binary (solver/build.py's compiler);
 * fmu_export/model_description.py -- modelDescription.xml (the one place text becomes XML);
 * fmu_export/package.py -- the archive, written to a ``.part`` file and renamed;
 * this module -- :func:`build_fmu`: the checks of a request and the order of the steps.
@@ -33,8 +34,8 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from ..runs.progress import Progress
-from .build import (CS_METHODS, check_sizes, cflags, compile_objects, copy_sources, host_toolchain, link,
-                    probe_model, source_files, write_layout_header)
+from .build import (CS_METHODS, UNITS, build_library, check_sizes, copy_sources, host_toolchain,
+                    model_source, probe_model, source_files, write_layout_header)
 from .errors import ExportError, FmuBuildError
 from .metadata import FmuLayout, FmuMetadata, InputVar, ModeVar, OutputVar, ParameterVar, StateVar
 from .model_description import LOG_CATEGORIES, model_description, xml_text
@@ -60,7 +61,7 @@ WRAPPER_VERSION = "1"
 _IDENT_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 #: longest modelIdentifier: it names files (<id>_model.c, <id>.so) and must stay far below NAME_MAX
 MAX_IDENTIFIER = 64
-#: progress steps of one build_fmu (compile, probe, wrapper + link, archive)
+#: progress steps of one build_fmu (sources, probe, binary, archive)
 BUILD_STEPS = 4
 
 
@@ -101,7 +102,7 @@ def build_fmu(
         Default: a temporary directory, removed.
     max_steps_per_do_step : integrator step budget of one fmi2DoStep; beyond it the step returns
         fmi2Discard (protects a master from a practically endless step).
-    progress : report the steps (compiling, probing, linking, packing: :data:`BUILD_STEPS`) on stderr
+    progress : report the steps (sources, probe, binary, archive: :data:`BUILD_STEPS`) on stderr
         (:class:`~gearrattle.runs.progress.Progress`), once the request has passed its checks.
     """
     meta = meta if isinstance(meta, FmuMetadata) else FmuMetadata.from_dict(meta)
@@ -152,24 +153,19 @@ def _build(c_src: str, meta: FmuMetadata, archive: Path, root: Path, tc, *, mode
     src = tree / "sources"
     copy_sources(c_src, model_identifier, src)
     obj.mkdir()
-    flags = cflags(src, extra_cflags)
-    model_c, wrapper_c, integrators_c = (src / f for f in source_files(model_identifier))
-    compile_objects(tc, flags, {"model": (model_c, obj / "model.o"),
-                                "integrators": (integrators_c, obj / "gr_integrators.o")}, root)
     step()
-    info = probe_model(tc, flags, obj / "model.o", obj, root)
+    info = probe_model(tc, extra_cflags, src / model_source(model_identifier), obj)
     lay = check_sizes(info, meta)
     step()
     tol = experiment[3]
     nominals = _nominals(meta, info.get("atol"), tol)
     guid = _guid(model_identifier, info.get("content_hash") or "", c_src, meta, cs_method, experiment, nominals,
-                 max_steps, wrapper_c.read_bytes(), integrators_c.read_bytes())
+                 max_steps, *((src / f).read_bytes() for f in ("fmi2_wrapper.c", "gr_integrators.c", *UNITS)))
     write_layout_header(src / "fmu_layout.h", meta, lay, model_identifier=model_identifier, guid=guid,
                         ng=info["ng"], cs_method=cs_method, tolerance=tol, max_steps=max_steps, nominals=nominals)
-    compile_objects(tc, flags, {"FMI wrapper": (wrapper_c, obj / "fmi2_wrapper.o")}, root)
     lib = tree / "binaries" / tc.platform / (model_identifier + tc.suffix)
     lib.parent.mkdir(parents=True)
-    link(tc, extra_cflags, [obj / "model.o", obj / "fmi2_wrapper.o", obj / "gr_integrators.o"], lib, root)
+    build_library(tc, extra_cflags, src, lib)
     step()
     xml = model_description(meta, lay, meta.mode_vars(lay.nm), guid=guid, model_identifier=model_identifier,
                             description=description, experiment=experiment, nominals=nominals, ng=info["ng"],
@@ -194,13 +190,12 @@ def _nominals(meta: FmuMetadata, atol, tol: float) -> list[float]:
 
 
 def _guid(model_identifier: str, content_hash: str, c_src: str, meta: FmuMetadata, cs_method: str,
-          experiment, nominals: list[float], max_steps: int, wrapper_src: bytes, integrators_src: bytes) -> str:
-    """The FMU's GUID: a hash of everything the binary and the description are made of."""
+          experiment, nominals: list[float], max_steps: int, *shipped_c: bytes) -> str:
+    """The FMU's GUID: a hash of everything the binary and the description are made of (no path)."""
     h = hashlib.sha256()
     for part in (b"gearrattle-fmu", WRAPPER_VERSION.encode(), model_identifier.encode(), content_hash.encode(),
                  c_src.encode(), json.dumps(meta.to_dict(), sort_keys=True).encode(), cs_method.encode(),
-                 repr(experiment).encode(), repr(nominals).encode(), str(max_steps).encode(), wrapper_src,
-                 integrators_src):
+                 repr(experiment).encode(), repr(nominals).encode(), str(max_steps).encode(), *shipped_c):
         h.update(len(part).to_bytes(8, "little"))
         h.update(part)
     return "{" + str(uuid.UUID(bytes=h.digest()[:16], version=4)) + "}"

@@ -9,6 +9,7 @@ import re
 import xml.etree.ElementTree as ET
 from datetime import datetime, timezone
 
+from .errors import ExportError
 from .metadata import FmuLayout, FmuMetadata, ModeVar, base_unit
 
 __all__ = ["LOG_CATEGORIES", "model_description", "xml_text", "xml_document", "base_unit_attrs", "unit_names"]
@@ -87,16 +88,26 @@ def model_description(meta: FmuMetadata, lay: FmuLayout, modes: list[ModeVar], *
     return xml_document(root).encode("utf-8")
 
 
+def _generation_time() -> dict[str, str]:
+    """generationDateAndTime from $SOURCE_DATE_EPOCH; none without it (optional in FMI 2.0): the
+    same model exports to the same bytes."""
+    epoch = os.environ.get("SOURCE_DATE_EPOCH", "").strip()
+    if not epoch:
+        return {}
+    if not epoch.isdigit() or len(epoch) > 11:
+        raise ExportError(f"SOURCE_DATE_EPOCH={epoch[:20]!r}: must be whole seconds since 1970")
+    when = datetime.fromtimestamp(int(epoch), timezone.utc)
+    return {"generationDateAndTime": when.strftime("%Y-%m-%dT%H:%M:%SZ")}
+
+
 def _root(meta: FmuMetadata, *, guid, model_identifier, description, ng, generation_tool) -> ET.Element:
-    epoch = os.environ.get("SOURCE_DATE_EPOCH")
-    when = datetime.fromtimestamp(int(epoch), timezone.utc) if epoch else datetime.now(timezone.utc)
     return ET.Element("fmiModelDescription", {
         "fmiVersion": "2.0",
         "modelName": meta.model_name or model_identifier,
         "guid": guid,
         **({"description": description} if description else {}),
         "generationTool": generation_tool,
-        "generationDateAndTime": when.strftime("%Y-%m-%dT%H:%M:%SZ"),
+        **_generation_time(),
         "variableNamingConvention": "flat",
         "numberOfEventIndicators": str(ng),
     })

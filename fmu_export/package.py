@@ -68,10 +68,21 @@ def replacing(out_path: str | os.PathLike):
 
 
 
+#: the time stamp of every archive member (the zip epoch): an FMU's bytes depend on its content only
+ZIP_DATE_TIME = (1980, 1, 1, 0, 0, 0)
+
+
 def write_archive(archive: Path, tree: Path, lib: Path, plat: str) -> None:
-    """Zip the FMU: modelDescription.xml, the binary under binaries/<plat>/, and sources/."""
+    """Zip the FMU: modelDescription.xml, the binary under binaries/<plat>/, and sources/ --
+    reproducibly: members sorted by name, fixed time stamps and permissions."""
+    members = {"modelDescription.xml": (tree / "modelDescription.xml", 0o644),
+               f"binaries/{plat}/{lib.name}": (lib, 0o755)}
+    members.update({f"sources/{f.name}": (f, 0o644) for f in (tree / "sources").iterdir()})
     with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as zf:
-        zf.write(tree / "modelDescription.xml", "modelDescription.xml")
-        zf.write(lib, f"binaries/{plat}/{lib.name}")
-        for f in sorted((tree / "sources").iterdir()):
-            zf.write(f, f"sources/{f.name}")
+        for name in sorted(members):
+            path, mode = members[name]
+            info = zipfile.ZipInfo(name, ZIP_DATE_TIME)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.create_system = 3                   # unix: the mode below is what unzip restores
+            info.external_attr = (0o100000 | mode) << 16
+            zf.writestr(info, path.read_bytes())

@@ -832,7 +832,7 @@ def test_build_and_validate(toy_fmu, build_times):
         md = zf.read("modelDescription.xml").decode()
     assert "modelDescription.xml" in names
     assert f"binaries/linux64/{MODEL_ID}.so" in names
-    for f in (f"{MODEL_ID}_model.c", "fmi2_wrapper.c", "gr_integrators.c", "fmu_layout.h", "gr_model.h",
+    for f in ("gr_fmu.c", "gr_fmu_model.c", f"{MODEL_ID}_model.c", "fmi2_wrapper.c", "gr_integrators.c", "fmu_layout.h", "gr_model.h",
               "gr_integrators.h", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
         assert f"sources/{f}" in names, f
     from fmpy import read_model_description
@@ -845,7 +845,7 @@ def test_build_and_validate(toy_fmu, build_times):
     assert d.coSimulation.canHandleVariableCommunicationStepSize
     assert d.coSimulation.canInterpolateInputs
     src = d.buildConfigurations[0].sourceFileSets[0].sourceFiles
-    assert sorted(src) == sorted([f"{MODEL_ID}_model.c", "fmi2_wrapper.c", "gr_integrators.c"])
+    assert src == ["gr_fmu.c", "gr_fmu_model.c"]      # they include the integrators + wrapper, and the model
     assert md.count("<SourceFiles>") == 2
     assert d.numberOfEventIndicators == 2 and d.numberOfContinuousStates == 4
     assert d.defaultExperiment.stopTime == str(T_CS) or float(d.defaultExperiment.stopTime) == T_CS

@@ -278,7 +278,7 @@ def test_fmus_validate_and_variables_match_the_system(built, sim):
         assert info["n_states"] == s.nx and info["n_events"] == s.ng
         assert info["cs_interpolate"] and info["cs_variable_step"] and info["state_get_set"]
         assert info["experiment"] == [0.0, 3.0, 1e-4, 1e-6]
-        assert any(f.endswith("_model.c") for f in info["sources"]) and "fmi2_wrapper.c" in info["sources"]
+        assert info["sources"] == ["gr_fmu.c", "gr_fmu_model.c"]    # they include integrators + wrapper, model
         by_name = {v["name"]: v for v in info["vars"]}
         expect = ([(n, u, "local") for n, u in zip(s.state_names, s.state_units)]
                   + [(fmu_output_name(s, n), u, "output") for n, u in zip(s.output_names, s.output_units)]

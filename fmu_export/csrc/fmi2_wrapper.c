@@ -542,20 +542,24 @@ static int in_block(fmi2ValueReference vr, unsigned base, unsigned n)
     REQUIRE_PTR(vr, fname)                                                                    \
     REQUIRE_PTR(value, fname)
 
+/* Every requested value is written; a non-finite one (the model evaluated outside its domain) makes
+ * the call fmi2Discard (FMI 2.0.2, 2.1.3: the master retries with a smaller step), and the log
+ * names the first such variable and how many there are.  Finite values in the same call are
+ * exact, and a non-finite variable that was not requested does not change the status. */
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
 {
     double dx[NX_], y[NY_];
-    int have_dx = 0, have_y = 0, nonfinite = 0;
-    size_t k;
+    int have_dx = 0, have_y = 0;
+    size_t k, n_bad = 0, first_bad = 0;
     GET_VALUES_INST(c, "fmi2GetReal", GET_STATES)
     for (k = 0; k < nvr; k++) {
         fmi2ValueReference r = vr[k];
         if (IN_BLOCK(r, FMU_VR_X, FMU_NX)) value[k] = in->c.x[r - FMU_VR_X];
         else if (IN_BLOCK(r, FMU_VR_DX, FMU_NX)) {
-            if (!have_dx) { eval_dx(in, dx); have_dx = 1; if (!finite_all(dx, FMU_NX)) nonfinite = 1; }
+            if (!have_dx) { eval_dx(in, dx); have_dx = 1; }
             value[k] = dx[r - FMU_VR_DX];
         } else if (IN_BLOCK(r, FMU_VR_Y, FMU_NY)) {
-            if (!have_y) { eval_y(in, y); have_y = 1; if (!finite_all(y, FMU_NY)) nonfinite = 1; }
+            if (!have_y) { eval_y(in, y); have_y = 1; }
             value[k] = y[r - FMU_VR_Y];
         } else if (IN_BLOCK(r, FMU_VR_U, FMU_NU)) value[k] = in->c.u[r - FMU_VR_U];
         else if (IN_BLOCK(r, FMU_VR_P, FMU_NP)) value[k] = in->c.p[r - FMU_VR_P];
@@ -564,9 +568,11 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
                  (unsigned)r);
             return fmi2Error;
         }
+        if (!isfinite(value[k]) && n_bad++ == 0) first_bad = k;
     }
-    if (nonfinite) {
-        flog(in, fmi2Discard, "fmi2GetReal: the model returned non-finite values at t=%g", in->c.t);
+    if (n_bad) {
+        flog(in, fmi2Discard, "fmi2GetReal: %s is non-finite at t=%g (%lu of the %lu values requested)",
+             var_name(vr[first_bad]), in->c.t, (unsigned long)n_bad, (unsigned long)nvr);
         return fmi2Discard;
     }
     return fmi2OK;

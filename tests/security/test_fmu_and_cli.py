@@ -96,6 +96,7 @@ def test_the_part_file_is_removed_when_writing_the_archive_fails(tmp_path, monke
     def full_disk(*a, **k):
         raise OSError(28, "No space left on device")
     monkeypatch.setattr(zipfile.ZipFile, "write", full_disk)
+    monkeypatch.setattr(zipfile.ZipFile, "writestr", full_disk)
     with pytest.raises(OSError, match="No space"):
         build_fmu(GAIN_C, gain_meta(), tmp_path / "g.fmu", model_identifier="gain")
     assert list(tmp_path.iterdir()) == []
