@@ -15,6 +15,11 @@ Eigenvalues ``lambda`` in complex pairs are the modes: natural frequency ``|lamb
 damping ratio ``-Re(lambda) / |lambda|``.  Real eigenvalues are rigid-body (``|lambda|`` below
 :data:`RIGID_TOL` times the largest) or overdamped/first-order motions; both are left out of the
 modes and listed in ``real_eigenvalues``.  :func:`campbell` repeats this over engine speeds.
+
+Under the smooth clutch law a hysteresis H > 0 linearises at zero slip speed into a damper of
+(2/pi) sigma H/2 that locks the clutch (its mode becomes overdamped); the stick/slip law (a constant
+friction torque while slipping) keeps the spring's mode.  The stage is chosen, not found: a loaded
+driveline whose static twist lies beyond ``phi`` needs ``stage=2``.
 """
 from __future__ import annotations
 
