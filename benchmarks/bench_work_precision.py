@@ -194,6 +194,8 @@ def noise_floor_pct(ref: dict, n_ens: int) -> float:
 
 
 def plot(rows, ref, n_ens: int, path: Path) -> None:
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
     from gearrattle.analysis.plots import GRID_ALPHA, PANEL_HEIGHT, legend_below, new_figure, save_figure
     cases = list(dict.fromkeys(r["case"] for r in rows))
     labels = list(dict.fromkeys(r["method"] for r in rows))
@@ -212,6 +214,10 @@ def plot(rows, ref, n_ens: int, path: Path) -> None:
                 handles[label] = h
         h = ax.axvline(noise_floor_pct(ref[c], n_ens), color="0.5", ls="--", lw=1)
         handles["1 SE: statistical floor"] = h
+        for axis in (ax.xaxis, ax.yaxis):           # plain numbers on 1-2-5 ticks: the ranges are short
+            axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+            axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+            axis.set_minor_formatter(NullFormatter())
         ax.set_title(case_name(c), fontsize=9)
         ax.set_xlabel("G.I. error, % (worst mesh)")
         ax.set_ylabel("CPU s per case")
