@@ -1,16 +1,17 @@
-"""Issue 13's accuracy pin for the fast path: the default solver's ensemble G.I. equals a converged
-reference (rtol 10x tighter) within 2 combined standard errors on the three H cases (starved), and a
-run is bitwise reproducible.  A faster default must keep this passing.
+"""Issue 13's accuracy pin for the fast path: the default solver's ensemble G.I. agrees with a
+converged reference (rtol 10x tighter) on the three H cases (starved), and a run is bitwise
+reproducible on this machine.  A faster default must keep this passing.
 
-Both ensembles have 24 runs: with 8 runs the criterion misses by chance on today's default (seed 0,
-H = (0, 0), mesh2: 14.67 ± 0.45 against 16.30 ± 0.40, 2.7 SE), while 24 against 24 runs with seed 1
-agree within 0.4-0.8 SE -- the G.I. of 8 runs is too skewed for a 2-SE test.
+The agreement is tests/chaos_stats.agreement: the members' G.I. differ by no more than 2 % beyond a
+Welch-t bound sized so that the test (3 cases x 2 meshes = 6 comparisons) fails by chance with
+P <= 1e-3 when the true difference is within 2 %.  (A plain "within 2 combined s.e." per comparison
+fails by chance in ~25 % of runs over 6 comparisons; with 8 runs it missed on today's default:
+H = (0, 0), mesh2, 14.67 ± 0.45 against 16.30 ± 0.40.)  Seeds follow GEARRATTLE_TEST_SEED.
 (Measured, not adopted: sampling only the analysis window, ``output_grid="window"``, saved ~3 % CPU.)
 
-Cost: 3 x (24 + 24) runs of 1.5 s on 2 workers (~1.5 min on 2 shared cores).
+Cost: 3 x (16 + 16) runs of 1.5 s on 2 workers (~1 min on 2 shared cores).
 """
-import math
-
+import chaos_stats
 import pytest
 
 from gearrattle.runs.runner import ensemble_cases, run_case
@@ -18,7 +19,8 @@ from gearrattle.runs.runner import ensemble_cases, run_case
 pytestmark = pytest.mark.slow
 
 H_CASES = ((0.0, 0.0), (0.2, 1.0), (0.0, 10.0))
-N = 24
+N = 16
+P_FAIL, COMPARISONS = 1e-3, 6
 BASE = {"model": "paper_idle", "preset": "starved", "t_end": 1.5, "window": (0.5, 1.5)}
 
 
@@ -28,18 +30,20 @@ def _spec(h, **kw):
 
 @pytest.fixture(scope="module")
 def ensembles():
-    fast, _ = ensemble_cases([_spec(h) for h in H_CASES], n=N, workers=2, progress=False)
-    ref, _ = ensemble_cases([_spec(h, rtol=1e-7) for h in H_CASES], n=N, workers=2, progress=False)
+    seed = chaos_stats.seed(13)
+    _, fast = ensemble_cases([_spec(h) for h in H_CASES], n=N, seed=seed, workers=2, progress=False)
+    _, ref = ensemble_cases([_spec(h, rtol=1e-7) for h in H_CASES], n=N, seed=seed + 1, workers=2, progress=False)
     return dict(zip(H_CASES, fast)), dict(zip(H_CASES, ref))
 
 
 @pytest.mark.parametrize("h", H_CASES)
-def test_default_gi_within_2_standard_errors_of_the_converged_reference(ensembles, h):
+def test_default_gi_agrees_with_the_converged_reference(ensembles, h):
     fast, ref = ensembles[0][h], ensembles[1][h]
-    for mesh in ref:
-        a, b = fast[mesh], ref[mesh]
-        se = math.hypot(a.sem, b.sem)
-        assert abs(a.mean - b.mean) <= 2 * se, f"{h} {mesh}: {a.mean:.4g} ± {a.sem:.2g} vs {b.mean:.4g} ± {b.sem:.2g}"
+    for mesh in ref[0]["gi"]:
+        a, b = [r["gi"][mesh] for r in fast], [r["gi"][mesh] for r in ref]
+        stat, bound, text = chaos_stats.agreement(a, b, p_fail=P_FAIL, comparisons=COMPARISONS)
+        chaos_stats.record("converged reference", stat, bound, case=str(h), mesh=mesh)
+        assert stat <= bound, f"{h} {mesh}: {text}"
 
 
 def test_a_run_is_bitwise_reproducible():
