@@ -63,6 +63,9 @@ def build_export_parser() -> argparse.ArgumentParser:
                     help="Co-Simulation integrator (default: rodas4 for the smooth clutch law, else dopri5)")
     ap.add_argument("--pairing", default=None, metavar="FILE.json",
                     help="with --cut: write the pairing table (which output feeds which input) as JSON")
+    ap.add_argument("--platforms", default=None, metavar="LIST",
+                    help="binaries to build, comma-separated: linux64, win64, darwin64 (default: this "
+                         "machine's; the others need `pip install ziglang`)")
     return ap
 
 
@@ -93,7 +96,9 @@ def _export_command(args) -> int:
     path, cut = export_fmu(args.model, args.out, preset=args.preset, parameters=set_values(args.model, args.set),
                            cut=args.cut, side=args.side, keep=args.keep,
                            model_identifier=args.model_identifier, cs_method=args.cs_method,
-                           formulation=args.formulation, return_cut=True, progress=True)
+                           formulation=args.formulation, return_cut=True, progress=True,
+                           platforms=None if args.platforms is None else
+                           [p.strip() for p in args.platforms.split(",") if p.strip()])
     print(f"wrote {path}")
     if cut is not None:
         print(cut.describe())

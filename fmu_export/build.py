@@ -15,6 +15,7 @@ that file, in ``sources/`` with relative names (no build path reaches it: same m
 """
 from __future__ import annotations
 
+import importlib.util
 import json
 import platform
 import shutil
@@ -29,7 +30,8 @@ from .errors import ExportError, FmuBuildError
 from .metadata import FmuLayout, FmuMetadata
 
 __all__ = ["Toolchain", "host_toolchain", "copy_sources", "probe_model", "check_sizes", "write_layout_header",
-           "build_library", "source_files", "model_source", "CS_METHODS", "PROBE_TIMEOUT", "UNITS"]
+           "build_library", "source_files", "model_source", "toolchains", "CS_METHODS", "CROSS_TARGETS", "PROBE_TIMEOUT",
+           "UNITS"]
 
 #: Co-Simulation integrators of fmi2_wrapper.c
 CS_METHODS = {"dopri5": "GR_DOPRI5", "rodas4": "GR_RODAS4"}
@@ -39,6 +41,10 @@ PROBE_TIMEOUT = 60.0
 BASE_CFLAGS = ("-O2", "-fPIC", "-fvisibility=hidden")
 #: the FMU's translation units (fmu_export/csrc): integrators + wrapper, and the model
 UNITS = ("gr_fmu.c", "gr_fmu_model.c")
+#: FMI 2.0 platform folder -> (target, library suffix) of the cross-compiler: the clang of the
+#: ``ziglang`` package (pip install ziglang), for every platform but the host's
+CROSS_TARGETS = {"linux64": ("x86_64-linux-gnu", ".so"), "win64": ("x86_64-windows-gnu", ".dll"),
+                 "darwin64": ("x86_64-macos", ".dylib")}
 
 
 @dataclass(frozen=True)
@@ -54,6 +60,24 @@ def host_toolchain(cc: str | None = None) -> Toolchain:
     """The checked compiler (solver/build.py) for this machine's FMI platform (linux64, darwin64)."""
     plat, suffix = _host_platform()
     return Toolchain(tuple(check_compiler(cc)), plat, suffix)
+
+
+def toolchains(platforms: Sequence[str] | None, cc: str | None = None) -> tuple[Toolchain, list[Toolchain]]:
+    """(the host's compiler, the compilers for ``platforms``): FMI folder names, default the host's;
+    the host's own compiler builds the host platform, ziglang's clang the others (ExportError if
+    it is not installed).  The host's also builds the model probe, which runs here."""
+    host = host_toolchain(cc)
+    wanted = list(dict.fromkeys(platforms or [host.platform]))
+    unknown = [p for p in wanted if p != host.platform and p not in CROSS_TARGETS]
+    if unknown:
+        raise ExportError(f"platform {unknown[0]!r}: must be one of {', '.join(sorted({host.platform, *CROSS_TARGETS}))}")
+    cross = [p for p in wanted if p != host.platform]
+    if cross and importlib.util.find_spec("ziglang") is None:
+        raise ExportError(f"platform {cross[0]}: needs the cross-compiler of the ziglang package (pip install ziglang)")
+    return host, [host if p == host.platform else
+                  Toolchain((sys.executable, "-m", "ziglang", "cc", "-target", CROSS_TARGETS[p][0]), p,
+                            CROSS_TARGETS[p][1])
+                  for p in wanted]
 
 
 def _host_platform() -> tuple[str, str]:
@@ -268,5 +292,8 @@ def write_layout_header(path: Path, meta: FmuMetadata, lay: FmuLayout, *, model_
 
 def build_library(tc: Toolchain, extra_cflags: Sequence[str], src: Path, lib: Path) -> None:
     """The FMU's shared library from its translation units, compiled in ``src`` (sources/)."""
-    _run([*tc.cmd, *cflags(extra_cflags), "-shared", *UNITS, "-o", str(lib), "-lm"], src,
-         "building the FMU binary")
+    flags = [f for f in cflags(extra_cflags) if not (tc.suffix == ".dll" and f == "-fPIC")]   # PE has no PIC flag
+    libm = ["-s"] if tc.suffix == ".dll" else ["-lm"]     # -s: no PDB reference (a build path, a random id)
+    if tc.suffix == ".dylib":       # no build path in the binary: a fixed install name, no debug map
+        libm += [f"-Wl,-install_name,@rpath/{lib.name}", "-Wl,-S"]
+    _run([*tc.cmd, *flags, "-shared", *UNITS, "-o", str(lib), *libm], src, f"building the {tc.platform} binary")

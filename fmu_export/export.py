@@ -47,7 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .build import host_toolchain
+from .build import host_toolchain, toolchains
 from .errors import ExportError
 from .fmu import MAX_IDENTIFIER, build_fmu
 from .metadata import FmuMetadata, InputVar, ModeVar, OutputVar, ParameterVar, StateVar, fmi_unit
@@ -217,7 +217,7 @@ def _describe(system, cut=None, side=None) -> str:
 def export_fmu(source, out, *, preset: str | None = None, parameters: dict | None = None, cut=None,
                side: str = "gearbox", keep: str = "a", model_identifier: str | None = None,
                cs_method: str | None = None, formulation: str | None = None, build_dir=None,
-               return_cut: bool = False, progress: bool = False):
+               return_cut: bool = False, progress: bool = False, platforms=None):
     """Write an FMI 2.0 FMU (ME + CS) of a model, or of one part of a cut model; return its path.
 
     source : a model file path or shipped model name, a :class:`~gearrattle.assembly.Model`
@@ -229,10 +229,12 @@ def export_fmu(source, out, *, preset: str | None = None, parameters: dict | Non
     return_cut : also return the :class:`~gearrattle.fmu_export.cut.Cut` (path, cut).
     progress : report the build's steps (compiling, probing, linking, packing) on stderr
         (:class:`~gearrattle.runs.progress.Progress`; the assembly says itself that it runs).
+    platforms : FMI platforms of the binaries (linux64, win64, darwin64; default the host's; the
+        others need the ``ziglang`` package, see fmu_export/build.py).
     """
     out = Path(out)
     check_out_path(out)               # a wrong output path and a missing compiler are said before the assembly
-    host_toolchain()
+    toolchains(platforms)
     system, p, x0, u0, desc, cut_obj = _export_target(source, preset, parameters, cut, side, keep, formulation)
     meta = system_metadata(system, p, x0, u0, description=desc)
     method = cs_method or choose_cs_method(system)
@@ -244,7 +246,7 @@ def export_fmu(source, out, *, preset: str | None = None, parameters: dict | Non
     ident = model_identifier or _identifier(system.name)
     path = build_fmu(system.c_source, meta, out, model_identifier=ident, description=desc,
                      default_experiment=default_experiment(system), cs_method=method,
-                     extra_cflags=EXTRA_CFLAGS, build_dir=build_dir, progress=progress)
+                     extra_cflags=EXTRA_CFLAGS, build_dir=build_dir, progress=progress, platforms=platforms)
     return (path, cut_obj) if return_cut else path
 
 

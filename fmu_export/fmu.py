@@ -34,8 +34,8 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from ..runs.progress import Progress
-from .build import (CS_METHODS, UNITS, build_library, check_sizes, copy_sources, host_toolchain,
-                    model_source, probe_model, source_files, write_layout_header)
+from .build import (CS_METHODS, UNITS, build_library, check_sizes, copy_sources, model_source, probe_model,
+                    source_files, toolchains, write_layout_header)
 from .errors import ExportError, FmuBuildError
 from .metadata import FmuLayout, FmuMetadata, InputVar, ModeVar, OutputVar, ParameterVar, StateVar
 from .model_description import LOG_CATEGORIES, model_description, xml_text
@@ -80,6 +80,7 @@ def build_fmu(
     generation_tool: str = "gearrattle",
     max_steps_per_do_step: int = 10_000_000,
     progress: bool = False,
+    platforms: Sequence[str] | None = None,
 ) -> Path:
     """Compile a generated gr_model into a standalone FMI 2.0 FMU (ME + CS) and return its path.
 
@@ -104,17 +105,19 @@ def build_fmu(
         fmi2Discard (protects a master from a practically endless step).
     progress : report the steps (sources, probe, binary, archive: :data:`BUILD_STEPS`) on stderr
         (:class:`~gearrattle.runs.progress.Progress`), once the request has passed its checks.
+    platforms : FMI platform folders to build binaries for (linux64, win64, darwin64); default the
+        host's.  The host's is built by ``cc``, the others by the clang of the ``ziglang`` package.
     """
     meta = meta if isinstance(meta, FmuMetadata) else FmuMetadata.from_dict(meta)
     _check_request(c_model_source, model_identifier, max_steps_per_do_step, cs_method)
     experiment = _experiment(default_experiment)
     out_path = Path(out_path)
-    tc = host_toolchain(cc)
+    host, tcs = toolchains(platforms, cc)
     root = None if build_dir is None else build_root(build_dir)
     tree = tempfile.TemporaryDirectory(prefix="gr_fmu_") if root is None else contextlib.nullcontext(root)
     with replacing(out_path) as part, tree as tree_root, \
             Progress(BUILD_STEPS, f"export-fmu {out_path.name}", unit="step", enabled=progress) as bar:
-        _build(c_model_source, meta, part, Path(tree_root), tc, model_identifier=model_identifier,
+        _build(c_model_source, meta, part, Path(tree_root), host, tcs, model_identifier=model_identifier,
                description=meta.description if description is None else description, experiment=experiment,
                cs_method=cs_method, extra_cflags=list(extra_cflags), generation_tool=generation_tool,
                max_steps=max_steps_per_do_step, step=bar.update)
@@ -146,7 +149,7 @@ def _experiment(default_experiment) -> tuple[float, float, float, float]:
     return t_start, t_stop, step, tol
 
 
-def _build(c_src: str, meta: FmuMetadata, archive: Path, root: Path, tc, *, model_identifier: str,
+def _build(c_src: str, meta: FmuMetadata, archive: Path, root: Path, host, tcs, *, model_identifier: str,
            description: str, experiment: tuple[float, float, float, float], cs_method: str,
            extra_cflags: list[str], generation_tool: str, max_steps: int, step) -> None:
     tree, obj = root / "fmu", root / "obj"
@@ -154,7 +157,7 @@ def _build(c_src: str, meta: FmuMetadata, archive: Path, root: Path, tc, *, mode
     copy_sources(c_src, model_identifier, src)
     obj.mkdir()
     step()
-    info = probe_model(tc, extra_cflags, src / model_source(model_identifier), obj)
+    info = probe_model(host, extra_cflags, src / model_source(model_identifier), obj)
     lay = check_sizes(info, meta)
     step()
     tol = experiment[3]
@@ -163,15 +166,17 @@ def _build(c_src: str, meta: FmuMetadata, archive: Path, root: Path, tc, *, mode
                  max_steps, *((src / f).read_bytes() for f in ("fmi2_wrapper.c", "gr_integrators.c", *UNITS)))
     write_layout_header(src / "fmu_layout.h", meta, lay, model_identifier=model_identifier, guid=guid,
                         ng=info["ng"], cs_method=cs_method, tolerance=tol, max_steps=max_steps, nominals=nominals)
-    lib = tree / "binaries" / tc.platform / (model_identifier + tc.suffix)
-    lib.parent.mkdir(parents=True)
-    build_library(tc, extra_cflags, src, lib)
+    libs = {}
+    for tc in tcs:
+        libs[tc.platform] = lib = tree / "binaries" / tc.platform / (model_identifier + tc.suffix)
+        lib.parent.mkdir(parents=True)
+        build_library(tc, extra_cflags, src, lib)
     step()
     xml = model_description(meta, lay, meta.mode_vars(lay.nm), guid=guid, model_identifier=model_identifier,
                             description=description, experiment=experiment, nominals=nominals, ng=info["ng"],
                             source_files=source_files(model_identifier), generation_tool=generation_tool)
     (tree / "modelDescription.xml").write_bytes(xml)
-    write_archive(archive, tree, lib, tc.platform)
+    write_archive(archive, tree, libs)
     step()
 
 

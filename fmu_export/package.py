@@ -72,11 +72,11 @@ def replacing(out_path: str | os.PathLike):
 ZIP_DATE_TIME = (1980, 1, 1, 0, 0, 0)
 
 
-def write_archive(archive: Path, tree: Path, lib: Path, plat: str) -> None:
-    """Zip the FMU: modelDescription.xml, the binary under binaries/<plat>/, and sources/ --
+def write_archive(archive: Path, tree: Path, libs: dict[str, Path]) -> None:
+    """Zip the FMU: modelDescription.xml, each binary under binaries/<platform>/, and sources/ --
     reproducibly: members sorted by name, fixed time stamps and permissions."""
     members = {"modelDescription.xml": (tree / "modelDescription.xml", 0o644),
-               f"binaries/{plat}/{lib.name}": (lib, 0o755)}
+               **{f"binaries/{plat}/{lib.name}": (lib, 0o755) for plat, lib in libs.items()}}
     members.update({f"sources/{f.name}": (f, 0o644) for f in (tree / "sources").iterdir()})
     with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as zf:
         for name in sorted(members):

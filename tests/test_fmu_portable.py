@@ -255,3 +255,90 @@ def test_get_real_discards_only_when_a_requested_value_is_non_finite(tmp_path):
     assert len(mixed["log"]) == 1 and mixed["log"][0][0] == 2
     assert "root is non-finite" in mixed["log"][0][1] and "1 of the 3" in mixed["log"][0][1]
     assert res["root"]["status"] == 2
+
+
+# ----------------------------------------------------------------------------------------------
+# 5. binaries for other platforms (ziglang's clang)
+
+def pe_exports(data: bytes) -> tuple[int, set[str]]:
+    """(machine, exported names) of a PE/COFF DLL, read from its export directory."""
+    u16 = lambda o: int.from_bytes(data[o:o + 2], "little")
+    u32 = lambda o: int.from_bytes(data[o:o + 4], "little")
+    pe = u32(0x3C)
+    assert data[pe:pe + 4] == b"PE\0\0"
+    machine, nsec, opt_size = u16(pe + 4), u16(pe + 6), u16(pe + 20)
+    opt = pe + 24
+    assert u16(opt) == 0x20B                                   # PE32+
+    exp_rva = u32(opt + 112)
+    sections = [(u32(s + 12), max(u32(s + 8), u32(s + 16)), u32(s + 20))
+                for s in range(opt + opt_size, opt + opt_size + 40 * nsec, 40)]
+
+    def off(rva):
+        return next(rva - va + raw for va, size, raw in sections if va <= rva < va + size)
+    d = off(exp_rva)
+    n_names, names_rva = u32(d + 24), u32(d + 32)
+    names = set()
+    for i in range(n_names):
+        o = off(u32(off(names_rva) + 4 * i))
+        names.add(data[o:data.index(b"\0", o)].decode())
+    return machine, names
+
+
+def macho_exports(data: bytes) -> tuple[int, set[str]]:
+    """(cputype, exported names) of a 64-bit Mach-O dylib, from its symbol table (external,
+    defined, not private-extern)."""
+    u32 = lambda o: int.from_bytes(data[o:o + 4], "little")
+    assert u32(0) == 0xFEEDFACF
+    cputype, ncmds = u32(4), u32(16)
+    o, names = 32, set()
+    for _ in range(ncmds):
+        cmd, size = u32(o), u32(o + 4)
+        if cmd == 0x2:                                         # LC_SYMTAB
+            symoff, nsyms, stroff = u32(o + 8), u32(o + 12), u32(o + 16)
+            for k in range(nsyms):
+                e = symoff + 16 * k
+                n_type = data[e + 4]
+                if n_type & 0x01 and not n_type & 0x10 and n_type & 0x0E == 0x0E:
+                    s = stroff + u32(e)
+                    names.add(data[s:data.index(b"\0", s)].decode().removeprefix("_"))
+        o += size
+    return cputype, names
+
+
+def test_export_fmu_builds_win64_and_darwin64_binaries_that_export_only_fmi2(paper_fmu, tmp_path):
+    pytest.importorskip("ziglang")
+    out = tmp_path / "all.fmu"
+    r = subprocess.run([sys.executable, "-m", "gearrattle.cli", "export-fmu", str(MODELS / "paper_idle.toml"),
+                        "--platforms", "linux64,win64,darwin64", "--out", str(out)],
+                       capture_output=True, text=True, timeout=1800)
+    assert r.returncode == 0, r.stderr
+    with zipfile.ZipFile(out) as z, zipfile.ZipFile(paper_fmu) as z1:
+        bins = {n: z.read(n) for n in z.namelist() if n.startswith("binaries/")}
+        default_so = z1.read("binaries/linux64/paper_idle.so")
+    assert sorted(bins) == ["binaries/darwin64/paper_idle.dylib", "binaries/linux64/paper_idle.so",
+                            "binaries/win64/paper_idle.dll"]
+    assert bins["binaries/linux64/paper_idle.so"] == default_so     # the host's build, as without --platforms
+    machine, win = pe_exports(bins["binaries/win64/paper_idle.dll"])
+    cpu, mac = macho_exports(bins["binaries/darwin64/paper_idle.dylib"])
+    mac -= {"_mh_dylib_header", "__dso_handle"}         # the linker's own, in every dylib
+    assert machine == 0x8664 and cpu == 0x01000007                  # x86-64 both
+    if shutil.which("nm"):
+        linux = exported(unzip(paper_fmu, tmp_path / "u") / "binaries" / "linux64" / "paper_idle.so")
+    else:
+        linux = win
+    assert "fmi2DoStep" in win and win == mac == linux, (sorted(win ^ linux), sorted(mac ^ linux))
+    again = tmp_path / "again" / "all.fmu"          # reproducible on every platform
+    r = subprocess.run([sys.executable, "-m", "gearrattle.cli", "export-fmu", str(MODELS / "paper_idle.toml"),
+                        "--platforms", "darwin64,win64,linux64", "--out", str(again)],
+                       capture_output=True, text=True, timeout=1800)
+    assert r.returncode == 0, r.stderr
+    assert again.read_bytes() == out.read_bytes()
+
+
+def test_an_unknown_platform_is_one_line_exit_2(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "gearrattle.cli", "export-fmu", "paper_idle", "--platforms",
+                        "linux64,win32", "--out", str(tmp_path / "x.fmu")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "win32" in lines[0] and "Traceback" not in r.stderr
+    assert list(tmp_path.iterdir()) == []

@@ -9,7 +9,7 @@
  * fmi2Functions.h) anyway.
  */
 #if !defined(_WIN32) && !defined(_POSIX_C_SOURCE)
-#define _POSIX_C_SOURCE 199309L   /* clock_gettime in gr_integrators.c */
+#define _POSIX_C_SOURCE 200112L   /* clock_gettime; 200112: macOS hides snprintf below it */
 #endif
 /* every system header before the hidden region: a library function declared hidden would not link */
 #include <float.h>
