@@ -21,7 +21,6 @@ from __future__ import annotations
 import math
 
 import sympy as sp
-from scipy.integrate import quad
 
 from .base import NONNEG, POSITIVE, Constructor, Law, ParameterError, ParamSpec, PartialCompliant, Wrap
 
@@ -71,6 +70,7 @@ def pair_stiffness_shape(u, eps, eps_alpha, C_a):
 
 def mean_stiffness_factor(eps, eps_alpha, C_a):
     """Mean mesh stiffness / k_p over one pitch = integral of the pair shape over [0, eps)."""
+    from scipy.integrate import quad        # here: importing the component must not load scipy (0.4 s)
     return quad(pair_stiffness_shape, 0.0, eps, args=(eps, eps_alpha, C_a))[0]
 
 
