@@ -393,11 +393,9 @@ def _case_task(i: int, case: dict) -> dict:
 
 
 def default_workers() -> int:
-    """Cores this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
+    """Cores this process may use (the executors' count)."""
+    from .executors import cpu_count
+    return cpu_count()
 
 
 def _pool_size(workers: int | None, n: int) -> int:
