@@ -58,7 +58,7 @@
  * no I/O (snprintf into stats->message only when a run stops).
  */
 #if !defined(_WIN32) && !defined(_POSIX_C_SOURCE)
-#define _POSIX_C_SOURCE 199309L
+#define _POSIX_C_SOURCE 200112L  /* clock_gettime; and snprintf, which macOS hides below 200112 */
 #endif
 #include "gr_integrators.h"
 
