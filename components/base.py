@@ -93,7 +93,8 @@ class ParamSpec:
                 raise ParameterError(f"{comp}.{name} = {shown(value)}: must be true or false")
             return value
         if self.kind is int:
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or float(value) != int(value):
+            if (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
+                    or float(value) != int(value)):
                 raise ParameterError(f"{comp}.{name} = {shown(value)}: must be an integer")
             value = int(value)
         elif self.kind is list:

@@ -61,3 +61,17 @@ def test_user_error_from_the_process_is_one_line_exit_2():
     r = subprocess.run([sys.executable, "-m", "gearrattle.cli", "simulate", "paper_idle", "--set", "clutch.H_1=abc"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and len(r.stderr.splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("value", ["inf", "-inf", "nan", "2.5"])
+def test_a_non_integer_count_in_a_model_file_is_one_line_exit_2(value, tmp_path):
+    """Found by the model-file fuzz test: n_orders = inf was an OverflowError traceback (nan a ValueError)."""
+    import re
+    from gearrattle.runs.assembled import find_model_file
+    text = re.sub(r"^n_orders = .*$", f"n_orders = {value}", find_model_file("paper_idle").read_text(), flags=re.M)
+    path = tmp_path / "m.toml"
+    path.write_text(text)
+    r = subprocess.run([sys.executable, "-m", "gearrattle.cli", "info", str(path)], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 2 and r.stderr.strip().endswith(f"components.engine.n_orders = {value}: must be an integer")
+    assert len(r.stderr.splitlines()) == 1
