@@ -19,8 +19,9 @@ from gearrattle.assembly.model import ModelError
 from gearrattle.assembly.model_file import ModelFileError, load_model, referenced_files
 from gearrattle.components import (COMPONENT_TYPES, BearingDrag, Clutch, GearMesh, HarmonicTorque, Inertia,
                                    ParameterError, ParamSpec, PrescribedSpeed, Spring)
-from gearrattle.components.base import CAPABILITIES, POSITIVE, Constructor, PartialOneFlange
+from gearrattle.components.base import CAPABILITIES, POSITIVE, Constructor
 from gearrattle.components.harmonic_torque import ENGINE_CYCLE_FIELD_UNITS
+from component_doubles import Pulsator
 
 ROOT = Path(__file__).resolve().parent.parent
 DISPATCHERS = [ROOT / "assembly" / "assembler.py", ROOT / "assembly" / "model_file.py"]
@@ -156,20 +157,6 @@ def test_a_stick_slip_friction_needs_the_declared_capability():
                                                          "OUTPUTS": {"friction_torque": "N*m"}})
     s = assemble(_two_masses(Declared("k", k=10.0)))
     assert [f.name for f in s.frictions] == ["k"]
-
-
-class Pulsator(PartialOneFlange):
-    """HarmonicTorque's law in a class of another name and lineage."""
-    PARAMS = HarmonicTorque.PARAMS
-    OUTPUTS = HarmonicTorque.OUTPUTS
-    CAPABILITIES = HarmonicTorque.CAPABILITIES
-    balanced = HarmonicTorque.balanced
-    periodic_torque = HarmonicTorque.periodic_torque
-    law = HarmonicTorque.law
-
-    def __init__(self, name, mean=0.0, **params):
-        self.balance = mean == "balance"
-        super().__init__(name, mean=0.0 if self.balance else mean, **params)
 
 
 def _engine_model(cls):

@@ -9,24 +9,10 @@ import numpy as np
 
 from gearrattle.assembly import Model, assemble
 from gearrattle.components import BearingDrag, HarmonicTorque, Inertia, SpringDamper
-from gearrattle.components.base import PartialOneFlange
 from gearrattle.fmu_export.cut import cut_model
+from component_doubles import Pulsator
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-class Pulsator(PartialOneFlange):
-    """HarmonicTorque's law in a class of another name and lineage."""
-    PARAMS = HarmonicTorque.PARAMS
-    OUTPUTS = HarmonicTorque.OUTPUTS
-    CAPABILITIES = HarmonicTorque.CAPABILITIES
-    balanced = HarmonicTorque.balanced
-    periodic_torque = HarmonicTorque.periodic_torque
-    law = HarmonicTorque.law
-
-    def __init__(self, name, mean=0.0, **params):
-        self.balance = mean == "balance"
-        super().__init__(name, mean=0.0 if self.balance else mean, **params)
 
 
 def _driveline(source_cls):
