@@ -103,7 +103,7 @@ from typing import Any
 import numpy as np
 
 from ..components.errors import UserError
-from .runner import FLANKS, cached, equivalent_mass, load_library, run_member, wheel_of
+from .runner import FLANKS, cached, equivalent_mass, load_library, output_samples, run_member, wheel_of
 
 __all__ = ["run_case", "OPTION_DEFAULTS", "equivalent_mass", "wheel_of", "simulation_for", "verified_model"]
 
@@ -240,7 +240,7 @@ def run_case(case: dict, spec) -> dict:
     p = sim.configure(spec.preset, case.get("params"))
     member, meshes = _member_options(sim, opts)
     m_eq = {m: equivalent_mass(sim, p, m) for m in meshes}
-    n_samples = _n_samples(member)
+    n_samples = output_samples(system, member)
     n = opts["ensemble"]
     runs = []
     for k in range(n):
@@ -286,15 +286,6 @@ def _member_options(sim, opts) -> tuple[dict, list]:
               "psd_bands": [float(f) for f in opts["psd_bands"]], "psd_band_width": float(opts["psd_band_width"]),
               "psd_fmax": float(opts["psd_fmax"]), "details": bool(opts["details"])}
     return member, meshes
-
-
-def _n_samples(member) -> int:
-    """Output samples of one run (for the default wall budget)."""
-    t_end, fs, (start, _) = member["t_end"], member["sample_rate"], member["window"]
-    if member["oversample"] == 1 and member["output_grid"] == "full":
-        return int(t_end * fs) + 1
-    n_win = int(round((t_end - start) * fs)) * member["oversample"] + 1
-    return n_win + (1 if member["output_grid"] == "window" else int(math.ceil(start * fs - 1e-9)))
 
 
 def _outputs(runs: list[dict], meshes: list, m_eq: dict, opts, t_end: float) -> dict[str, Any]:

@@ -263,6 +263,12 @@ def _times(system, c: dict):
     return t_end, fs, (start, stop), np.concatenate([pre, fine])
 
 
+def output_samples(system, c: dict) -> int:
+    """Output rows of member ``c`` (what the default wall budget is sized by)."""
+    t_end, fs, _, t_out = _times(system, c)
+    return int(t_end * fs) + 1 if t_out is None else t_out.size
+
+
 def solve_member(system, p, c: dict):
     """The Solution of member ``c`` (normalised) of (system, p); SolveError with the partial run."""
     from ..solver import solve
