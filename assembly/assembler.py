@@ -434,7 +434,9 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
         info=dict(smooth_friction=any(c.smoothed() for c in comps.values()),
                   bodies=[b.name for b in bodies], roots=[r.name for r in sel.roots],
                   tree_edges=[c.name for c, _, _ in sel.tree_edges], loop_edges=[c.name for c in sel.loop_edges],
-                  analysis=dict(model.analysis), experiment=dict(model.experiment), source=model.source),
+                  analysis=dict(model.analysis), experiment=dict(model.experiment), source=model.source,
+                  mesh_wheels={c.name: model.inertia_on(f"{c.name}.flange_b")
+                               for c in comps.values() if "mesh" in c.CAPABILITIES}),
     )
 
 

@@ -111,5 +111,14 @@ class Model:
     def port_connections(self) -> list[tuple[Port, Port]]:
         return [d["ports"] for _, _, d in self.graph.edges(data=True)]
 
+    def inertia_on(self, port: str) -> str | None:
+        """The component with an inertia parameter ``J`` connected to ``port`` ("mesh1.flange_b"), or None."""
+        for a, b in self.connections():
+            for mine, other in ((a, b), (b, a)):
+                comp = self.components.get(other.split(".")[0]) if mine == port else None
+                if comp is not None and "J" in comp.PARAMS:
+                    return comp.name
+        return None
+
     def __repr__(self):
         return f"<Model {self.name}: {self.graph.number_of_nodes()} components, {self.graph.number_of_edges()} connections>"

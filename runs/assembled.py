@@ -99,10 +99,20 @@ class AssembledModel:
         self.overrides = self.system.checked_overrides(preset, parameters, presets=self.presets, source=self.source)
         self.p = self.system.parameter_vector(self.overrides)
 
+    @classmethod
+    def from_numeric(cls, system, presets: dict, source: str) -> "AssembledModel":
+        """A model file's system in its numeric form and its presets, as the cache holds them (no
+        model code is loaded; ``model`` is None): what a sweep worker needs on a warm start."""
+        self = cls.__new__(cls)
+        self.model, self.system, self.presets, self._source = None, system, dict(presets), source
+        self.preset, self.overrides = None, {}
+        self.p = system.parameter_vector({})
+        return self
+
     @property
     def source(self) -> str:
         """What messages name: the model file, else the model's name."""
-        return self.model.source or self.model.name
+        return getattr(self, "_source", None) or self.model.source or self.model.name
 
     def configure(self, preset: str | None = None, parameters: dict | None = None) -> np.ndarray:
         """The parameter vector of a preset with ``parameters`` (SI) on top, checked by ``System.configure``."""

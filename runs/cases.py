@@ -95,6 +95,7 @@ than the plain 10 kHz run.  The default (1) keeps run_case identical to ``Simula
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import time
@@ -103,9 +104,9 @@ from typing import Any
 import numpy as np
 
 from ..components.errors import UserError
-from .runner import FLANKS, cached, equivalent_mass, load_library, output_samples, run_member, wheel_of
+from .runner import FLANKS, cached, equivalent_mass, load_library, output_samples, run_member
 
-__all__ = ["run_case", "OPTION_DEFAULTS", "equivalent_mass", "wheel_of", "simulation_for", "verified_model"]
+__all__ = ["run_case", "OPTION_DEFAULTS", "equivalent_mass", "simulation_for", "verified_model"]
 
 #: The options ``run_case`` understands and their defaults (None: the model's own value).
 OPTION_DEFAULTS: dict[str, Any] = {
@@ -137,14 +138,62 @@ OPTION_DEFAULTS: dict[str, Any] = {
 def simulation_for(spec, formulation: str | None = None):
     """The AssembledModel of the sweep's model (no preset, no overrides) from this process's cache
     (:func:`gearrattle.runs.runner.cached`, keyed by the model text's hash, its inputs and the
-    formulation) and the seconds spent assembling it now (0 on a hit); read by :func:`verified_model`."""
+    formulation) and the seconds spent assembling it now (0 on a hit).  A worker finds it in the
+    on-disk cache when an earlier run indexed this model text with these inputs (no model code,
+    no sympy: :func:`warm_model`), else reads it with :func:`verified_model` and indexes it."""
     def build():
-        from .assembled import AssembledModel
-        model, presets = verified_model(spec)
-        sim = AssembledModel(model, presets=presets, formulation=formulation)
+        sim = warm_model(spec, formulation) or _cold_model(spec, formulation)
         load_library(sim.system)
         return sim
     return cached(("sweep model", spec.model_sha256, tuple(getattr(spec, "inputs", ())), formulation), build)
+
+
+def _model_bytes(spec) -> bytes:
+    """The model text the case ids were made of, checked against its hash."""
+    data = spec.model_text.encode("utf-8")
+    if hashlib.sha256(data).hexdigest() != spec.model_sha256:
+        from ..assembly.model_file import ModelFileError
+        raise ModelFileError(f"{spec.model}: the model text sent with the case does not match its hash")
+    return data
+
+
+def warm_model(spec, formulation: str | None):
+    """The sweep's model from the cache's index of model texts (system/numeric.py model_entry, keyed
+    by the code version, the text, its path and the formulation; every file it read must have the
+    content ``spec.inputs`` records), or None."""
+    from ..system.numeric import NumericSystem, model_entry
+    from .assembled import AssembledModel
+
+    inputs = {path: sha for _, path, sha in getattr(spec, "inputs", ())}
+    entry = model_entry(str(spec.model), formulation, False, data=_model_bytes(spec), inputs=inputs)
+    if entry is None:
+        return None
+    system = NumericSystem.load(entry["structure_key"], functools.partial(_symbolic, spec, formulation))
+    return None if system is None else AssembledModel.from_numeric(system, entry["presets"], str(spec.model))
+
+
+def _symbolic(spec, formulation):
+    """The symbolic System of the sweep's model (for a warm-started numeric form that needs it)."""
+    from ..assembly import assemble
+    from .assembled import set_formulation
+    model, _ = verified_model(spec)
+    if formulation is not None:
+        set_formulation(model, formulation)
+    return assemble(model)
+
+
+def _cold_model(spec, formulation: str | None):
+    """The sweep's model read, assembled (numeric form from the cache by structure when there) and
+    indexed for :func:`warm_model`."""
+    from ..system.numeric import NumericSystem, store_model_entry
+    from .assembled import AssembledModel
+
+    model, presets, reads = _read_model(spec)
+    sim = AssembledModel(model, presets=presets, formulation=formulation)
+    if isinstance(sim.system, NumericSystem):
+        store_model_entry(str(spec.model), formulation, False, data=_model_bytes(spec),
+                          structure_key=sim.system.structure_key, model_name=model.name, presets=presets, reads=reads)
+    return sim
 
 
 def verified_model(spec):
@@ -153,15 +202,20 @@ def verified_model(spec):
     references resolve beside ``spec.model``, and every file the model reads must have the
     content recorded in ``spec.inputs``: nothing is read from a temporary path, and a file
     changed since the sweep started fails the case instead of being recorded under the old id."""
-    from ..assembly.model_file import ModelFileError, parse_model
+    model, presets, _ = _read_model(spec)
+    return model, presets
+
+
+def _read_model(spec):
+    """(Model, presets, {path: sha256} of the files it read) of :func:`verified_model`."""
+    from ..assembly.model_file import parse_model
     from ..components.files import recording_reads
 
-    if hashlib.sha256(spec.model_text.encode("utf-8")).hexdigest() != spec.model_sha256:
-        raise ModelFileError(f"{spec.model}: the model text sent with the case does not match its hash")
+    _model_bytes(spec)
     with recording_reads() as reads:
         model, presets = parse_model(spec.model_text, str(spec.model))
     _check_inputs(spec, reads)
-    return model, presets
+    return model, presets, dict(reads)
 
 
 def _check_inputs(spec, reads: dict) -> None:
@@ -239,7 +293,7 @@ def run_case(case: dict, spec) -> dict:
     system = sim.system
     p = sim.configure(spec.preset, case.get("params"))
     member, meshes = _member_options(sim, opts)
-    m_eq = {m: equivalent_mass(sim, p, m) for m in meshes}
+    m_eq = {m: equivalent_mass(system, p, m) for m in meshes}
     n_samples = output_samples(system, member)
     n = opts["ensemble"]
     runs = []

@@ -64,7 +64,7 @@ import numpy as np
 from ..components.errors import UserError
 
 __all__ = ["CASE_DEFAULTS", "CaseError", "cached", "default_workers", "ensemble_cases", "equivalent_mass",
-           "load_library", "normalise_case", "run_case", "run_cases", "run_ensemble", "run_member", "wheel_of"]
+           "load_library", "normalise_case", "run_case", "run_cases", "run_ensemble", "run_member"]
 
 #: Every case key and its default (see the module docstring).
 CASE_DEFAULTS: dict[str, Any] = {
@@ -198,23 +198,10 @@ def _worker_system(system):
 # ---------------------------------------------------------------------------------------------
 # One member
 # ---------------------------------------------------------------------------------------------
-def wheel_of(model, mesh: str) -> str | None:
-    """The inertia on the wheel side (``flange_b``) of a gear mesh, or None."""
-    for a, b in model.connections():
-        for mine, other in ((a, b), (b, a)):
-            if mine == f"{mesh}.flange_b":
-                cname = other.split(".")[0]
-                comp = model.components.get(cname)
-                if comp is not None and "J" in comp.PARAMS:
-                    return cname
-    return None
-
-
-def equivalent_mass(sim, p: np.ndarray, mesh: str) -> float | None:
-    """m_eq = J_wheel / r_S^2 of a mesh for the parameter vector p (kg), or None
+def equivalent_mass(system, p: np.ndarray, mesh: str) -> float | None:
+    """m_eq = J_wheel / r_S^2 of a mesh of ``system`` for the parameter vector p (kg), or None
     (see gearrattle.runs.cases for why this mass)."""
-    system = sim.system
-    wheel = wheel_of(sim.model, mesh)
+    wheel = system.info.get("mesh_wheels", {}).get(mesh)      # the inertia on the mesh's flange_b
     if wheel is None:
         return None
     try:
@@ -368,7 +355,7 @@ def run_case(case: dict) -> dict:
     try:
         am, build = assembled_file(c["model"], c["formulation"])
         p = am.configure(c["preset"], c["parameters"])
-        m_eq = {m: equivalent_mass(am, p, m) for m in am.system.info.get("analysis", {}).get("meshes", [])}
+        m_eq = {m: equivalent_mass(am.system, p, m) for m in am.system.info.get("analysis", {}).get("meshes", [])}
         out = {**_failed(c, "ok", ""), "ok": True, **run_member(am.system, p, c, m_eq=m_eq)}
     except SolveError as e:
         out = _failed(c, "solve_failed", _one_line(e))

@@ -13,7 +13,8 @@ The local pool keeps its worker processes for the whole sweep, so a case functio
 set-up per process (the default, :func:`gearrattle.runs.cases.run_case`, keeps the assembled model)
 pays it once per worker; ``isolate=True`` (``--isolate``) runs every case in a fresh process.  The
 workers fork from a server that has imported the case function's module (for the default case
-function also the model parser, solver and analysis, :data:`CASE_FN_PRELOAD`); it is started before
+function also the solver and analysis, :data:`CASE_FN_PRELOAD`; not the model parser and its sympy,
+which a worker needs only when the cache has not indexed the sweep's model yet); it is started before
 the sweep file is read, so those imports overlap the parent's own start.
 """
 
@@ -48,10 +49,9 @@ log = logging.getLogger(__name__)
 #: before it is recorded as failed (a failed case is retried on the next run)
 CRASH_RESUBMITS = 1
 #: modules the local workers import before their first case, by case function: what the default
-#: case function imports on its first call (model file parser and components, solver, analysis)
+#: case function imports on its first call from a warm cache (solver, analysis; no sympy)
 CASE_FN_PRELOAD = {
-    DEFAULT_CASE_FN: ("gearrattle.runs.cases", "gearrattle.assembly.model_file", "gearrattle.solver",
-                      "gearrattle.analysis.rattle"),
+    DEFAULT_CASE_FN: ("gearrattle.runs.cases", "gearrattle.solver", "gearrattle.analysis.rattle"),
 }
 
 

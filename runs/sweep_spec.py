@@ -406,11 +406,10 @@ def _explicit_cases(doc: dict, fail) -> list[dict]:
 
 def _model_inputs(model: Path, model_text: str, fail) -> tuple:
     """(where, resolved path, sha256) of every file the model file refers to (read bounded)."""
-    from ..assembly.model_file import referenced_files
     from ..components.files import CSV_LIMIT, FileReadError, read_bounded
 
     out = []
-    for where, ref in referenced_files(model_text, str(model)):
+    for where, ref in _referenced_files(model, model_text):
         try:
             data = read_bounded(ref, CSV_LIMIT, "file")
         except FileReadError as exc:
@@ -419,6 +418,27 @@ def _model_inputs(model: Path, model_text: str, fail) -> tuple:
             raise fail(f"key 'model': {where}: cannot read {ref}: {exc.strerror or exc}") from None
         out.append((where, str(ref.resolve()), hashlib.sha256(data).hexdigest()))
     return tuple(out)
+
+
+def _referenced_files(model: Path, model_text: str) -> list[tuple[str, Path]]:
+    """assembly.model_file.referenced_files, from the cache when this code version has seen this
+    text at this path (finding them loads every component class, sympy included: ~1 s)."""
+    from ..system.cache import read_verified, store_verified, writable_cache_dir
+    from ..system.numeric import code_version
+
+    key = hashlib.sha256(f"referenced files\0{code_version()}\0{model}\0{model_text}".encode("utf-8")).hexdigest()
+    relpath = f"references/{key}.json"
+    data = read_verified(writable_cache_dir() / relpath, key)
+    try:
+        refs = json.loads(data.decode("utf-8")) if data is not None else None
+        if isinstance(refs, list) and all(isinstance(w, str) and isinstance(p, str) for w, p in refs):
+            return [(w, Path(p)) for w, p in refs]
+    except (UnicodeError, ValueError, TypeError, RecursionError):
+        pass
+    from ..assembly.model_file import referenced_files
+    found = referenced_files(model_text, str(model))
+    store_verified(relpath, json.dumps([(w, str(p)) for w, p in found]).encode("utf-8"), key)
+    return found
 
 
 def _code_version() -> str:

@@ -249,7 +249,7 @@ def run_study(args, argv_text: str) -> int:
     data = cases_from_sweep(res, spec, cases)
     p0 = sim.system.p0
     half_b = {m: float(p0[sim.system.index("param", f"{m}.b")]) for m in meshes}
-    m_eq = {m: equivalent_mass(sim, p0, m) for m in meshes}
+    m_eq = {m: equivalent_mass(sim.system, p0, m) for m in meshes}
     cmd = "gearrattle reproduce " + argv_text if argv_text else "gearrattle reproduce"
     formulation = args.formulation
     if formulation is None:

@@ -466,10 +466,13 @@ def read_file(path) -> bytes | None:
     return _read_regular(Path(path), READ_BOUND)
 
 
-def model_entry(path, formulation, energy: bool) -> dict | None:
+def model_entry(path, formulation, energy: bool, *, data: bytes | None = None,
+                inputs: dict | None = None) -> dict | None:
     """The cached entry of a model file (see the module docstring), if the file and every file it
-    read are unchanged; None otherwise."""
-    data = read_file(path)
+    read are unchanged; None otherwise.  ``data``: the model file's bytes as the caller has them
+    (default: read at ``path``); ``inputs``: {path: sha256} of the files the caller vouches for
+    (default: every file the entry records is read again and hashed)."""
+    data = read_file(path) if data is None else data
     if data is None:
         return None
     key = file_key(path, data, formulation, energy)
@@ -478,6 +481,10 @@ def model_entry(path, formulation, energy: bool) -> dict | None:
         if entry is None or entry.get("format") != FORMAT or entry.get("file_key") != key:
             return None
         for read, digest in entry["reads"].items():
+            if inputs is not None:
+                if inputs.get(read) != digest:
+                    return None
+                continue
             content = read_file(read)
             if content is None or hashlib.sha256(content).hexdigest() != digest:
                 return None
