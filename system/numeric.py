@@ -34,7 +34,7 @@ from ..components.files import shown, shown_key
 from .cache import _read_regular, read_verified, store_verified, writable_cache_dir
 from ..components.errors import ParameterError, UnknownNameError
 
-FORMAT = 3          # 3: the parameter table lists the parameters no equation uses; 2: the table, no ranges in the index
+FORMAT = 4          # 4: presets as [name, values] pairs (file order); 3: the table lists unused parameters; 2: no ranges
 #: Largest model file or referenced file the warm start reads [bytes]; a larger one takes the slow
 #: path, whose own limits (components/files.py) give the message.
 READ_BOUND = 64 << 20
@@ -488,10 +488,12 @@ def model_entry(path, formulation, energy: bool, *, data: bytes | None = None,
             content = read_file(read)
             if content is None or hashlib.sha256(content).hexdigest() != digest:
                 return None
-        if not (isinstance(entry["structure_key"], str) and isinstance(entry["presets"], dict)
-                and all(isinstance(v, dict) for v in entry["presets"].values())):
+        presets = dict(entry["presets"])      # [name, values] pairs: the file's order survives sort_keys
+        if not (isinstance(entry["structure_key"], str)
+                and all(isinstance(k, str) and isinstance(v, dict) for k, v in presets.items())):
             return None
-    except (KeyError, TypeError, AttributeError):
+        entry["presets"] = presets
+    except (KeyError, TypeError, ValueError, AttributeError):
         return None
     return entry
 
@@ -502,4 +504,4 @@ def store_model_entry(path, formulation, energy: bool, *, data: bytes, structure
     {path: sha256} of every file it read."""
     key = file_key(path, data, formulation, energy)
     _store_json(f"models/{key}.json", {"format": FORMAT, "file_key": key, "structure_key": structure_key,
-                                        "model_name": model_name, "presets": presets, "reads": reads}, key)
+                                        "model_name": model_name, "presets": list(presets.items()), "reads": reads}, key)

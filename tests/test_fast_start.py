@@ -85,7 +85,7 @@ def test_a_tampered_model_index_is_not_used(cache):
     run_warm("single_pair", cache)
     (entry,) = _entries(cache, "models")
     rec = json.loads(entry.read_text())
-    rec["presets"]["extra"] = {"mesh.mu": 1.0}
+    rec["presets"].append(["extra", {"mesh.mu": 1.0}])
     entry.write_text(json.dumps(rec))
     assert run_warm("single_pair", cache)["sympy"] is True
     assert run_warm("single_pair", cache)["sympy"] is False

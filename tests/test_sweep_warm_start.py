@@ -79,6 +79,17 @@ def test_the_model_index_is_used_only_for_the_inputs_it_was_made_from(tmp_path, 
     assert model_entry(model, "smooth", False, data=data, inputs={csv: "1" * 64}) is None  # other formulation
 
 
+def test_the_model_index_keeps_the_presets_in_the_file_order(tmp_path, monkeypatch):
+    """`gearrattle info` lists the presets in the same order warm and cold."""
+    monkeypatch.setenv("GEARRATTLE_CACHE", str(tmp_path / "cache"))
+    model, data = str(tmp_path / "m.toml"), b"[model]\n"
+    presets = {"starved": {"m.mu": 0.0}, "full": {"m.mu": 1.0}, "full_cold": {"m.mu": 2.0}}
+    store_model_entry(model, None, False, data=data, structure_key="k" * 64, model_name="m", presets=presets,
+                      reads={})
+    got = model_entry(model, None, False, data=data)["presets"]
+    assert list(got) == ["starved", "full", "full_cold"] and got == presets
+
+
 def test_the_cached_file_references_follow_the_model_text_and_the_files(tmp_path, monkeypatch):
     """The parent's list of the files a model reads comes from the cache only for the same text;
     the files' hashes are always taken afresh."""
