@@ -95,7 +95,6 @@ than the plain 10 kHz run.  The default (1) keeps run_case identical to ``Simula
 """
 from __future__ import annotations
 
-import functools
 import hashlib
 import math
 import time
@@ -138,97 +137,34 @@ OPTION_DEFAULTS: dict[str, Any] = {
 def simulation_for(spec, formulation: str | None = None):
     """The AssembledModel of the sweep's model (no preset, no overrides) from this process's cache
     (:func:`gearrattle.runs.runner.cached`, keyed by the model text's hash, its inputs and the
-    formulation) and the seconds spent assembling it now (0 on a hit).  A worker finds it in the
-    on-disk cache when an earlier run indexed this model text with these inputs (no model code,
-    no sympy: :func:`warm_model`), else reads it with :func:`verified_model` and indexes it."""
+    formulation) and the seconds spent assembling it now (0 on a hit).  A worker starts warm (no
+    model code, no sympy) when the on-disk cache has indexed this text with these inputs."""
     def build():
-        sim = warm_model(spec, formulation) or _cold_model(spec, formulation)
+        from .assembled import AssembledModel
+        sim = AssembledModel(sweep_model_text(spec), formulation=formulation)
         load_library(sim.system)
         return sim
     return cached(("sweep model", spec.model_sha256, tuple(getattr(spec, "inputs", ())), formulation), build)
 
 
-def _model_bytes(spec) -> bytes:
-    """The model text the case ids were made of, checked against its hash."""
+def sweep_model_text(spec):
+    """The sweep's model as the text the spec carries (what the case id was computed from; a Dask
+    worker on another host need not see the file), checked against its hash.  Relative references
+    resolve beside ``spec.model``, and every file the model reads must have the content recorded in
+    ``spec.inputs``: nothing is read from a temporary path, and a file changed since the sweep
+    started fails the case instead of being recorded under the old id."""
+    from .assembled import ModelText
     data = spec.model_text.encode("utf-8")
     if hashlib.sha256(data).hexdigest() != spec.model_sha256:
         from ..assembly.model_file import ModelFileError
         raise ModelFileError(f"{spec.model}: the model text sent with the case does not match its hash")
-    return data
-
-
-def warm_model(spec, formulation: str | None):
-    """The sweep's model from the cache's index of model texts (system/numeric.py model_entry, keyed
-    by the code version, the text, its path and the formulation; every file it read must have the
-    content ``spec.inputs`` records), or None."""
-    from ..system.numeric import NumericSystem, model_entry
-    from .assembled import AssembledModel
-
-    inputs = {path: sha for _, path, sha in getattr(spec, "inputs", ())}
-    entry = model_entry(str(spec.model), formulation, False, data=_model_bytes(spec), inputs=inputs)
-    if entry is None:
-        return None
-    system = NumericSystem.load(entry["structure_key"], functools.partial(_symbolic, spec, formulation))
-    return None if system is None else AssembledModel.from_numeric(system, entry["presets"], str(spec.model))
-
-
-def _symbolic(spec, formulation):
-    """The symbolic System of the sweep's model (for a warm-started numeric form that needs it)."""
-    from ..assembly import assemble
-    from .assembled import set_formulation
-    model, _ = verified_model(spec)
-    if formulation is not None:
-        set_formulation(model, formulation)
-    return assemble(model)
-
-
-def _cold_model(spec, formulation: str | None):
-    """The sweep's model read, assembled (numeric form from the cache by structure when there) and
-    indexed for :func:`warm_model`."""
-    from ..system.numeric import NumericSystem, store_model_entry
-    from .assembled import AssembledModel
-
-    model, presets, reads = _read_model(spec)
-    sim = AssembledModel(model, presets=presets, formulation=formulation)
-    if isinstance(sim.system, NumericSystem):
-        store_model_entry(str(spec.model), formulation, False, data=_model_bytes(spec),
-                          structure_key=sim.system.structure_key, model_name=model.name, presets=presets, reads=reads)
-    return sim
+    return ModelText(str(spec.model), data, {path: sha for _, path, sha in getattr(spec, "inputs", ())})
 
 
 def verified_model(spec):
-    """(Model, presets) of the sweep's model, read from the text the spec carries (what the case
-    id was computed from; a Dask worker on another host need not see the file).  Relative
-    references resolve beside ``spec.model``, and every file the model reads must have the
-    content recorded in ``spec.inputs``: nothing is read from a temporary path, and a file
-    changed since the sweep started fails the case instead of being recorded under the old id."""
-    model, presets, _ = _read_model(spec)
+    """(Model, presets) of the sweep's model read from :func:`sweep_model_text`."""
+    model, presets, _ = sweep_model_text(spec).parse()
     return model, presets
-
-
-def _read_model(spec):
-    """(Model, presets, {path: sha256} of the files it read) of :func:`verified_model`."""
-    from ..assembly.model_file import parse_model
-    from ..components.files import recording_reads
-
-    _model_bytes(spec)
-    with recording_reads() as reads:
-        model, presets = parse_model(spec.model_text, str(spec.model))
-    _check_inputs(spec, reads)
-    return model, presets, dict(reads)
-
-
-def _check_inputs(spec, reads: dict) -> None:
-    """The files the model read are the ones (and have the content) the case id was made of."""
-    from ..assembly.model_file import ModelFileError
-
-    expected = {path: sha for _, path, sha in getattr(spec, "inputs", ())}
-    for path, sha in reads.items():
-        if path not in expected:
-            raise ModelFileError(f"{spec.model}: reads {path}, which is not part of the case identity")
-        if sha != expected[path]:
-            raise ModelFileError(f"{path}: changed since the sweep started (content hash differs); "
-                                 f"rerun the sweep")
 
 
 # ---------------------------------------------------------------------------------------------
