@@ -16,6 +16,8 @@ The engine excitation
     :func:`plot_engine_torque` (arrays), :func:`plot_harmonics` (samples an ``EngineCycle``).
 Linear analysis
     :func:`plot_campbell` (natural frequencies against engine speed, the engine orders, crossings).
+The driveline
+    :func:`plot_schematic` (the component graph as a torsional schematic, gearrattle.analysis.schematic).
 
 matplotlib is imported on first use, so importing this module costs nothing.
 """
@@ -35,7 +37,7 @@ __all__ = [
     "plot_time_history", "plot_psd", "plot_impact_histogram", "plot_time_history_comparison",
     "plot_mesh_histories", "plot_mesh_psds", "plot_impact_speed_histograms",
     "plot_gi_vs_h1", "plot_heatmaps", "plot_engine_torque", "plot_harmonics", "plot_result", "default_signals",
-    "backlash_of", "check_figure_path", "plot_campbell",
+    "backlash_of", "check_figure_path", "plot_campbell", "plot_schematic",
 ]
 
 # --------------------------------------------------------------------------------------------
@@ -433,6 +435,175 @@ def plot_harmonics(cycle, path, *, n_orders: float = 24, title: str | None = Non
 
 # --------------------------------------------------------------------------------------------
 # One run's signals (a Result; gearrattle simulate --plot, gearrattle plot)
+# --------------------------------------------------------------------------------------------
+# The driveline drawn (gearrattle.analysis.schematic.layout places; this draws)
+#: grid pitch in data units (columns, rows) and inches per data unit
+SCHEMATIC_PITCH = (1.5, 1.7)
+SCHEMATIC_INCH = 0.95
+#: half length of an element's glyph along its shaft, data units
+_HALF = 0.42
+SCHEMATIC_INK = "black"
+SCHEMATIC_FILL = "#d9d9d9"
+
+
+def _zigzag(ax, x0, x1, y, *, amp=0.07, n=6, vertical=False):
+    """A spring from x0 to x1 at y (or from y=x0 to y=x1 at x=y when ``vertical``)."""
+    u = np.linspace(x0, x1, 2 * n + 3)
+    v = np.zeros_like(u)
+    v[2:-2:2], v[3:-2:2] = amp, -amp
+    v[-2] = 0.0
+    xs, ys = (v + y, u) if vertical else (u, v + y)
+    ax.plot(xs, ys, color=SCHEMATIC_INK, lw=1.0)
+
+
+def _dashpot(ax, x0, x1, y, *, w=0.07):
+    """A damper from x0 to x1 at y: rod, cylinder, piston."""
+    xm = 0.5 * (x0 + x1)
+    ax.plot([x0, xm + 0.02], [y, y], color=SCHEMATIC_INK, lw=1.0)
+    ax.plot([xm + 0.02, xm + 0.02], [y - 0.75 * w, y + 0.75 * w], color=SCHEMATIC_INK, lw=1.4)
+    ax.plot([xm + 0.12, xm - 0.08, xm - 0.08, xm + 0.12], [y + w, y + w, y - w, y - w], color=SCHEMATIC_INK, lw=1.0)
+    ax.plot([xm + 0.12, x1], [y, y], color=SCHEMATIC_INK, lw=1.0)
+
+
+def _ground(ax, x, y, *, vertical_wall=True, size=0.16):
+    """The ground: a wall with hatching, at x (a vertical wall) or at y (a floor)."""
+    ticks = np.linspace(-size, size, 5)
+    if vertical_wall:
+        ax.plot([x, x], [y - size, y + size], color=SCHEMATIC_INK, lw=1.6)
+        for t in ticks:
+            ax.plot([x, x + 0.06], [y + t, y + t - 0.06], color=SCHEMATIC_INK, lw=0.8)
+    else:
+        ax.plot([x - size, x + size], [y, y], color=SCHEMATIC_INK, lw=1.6)
+        for t in ticks:
+            ax.plot([x + t, x + t - 0.06], [y, y - 0.06], color=SCHEMATIC_INK, lw=0.8)
+
+
+def _glyph(ax, symbol: str, cx: float, cy: float, vertical: bool, disc_height: float, text: str) -> None:
+    """One component's symbol centred at (cx, cy)."""
+    from matplotlib.patches import Circle, FancyArrowPatch, Rectangle
+    a, b = cx - _HALF, cx + _HALF
+    if symbol == "disc":
+        ax.add_patch(Rectangle((cx - 0.07, cy - disc_height / 2), 0.14, disc_height, facecolor=SCHEMATIC_FILL,
+                               edgecolor=SCHEMATIC_INK, lw=1.0))
+    elif symbol == "spring":
+        _zigzag(ax, a, b, cy)
+    elif symbol == "damper":
+        _dashpot(ax, a, b, cy)
+    elif symbol in ("spring_damper", "clutch"):
+        for x in (a + 0.08, b - 0.08):
+            ax.plot([x, x], [cy - 0.14, cy + 0.14], color=SCHEMATIC_INK, lw=1.0)
+        ax.plot([a, a + 0.08], [cy, cy], color=SCHEMATIC_INK, lw=1.0)
+        ax.plot([b - 0.08, b], [cy, cy], color=SCHEMATIC_INK, lw=1.0)
+        _zigzag(ax, a + 0.08, b - 0.08, cy + 0.14, amp=0.05, n=5)
+        if symbol == "spring_damper":
+            _dashpot(ax, a + 0.08, b - 0.08, cy - 0.14, w=0.05)
+        else:                          # friction: two plates pressed on a lining
+            ax.plot([a + 0.08, cx - 0.03], [cy - 0.14, cy - 0.14], color=SCHEMATIC_INK, lw=1.0)
+            ax.plot([cx + 0.03, b - 0.08], [cy - 0.14, cy - 0.14], color=SCHEMATIC_INK, lw=1.0)
+            ax.add_patch(Rectangle((cx - 0.03, cy - 0.21), 0.06, 0.14, facecolor=SCHEMATIC_INK, lw=0))
+    elif symbol == "mesh":                    # vertical: mesh stiffness, then the backlash gap
+        ax.plot([cx, cx], [cy + _HALF, cy + 0.3], color=SCHEMATIC_INK, lw=1.0)
+        _zigzag(ax, cy + 0.3, cy - 0.02, cx, amp=0.05, n=4, vertical=True)
+        ax.plot([cx - 0.1, cx + 0.1], [cy - 0.02, cy - 0.02], color=SCHEMATIC_INK, lw=1.4)
+        ax.plot([cx - 0.1, cx - 0.1, cx + 0.1, cx + 0.1], [cy - 0.2, cy - 0.09, cy - 0.09, cy - 0.2],
+                color=SCHEMATIC_INK, lw=1.0)
+        ax.plot([cx, cx], [cy - 0.2, cy - _HALF], color=SCHEMATIC_INK, lw=1.0)
+    elif symbol == "gear":
+        for dy in (0.16, -0.16):
+            ax.add_patch(Circle((cx, cy + dy), 0.15, facecolor="white", edgecolor=SCHEMATIC_INK, lw=1.0))
+    elif symbol == "drag":
+        _dashpot(ax, a, b - 0.06, cy)
+        _ground(ax, b - 0.06, cy)
+    elif symbol == "ground":
+        _ground(ax, cx, cy)
+    elif symbol == "torque":
+        ax.add_patch(FancyArrowPatch((cx + 0.2, cy - 0.18), (cx + 0.2, cy + 0.18), connectionstyle="arc3,rad=-1.2",
+                                     arrowstyle="-|>", mutation_scale=9, color=SCHEMATIC_INK, lw=1.0))
+        ax.text(cx - 0.12, cy, "T(t)", ha="center", va="center", fontsize=7)
+    elif symbol == "motion":
+        ax.add_patch(Circle((cx, cy), 0.18, facecolor="white", edgecolor=SCHEMATIC_INK, lw=1.0))
+        ax.text(cx, cy, "ω(t)", ha="center", va="center", fontsize=7)
+    else:
+        ax.add_patch(Rectangle((a + 0.05, cy - 0.15), 2 * _HALF - 0.1, 0.3, facecolor="white",
+                               edgecolor=SCHEMATIC_INK, lw=1.0))
+        ax.text(cx, cy, text, ha="center", va="center", fontsize=6)
+
+
+def _anchor(p, port: str, toward: tuple[float, float], centre: tuple[float, float], disc_height: float):
+    """Where a connection meets component ``p`` at ``port``, seen from the other end ``toward``."""
+    cx, cy = centre
+    if p.symbol == "disc":
+        if abs(toward[0] - cx) < 1e-9:                         # straight above or below
+            return cx, cy + (disc_height / 2 if toward[1] > cy else -disc_height / 2)
+        return (cx - 0.07, cy) if toward[0] < cx else (cx + 0.07, cy)
+    if p.vertical:
+        return cx, cy + (_HALF if port == "flange_a" else -_HALF)
+    if port == "flange_b":
+        return cx + _HALF, cy
+    if port == "flange_a":
+        return cx - _HALF, cy
+    return (cx - _HALF, cy) if toward[0] <= cx else (cx + _HALF, cy)   # a one-flange element
+
+
+def plot_schematic(schematic, path, *, disc_heights: Mapping[str, float] | None = None):
+    """The driveline of :func:`gearrattle.analysis.schematic.layout`: each component's symbol at its
+    place, labelled with its name, its type and its first parameters (SI), and every connection as
+    a line (an elbow where the ends are on different rows).  ``disc_heights``: the drawn height of
+    each disc (data units; default 0.6), e.g. growing with the inertia.  Text stays text in SVG."""
+    sx, sy = SCHEMATIC_PITCH
+    placed = schematic.placed
+    heights = {n: (disc_heights or {}).get(n, 0.6) for n in placed}
+    centre = {n: (p.x * sx, -p.y * sy) for n, p in placed.items()}
+    cols, rows = schematic.size
+    fig = new_figure((max(3.0, cols * sx * SCHEMATIC_INCH), max(2.0, rows * sy * SCHEMATIC_INCH + 0.4)))
+    ax = fig.add_axes((0.0, 0.0, 1.0, 0.92))
+    ax.set_axis_off()
+    ax.set_aspect("equal")
+    for (ca, pa), (cb, pb) in schematic.connections:
+        xa, ya = _anchor(placed[ca], pa, centre[cb], centre[ca], heights[ca])
+        xb, yb = _anchor(placed[cb], pb, centre[ca], centre[cb], heights[cb])
+        ax.plot([xa, xb, xb] if abs(ya - yb) > 1e-9 and abs(xa - xb) > 1e-9 else [xa, xb],
+                [ya, ya, yb] if abs(ya - yb) > 1e-9 and abs(xa - xb) > 1e-9 else [ya, yb],
+                color=SCHEMATIC_INK, lw=1.0)
+    for name, p in placed.items():
+        cx, cy = centre[name]
+        lines = schematic.labels.get(name, [name])
+        _glyph(ax, p.symbol, cx, cy, p.vertical, heights[name], lines[1] if len(lines) > 1 else name)
+        if p.vertical or p.symbol == "gear":          # beside it: the shaft line runs through top and bottom
+            x_text, ha, y_name, y_rest = cx + 0.2, "left", cy + 0.3, cy + 0.22
+        elif p.symbol == "disc":                       # off the centre line, where a mesh may hang
+            x_text, ha, y_name, y_rest = cx + 0.1, "left", cy + heights[name] / 2 + 0.04, cy - heights[name] / 2 - 0.04
+        else:
+            x_text, ha, y_name, y_rest = cx, "center", cy + 0.28, cy - 0.27
+        ax.text(x_text, y_name, lines[0], ha=ha, va="bottom", fontsize=7, fontweight="bold")
+        ax.text(x_text, y_rest, "\n".join(lines[1:]), ha=ha, va="top", fontsize=5.5, color="#333333",
+                linespacing=1.15)
+    xs = [c[0] for c in centre.values()]
+    ys = [c[1] for c in centre.values()]
+    ax.set_xlim(min(xs) - 0.75, max(xs) + 0.95)
+    ax.set_ylim(min(ys) - 0.95, max(ys) + 0.55)
+    fig.suptitle(schematic.title, fontsize=9)
+    path = Path(path)
+    if path.suffix.lower() == ".svg":
+        import matplotlib
+        with matplotlib.rc_context({"svg.fonttype": "none"}):      # labels stay searchable text
+            return _save_untight(fig, path)
+    return _save_untight(fig, path)
+
+
+def _save_untight(fig, path):
+    """save_figure without tight_layout (the axes fill the figure on purpose)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        fig.savefig(tmp, dpi=DPI * 1.5, format=path.suffix[1:].lower() or "png")
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return fig
+
+
 # --------------------------------------------------------------------------------------------
 #: SI unit -> (display unit, factor) on the axes of :func:`plot_result`
 DISPLAY_UNITS = {"m": ("µm", UM), "m/s": ("mm/s", MM)}

@@ -258,6 +258,8 @@ class Component:
     OUTPUTS: ClassVar[dict[str, str]] = {}
     #: keys of :data:`CAPABILITIES`
     CAPABILITIES: ClassVar[frozenset[str]] = frozenset()
+    #: how ``gearrattle draw`` shows it (gearrattle.analysis.schematic.SYMBOLS); "box": a labelled box
+    SYMBOL: ClassVar[str] = "box"
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)

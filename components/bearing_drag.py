@@ -11,6 +11,7 @@ from .base import NONNEG, POSITIVE, Law, ParamSpec, PartialOneFlange, xi
 
 class BearingDrag(PartialOneFlange):
     DOC = "Drag torque opposing rotation: T = T_0*xi(w, sigma) + c_v*w; lossPower = T*w."
+    SYMBOL = "drag"
     PARAMS = {
         "T_0": ParamSpec("N*m", 0.0, "constant drag torque", **NONNEG),
         "c_v": ParamSpec("N*m*s/rad", 0.0, "viscous drag coefficient", **NONNEG),

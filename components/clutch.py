@@ -24,6 +24,7 @@ class Clutch(PartialCompliant):
     DOC = ("Two-stage clutch damper: stiffness k_c1 for |theta|<phi, k_c2 beyond (continuous), "
            "hysteresis torque (H/2)*sgn(theta') with H=H_1 (stage 1) or H_2 (stage 2); "
            "theta = flange_a.phi - flange_b.phi.")
+    SYMBOL = "clutch"
     PARAMS = {
         "k_c1": ParamSpec("N*m/rad", doc="first-stage stiffness", **POSITIVE),
         "k_c2": ParamSpec("N*m/rad", doc="second-stage stiffness", **POSITIVE),

@@ -114,6 +114,7 @@ def _check_contact_ratios(name, z_P, z_S, module, addendum, alpha, beta, r_P, r_
 class GearMesh(PartialCompliant):
     DOC = ("Gear pair with backlash: dead-zone contact force with Cai's time-varying helical mesh "
            "stiffness, oil-squeeze damping (Eq. 13) in the gap, flange_a = pinion, flange_b = wheel.")
+    SYMBOL = "mesh"
     PARAMS = {
         "r_P": ParamSpec("m", doc="pinion base radius", **POSITIVE),
         "r_S": ParamSpec("m", doc="wheel base radius", **POSITIVE),

@@ -56,6 +56,7 @@ def engine_cycle_fields() -> dict[str, ParamSpec]:
 
 class HarmonicTorque(PartialOneFlange):
     DOC = "Torque source T = mean + sum_k A_k cos(k*w_c*t + phase_k); mean='balance' holds the idle speed."
+    SYMBOL = "torque"
     PARAMS = {
         "mean": ParamSpec("N*m", 0.0, "mean torque; 'balance': the driveline's losses at the start speed",
                           words=("balance",)),

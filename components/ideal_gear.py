@@ -4,6 +4,7 @@ from .base import ParamSpec, PartialRigid, ParameterError
 
 class IdealGear(PartialRigid):
     DOC = "Rigid gear: flange_a.phi = ratio*flange_b.phi; torques flange_b.tau = -ratio*flange_a.tau."
+    SYMBOL = "gear"
     PORTS = ("flange_a", "flange_b")
     PARAMS = {"ratio": ParamSpec("1", 1.0, "transmission ratio phi_a/phi_b (structural)", structural=True)}
 

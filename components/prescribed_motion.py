@@ -13,6 +13,7 @@ from .base import ParameterError, ParamSpec, PartialRigid, POSITIVE
 class PrescribedSpeed(PartialRigid):
     DOC = ("Imposed motion w(t) = w0 + sum_k dw_k sin(k*w_c*t + phase_k), phi(0) = 0. Output <name>.power: "
            "the power the source delivers (counted in the energy balance).")
+    SYMBOL = "motion"
     PORTS = ("flange",)
     PARAMS = {
         "w0": ParamSpec("rad/s", doc="mean speed"),
@@ -48,6 +49,7 @@ class MotionInput(PartialRigid):
            "keeps it a boundary: elements attached to it see its angle and speed, no state needs its acceleration. "
            "Outputs: <name>.tau (torque on the boundary) and its linearization <name>.stiffness, .damping "
            "(minus its derivatives by the inputs) and .tau_rate (its slope with the inputs frozen).")
+    SYMBOL = "motion"
     PORTS = ("flange",)
     PARAMS = {}
     OUTPUTS = {"tau": "N*m", "stiffness": "N*m/rad", "damping": "N*m*s/rad", "tau_rate": "N*m/s"}

@@ -4,6 +4,7 @@ from .base import NONNEG, POSITIVE, Law, ParamSpec, PartialCompliant
 
 class SpringDamper(PartialCompliant):
     DOC = "tau = k*phi_rel + d*w_rel (linear shaft segment); lossPower = d*w_rel^2."
+    SYMBOL = "spring_damper"
     PARAMS = {
         "k": ParamSpec("N*m/rad", doc="torsional stiffness", **POSITIVE),
         "d": ParamSpec("N*m*s/rad", 0.0, "torsional damping", **NONNEG),
@@ -18,6 +19,7 @@ class SpringDamper(PartialCompliant):
 
 class Spring(PartialCompliant):
     DOC = "tau = k*phi_rel (linear spring)."
+    SYMBOL = "spring"
     PARAMS = {"k": ParamSpec("N*m/rad", doc="torsional stiffness", **POSITIVE)}
 
     def law(self, phi_rel, w_rel, phi_a, t, p):
@@ -26,6 +28,7 @@ class Spring(PartialCompliant):
 
 class Damper(PartialCompliant):
     DOC = "tau = d*w_rel (linear damper); lossPower = d*w_rel^2."
+    SYMBOL = "damper"
     PARAMS = {"d": ParamSpec("N*m*s/rad", doc="torsional damping", **POSITIVE)}
     OUTPUTS = {"loss_power": "W"}
 

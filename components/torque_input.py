@@ -17,6 +17,7 @@ from .base import Law, ParamSpec, PartialOneFlange
 class TorqueInput(PartialOneFlange):
     DOC = ("External torque input on the flange (body feels +u): u = tau, or with coupling='linearized' "
            "u = tau + stiffness*(phi_ref - phi) + damping*(w_ref - w) from inputs of those names.")
+    SYMBOL = "torque"
     PARAMS = {
         "start": ParamSpec("N*m", 0.0, "start value of the input", structural=True),
         "coupling": ParamSpec("", "plain", "plain (u = tau) or linearized (tau plus the other side's "
