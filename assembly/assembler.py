@@ -31,7 +31,8 @@ from ..components.base import (LAW_OUTPUT_UNITS, ParameterError, PartialComplian
                                check_component_name)
 from ..system.cache import announce
 from ..system.numeric import NumericSystem, code_version, parameter_table
-from ..system.system import FrictionElement, System
+from ..system.system import System
+from .friction import resolve_frictions
 from .model import Model, ModelError
 
 
@@ -293,7 +294,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
                                      f"elements; use formulation='smooth' there")
                 F = sp.Symbol(f"__F_{c.name}", real=True)
                 tau = tau + F
-                frictions.append((c, F, law.friction.limit, edge_state[c.name]))
+                frictions.append((c, F, law.friction, edge_state[c.name]))
                 loss_terms.append(F * v)
                 outputs.append(output(model, c, "friction_torque", F, of_law=True))
             torque[B.index] += -fb * tau
@@ -345,26 +346,9 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     dpos = list(vel)
     dvel = [accel[r.index] for r in sel.roots] + [rel_acc(c.name) for c, _, _ in sel.tree_edges]
 
-    # stick/slip friction: one constraint torque, resolved by mode
-    friction_elems, modes = [], []
-    if len(frictions) > 1:
-        raise ModelError(f"{model.name}: only one stick/slip friction element per model is supported "
-                         f"({', '.join(c.name for c, *_ in frictions)}); use formulation='smooth' for the others")
-    for k, (c, F, limit, idx) in enumerate(frictions):
-        m = sp.Symbol(f"__mode_{k}", integer=True)
-        qdd = dvel[idx]
-        c1 = sp.diff(qdd, F)
-        c0 = qdd.subs(F, 0)
-        Fstar = -c0 / c1
-        impulse = [sp.diff(e, F) for e in dvel]            # dvel/dF: the momentum-conserving jump direction
-        F_expr = sp.Piecewise((Fstar, sp.Eq(m, 0)), (m * limit, True))
-        dvel = [e.subs(F, F_expr) for e in dvel]
-        dvel[idx] = sp.Piecewise((0, sp.Eq(m, 0)), (dvel[idx], True))
-        v = vel[idx]
-        events += [(f"{c.name}.stick_pos", sp.Piecewise((limit - Fstar, sp.Eq(m, 0)), (v, True))),
-                   (f"{c.name}.stick_neg", sp.Piecewise((limit + Fstar, sp.Eq(m, 0)), (v, True)))]
-        friction_elems.append(FrictionElement(c.name, m, F, Fstar, limit, len(pos) + idx, impulse, F_expr))
-        modes.append(m)
+    # stick/slip friction: the coupled constraint torques, resolved by mode (assembly/friction.py)
+    friction_elems, modes, dvel, friction_events = resolve_frictions(model.name, frictions, dvel, vel, len(pos))
+    events += friction_events
     subs_F = {fe.F: fe.F_expr for fe in friction_elems}
 
     def final(e):
@@ -419,7 +403,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
                          inputs=[i[0] for i in inputs], events=[e[0] for e in events],
                          symbols=[s.name for s in [t, *xs, *p_syms, *usyms.values(), *modes]])
     exprs = [*rhs, *(e for _, e, _ in outputs), *(e for _, e in events), *start_exprs, *bal_speed.values(),
-             *(x for f in friction_elems for x in (f.Fstar, f.limit, f.F_expr, *f.impulse))]
+             *(x for f in friction_elems for x in (f.Fstar, f.limit, f.sliding, f.F_expr, *f.impulse))]
     used = {sym.name for e in exprs for sym in sp.sympify(e).free_symbols}
     return System(
         structure_key=structure_key(model, energy),

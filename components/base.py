@@ -167,8 +167,11 @@ class FrictionSpec:
     The law's torque is ``tau_without_friction + F`` where the assembler chooses F by mode:
     slipping, ``F = limit * sign(w_rel)``; stuck, the constraint torque that keeps ``w_rel = 0``
     while ``|F| <= limit``.  ``limit`` may depend on the relative angle (stage-dependent hysteresis).
+    ``sliding``, if given, is the magnitude while slipping where it differs from the stuck limit
+    (Modelica's friction: a breakaway peak above the sliding friction, a speed-dependent mu).
     """
     limit: Any
+    sliding: Any = None
 
 
 @dataclass
@@ -213,7 +216,7 @@ class Constructor:
 #: (the method named second) is declared exactly when the class defines that hook.
 CAPABILITIES = {
     "friction": ("its law may return a stick/slip Coulomb friction (Law.friction): the assembler resolves "
-                 "the stick and slip modes (one such element per model)", None),
+                 "the stick and slip modes (any number, coupled through the driveline; assembly/friction.py)", None),
     "balance": ("its mean torque can balance the driveline's losses at the start speed (mean = 'balance')",
                 "balanced"),
     "periodic": ("a periodic torque source: the start speed of its free body is offset so that the mean "

@@ -69,36 +69,129 @@ def _body(system, exprs, out="out", index=None):
 _SIG = "(double t, const double *x, const double *p, const double *u, const int *mode, double *out)"
 
 _MODE_LOGIC = r"""
+/* friction(t, x, p, u, mode, fr): per element F, limit, slip acceleration (under the given modes),
+ * then each element's impulse direction (GR_NDOF each); A_ij = d(slip acceleration i)/dF_j. */
+#define FR_F(k)         fr[k]
+#define FR_LIM(k)       fr[GR_NM + (k)]
+#define FR_ACC(k)       fr[2 * GR_NM + (k)]
+#define FR_IMP(k, i)    fr[3 * GR_NM + (k) * GR_NDOF + (i)]
+#define FR_A(i, j)      FR_IMP(j, friction_vel[i] - GR_NDOF)
+#define FR_SIZE         (3 * GR_NM + GR_NM * GR_NDOF)
+
+/* how far the trial modes of the open elements are from consistent, as a torque (0: consistent):
+ * stuck, |F| beyond the limit; slipping, a slip acceleration against the slip direction */
+static double mode_violation(const double *fr, const int *trial, const int *open_, int n_open)
+{
+    double total = 0.0;
+    for (int a = 0; a < n_open; ++a) {
+        const int k = open_[a];
+        if (trial[k] == 0) total += fmax(0.0, fabs(FR_F(k)) - FR_LIM(k));
+        else total += fmax(0.0, -trial[k] * FR_ACC(k)) / fabs(FR_A(k, k));
+    }
+    return total;
+}
+
+/* the consistent modes of the open elements, group by group (System._choose_modes): the least
+ * violation of the 3^n combinations, ties to more stuck elements, then to the first in the order
+ * (0, +1, -1) per element, the first open element varying slowest */
+static void choose_modes(double t, const double *x, const double *p, const double *u, int *mode,
+                         const int *is_open)
+{
+    double fr[FR_SIZE];
+    int trial[GR_NM], best[GR_NM], open_[GR_NM];
+    for (int g = 0; g < GR_NM; ++g) {
+        int n_open = 0, combos = 1;
+        for (int k = 0; k < GR_NM; ++k)
+            if (is_open[k] && friction_group[k] == g) { open_[n_open++] = k; combos *= 3; }
+        if (n_open == 0) continue;
+        double best_v = 0.0;
+        int best_stuck = -1;
+        for (int c = 0; c < combos; ++c) {
+            int r = c, n_stuck = 0;
+            for (int k = 0; k < GR_NM; ++k) trial[k] = mode[k];
+            for (int a = n_open - 1; a >= 0; --a) {
+                const int d = r % 3;
+                r /= 3;
+                trial[open_[a]] = d == 0 ? 0 : (d == 1 ? 1 : -1);
+                n_stuck += d == 0;
+            }
+            friction(t, x, p, u, trial, fr);
+            const double v = mode_violation(fr, trial, open_, n_open);
+            if (best_stuck < 0 || v < best_v || (v == best_v && n_stuck > best_stuck)) {
+                best_v = v; best_stuck = n_stuck;
+                for (int k = 0; k < GR_NM; ++k) best[k] = trial[k];
+            }
+        }
+        for (int k = 0; k < GR_NM; ++k) mode[k] = best[k];
+    }
+}
+
+/* a[n*n] row-major, b[n]: b := a^-1 b by Gaussian elimination with partial pivoting (n <= GR_NM) */
+static void small_solve(int n, double *a, double *b)
+{
+    for (int c = 0; c < n; ++c) {
+        int piv = c;
+        for (int r = c + 1; r < n; ++r) if (fabs(a[r * n + c]) > fabs(a[piv * n + c])) piv = r;
+        if (piv != c) {
+            for (int j = 0; j < n; ++j) { double s = a[c * n + j]; a[c * n + j] = a[piv * n + j]; a[piv * n + j] = s; }
+            double s = b[c]; b[c] = b[piv]; b[piv] = s;
+        }
+        for (int r = c + 1; r < n; ++r) {
+            const double f = a[r * n + c] / a[c * n + c];
+            for (int j = c; j < n; ++j) a[r * n + j] -= f * a[c * n + j];
+            b[r] -= f * b[c];
+        }
+    }
+    for (int c = n - 1; c >= 0; --c) {
+        for (int j = c + 1; j < n; ++j) b[c] -= a[c * n + j] * b[j];
+        b[c] /= a[c * n + c];
+    }
+}
+
+/* internal impulses through every stuck element, momentum conserving, that bring their slip
+ * speeds to exactly 0 (System._stick_jump) */
+static void stick_jump(double t, double *x, const double *p, const double *u, const int *mode)
+{
+    double fr[FR_SIZE], a[GR_NM * GR_NM], P[GR_NM];
+    int stuck[GR_NM], n = 0;
+    friction(t, x, p, u, mode, fr);
+    for (int k = 0; k < GR_NM; ++k) if (mode[k] == 0) stuck[n++] = k;
+    for (int i = 0; i < n; ++i) {
+        P[i] = -x[friction_vel[stuck[i]]];
+        for (int j = 0; j < n; ++j) a[i * n + j] = FR_A(stuck[i], stuck[j]);
+    }
+    small_solve(n, a, P);
+    for (int j = 0; j < n; ++j)
+        for (int i = 0; i < GR_NDOF; ++i) x[GR_NDOF + i] += FR_IMP(stuck[j], i) * P[j];
+    for (int i = 0; i < n; ++i) x[friction_vel[stuck[i]]] = 0.0;
+}
+
 static void init_modes(double t, const double *x, const double *p, const double *u, int *mode)
 {
-    double fr[2 + GR_NDOF];
-    for (int k = 0; k < GR_NM; ++k) mode[k] = 0;
+    int is_open[GR_NM];
     for (int k = 0; k < GR_NM; ++k) {
-        double v = x[friction_vel[k]];
-        if (fabs(v) > GR_STICK_SPEED) { mode[k] = v > 0 ? 1 : -1; continue; }
-        friction(k, t, x, p, u, mode, fr);
-        mode[k] = fabs(fr[0]) <= fr[1] ? 0 : (fr[0] > fr[1] ? 1 : -1);
+        const double v = x[friction_vel[k]];
+        is_open[k] = fabs(v) <= GR_STICK_SPEED;
+        mode[k] = is_open[k] ? 0 : (v > 0 ? 1 : -1);
     }
+    choose_modes(t, x, p, u, mode, is_open);
 }
 
 static int update_modes(double t, double *x, const double *p, const double *u, int *mode)
 {
-    double fr[2 + GR_NDOF];
-    int changed = 0;
+    int is_open[GR_NM], nw[GR_NM], changed = 0, new_stick = 0;
+    /* open: the stuck elements and the slipping ones whose slip speed reached zero */
     for (int k = 0; k < GR_NM; ++k) {
-        friction(k, t, x, p, u, mode, fr);
-        double fs = fr[0], lim = fr[1], v = x[friction_vel[k]];
-        int m = mode[k], nw;
-        if (m == 0) nw = fs > lim ? 1 : (fs < -lim ? -1 : 0);
-        else if (m * v <= GR_STICK_SPEED) nw = fabs(fs) <= lim ? 0 : (fs > lim ? 1 : -1);
-        else nw = m;
-        if (nw == 0 && m != 0) {   /* internal impulse: momentum conserved, slip speed -> 0 */
-            double P = -v / fr[2 + friction_vel[k] - GR_NDOF];
-            for (int i = 0; i < GR_NDOF; ++i) x[GR_NDOF + i] += fr[2 + i] * P;
-            x[friction_vel[k]] = 0.0;
-        }
-        if (nw != m) { mode[k] = nw; changed = 1; }
+        is_open[k] = mode[k] == 0 || mode[k] * x[friction_vel[k]] <= GR_STICK_SPEED;
+        nw[k] = mode[k];
     }
+    choose_modes(t, x, p, u, nw, is_open);
+    for (int k = 0; k < GR_NM; ++k) {
+        new_stick |= nw[k] == 0 && mode[k] != 0;
+        changed |= nw[k] != mode[k];
+    }
+    if (new_stick) stick_jump(t, x, p, u, nw);
+    for (int k = 0; k < GR_NM; ++k) mode[k] = nw[k];
     return changed;
 }
 """
@@ -154,12 +247,11 @@ def generate_c(system) -> str:
                 raise ValueError(f"{comment_text(system.name)}: friction {comment_text(f.name)} does not fit "
                                  f"{n} degrees of freedom")
         vel_idx = ", ".join(str(int(f.vel_index)) for f in system.frictions)
+        groups = ", ".join(str(int(f.group)) for f in system.frictions)
         parts.append(f"static const int friction_vel[GR_NM] = {{{vel_idx}}};")
-        for k, f in enumerate(system.frictions):
-            parts.append(f"static void friction_{k}{_SIG}\n{{\n    (void)t; (void)p; (void)u; (void)mode;\n"
-                         f"{_body(system, [f.Fstar, f.limit] + list(f.impulse))}\n}}")
-        cases = "\n".join(f"    case {k}: friction_{k}(t, x, p, u, mode, out); break;" for k in range(nm))
-        parts.append(f"static void friction(int k, {_SIG[1:]}\n{{\n    switch (k) {{\n{cases}\n    default: break;\n    }}\n}}")
+        parts.append(f"static const int friction_group[GR_NM] = {{{groups}}};")
+        parts.append(f"static void friction{_SIG}\n{{\n    (void)t; (void)p; (void)u; (void)mode;\n"
+                     f"{_body(system, system.friction_exprs())}\n}}")
         parts.append(_MODE_LOGIC)
     else:
         parts.append("static void init_modes(double t, const double *x, const double *p, const double *u, int *mode)\n"

@@ -9,6 +9,7 @@ generated. Nothing in here is physics; the physics is in the component laws.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import math
 from dataclasses import dataclass
 from functools import cached_property
@@ -29,7 +30,9 @@ class FrictionElement:
     limit: sp.Expr           # friction limit (H/2 of the current stage)
     vel_index: int           # index of the relative-speed state in x
     impulse: list            # d(velocity derivatives)/dF: direction of the momentum-conserving jump
-    F_expr: sp.Expr
+    F_expr: sp.Expr          # F by mode (stuck: the coupled constraint torque of its group)
+    group: int = 0           # elements of one group are dynamically coupled (assembly/friction.py)
+    sliding: sp.Expr = None  # magnitude while slipping (None: the limit)
 
 
 def _wrap(x, P):
@@ -124,9 +127,21 @@ class System(SystemBase):
     def _f_events(self):
         return self._lambdify(self.event_exprs)
 
+    def friction_exprs(self) -> list:
+        """What the mode logic evaluates (here and in the generated C's friction()): per element F_j,
+        then limit_j, then its slip acceleration, then each element's impulse direction (n_dof each)."""
+        fr = self.frictions
+        return ([f.F_expr for f in fr] + [f.limit for f in fr] + [self.rhs_exprs[f.vel_index] for f in fr]
+                + [e for f in fr for e in f.impulse])
+
     @cached_property
     def _f_friction(self):
-        return [self._lambdify([f.Fstar, f.limit] + list(f.impulse)) for f in self.frictions]
+        return self._lambdify(self.friction_exprs())
+
+    def _friction_state(self, t, x, p, u, mode):
+        k = self.nm
+        v = np.array(self._f_friction(*self._args(t, x, p, u, mode)), dtype=float)
+        return v[:k], v[k:2 * k], v[2 * k:3 * k], v[3 * k:].reshape(k, self.n_dof)
 
     @cached_property
     def _balance_speed(self):
@@ -158,41 +173,62 @@ class System(SystemBase):
 
     # --- stick/slip modes (the same logic is generated in C by codegen) ------------------------
     def init_modes(self, t, x, p=None, u=None) -> list[int]:
-        mode = [0] * self.nm
-        for k, f in enumerate(self.frictions):
-            v = x[f.vel_index]
-            if abs(v) > STICK_SPEED:
-                mode[k] = 1 if v > 0 else -1
-            else:
-                fs, lim = self._f_friction[k](*self._args(t, x, p, u, mode))[:2]
-                mode[k] = 0 if abs(fs) <= lim else (1 if fs > lim else -1)
-        return mode
+        speeds = [x[f.vel_index] for f in self.frictions]
+        mode = [0 if abs(v) <= STICK_SPEED else (1 if v > 0 else -1) for v in speeds]
+        return self._choose_modes(t, x, p, u, mode, [k for k, v in enumerate(speeds) if abs(v) <= STICK_SPEED])
 
     def update_modes(self, t, x, p=None, u=None, mode=None):
         """At an event: new modes and (for a new stick) the momentum-conserving velocity jump.
         Returns (changed, x, mode)."""
         x = np.array(x, dtype=float)
         mode = list(mode if mode is not None else [0] * self.nm)
-        changed = False
-        for k, f in enumerate(self.frictions):
-            vals = self._f_friction[k](*self._args(t, x, p, u, mode))
-            fs, lim, imp = vals[0], vals[1], np.array(vals[2:], dtype=float)
-            v = x[f.vel_index]
-            m = mode[k]
-            if m == 0:
-                new = 1 if fs > lim else (-1 if fs < -lim else 0)
-            elif m * v <= STICK_SPEED:            # slip speed reached zero (located to ~1e-12)
-                new = 0 if abs(fs) <= lim else (1 if fs > lim else -1)
+        # open: the stuck elements and the slipping ones whose slip speed reached zero (located to ~1e-12)
+        free = [k for k, f in enumerate(self.frictions) if mode[k] == 0 or mode[k] * x[f.vel_index] <= STICK_SPEED]
+        new = self._choose_modes(t, x, p, u, mode, free)
+        if any(n == 0 and m != 0 for n, m in zip(new, mode)):
+            x = self._stick_jump(t, x, p, u, new)
+        return new != mode, x, new
+
+    def _choose_modes(self, t, x, p, u, mode, free) -> list[int]:
+        """The consistent modes of the ``free`` elements, group by group: of the 3**n combinations the
+        one with the least violation (stuck: |F| beyond the limit; slipping: a slip acceleration
+        against the slip direction, as a torque); ties go to more stuck elements, then to the first
+        combination in the order (0, +1, -1) per element.  The violation is 0 for a consistent set."""
+        mode = list(mode)
+        for g in sorted({self.frictions[k].group for k in free}):
+            open_ = [k for k in free if self.frictions[k].group == g]
+            best, best_key = mode, None
+            for n, combo in enumerate(itertools.product((0, 1, -1), repeat=len(open_))):
+                trial = list(mode)
+                for k, m in zip(open_, combo):
+                    trial[k] = m
+                key = (self._violation(t, x, p, u, trial, open_), -combo.count(0), n)
+                if best_key is None or key < best_key:
+                    best, best_key = trial, key
+            mode = best
+        return mode
+
+    def _violation(self, t, x, p, u, trial, open_) -> float:
+        F, lim, acc, imp = self._friction_state(t, x, p, u, trial)
+        total = 0.0
+        for k in open_:
+            if trial[k] == 0:
+                total += max(0.0, abs(F[k]) - lim[k])
             else:
-                new = m
-            if new == 0 and m != 0:              # internal impulse: momentum conserved, slip speed -> 0
-                vel0 = self.n_dof
-                x[vel0:vel0 + self.n_dof] += imp * (-v / imp[f.vel_index - vel0])
-                x[f.vel_index] = 0.0
-            if new != m:
-                mode[k] = new
-                changed = True
-        return changed, x, mode
+                total += max(0.0, -trial[k] * acc[k]) / abs(imp[k][self.frictions[k].vel_index - self.n_dof])
+        return total
+
+    def _stick_jump(self, t, x, p, u, mode):
+        """Internal impulses through every stuck element, momentum conserving, that bring their slip
+        speeds to exactly 0 (only the newly stuck ones are not 0 already, by ~1e-12)."""
+        n = self.n_dof
+        stuck = [k for k in range(self.nm) if mode[k] == 0]
+        imp = self._friction_state(t, x, p, u, mode)[3][stuck]
+        idx = [self.frictions[k].vel_index for k in stuck]
+        impulse = np.linalg.solve(imp[:, [i - n for i in idx]].T, -x[idx])
+        x[n:2 * n] += imp.T @ impulse
+        x[idx] = 0.0
+        return x
 
     # --- code generation -------------------------------------------------------------------------
     @cached_property
@@ -227,7 +263,7 @@ class System(SystemBase):
         for part in (self.state_names, self.param_names, self.input_names, self.output_names, self.event_names):
             h.update(repr(part).encode())
         for part in (self.rhs_exprs, self.output_exprs, self.event_exprs,
-                     [(f.vel_index, f.Fstar, f.limit, f.impulse) for f in self.frictions]):
+                     [(f.vel_index, f.group, f.F_expr, f.limit, f.impulse) for f in self.frictions]):
             h.update(sp.srepr(part).encode())
         h.update(self.x0.tobytes())
         h.update(self.atol.tobytes())

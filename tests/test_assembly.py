@@ -573,13 +573,16 @@ def test_two_kinematic_sources_on_one_body_are_named():
     _raises(m, "over-constrained", "drive", "ground")
 
 
-def test_two_stickslip_clutches_are_rejected_naming_them():
+def test_two_stickslip_clutches_sharing_an_inertia_are_one_coupled_group():
+    """Issue 14: any number of stick/slip elements; two whose edges share the body J2 are coupled
+    (each one's slip acceleration depends on the other's torque), so their modes are chosen together."""
     c = dict(k_c1=5.0, k_c2=100.0, phi=0.03, H_1=0.1, formulation="stickslip")
     m = Model("cc", [Inertia("J1", J=1.0), Clutch("c1", **c), Inertia("J2", J=1.0), Clutch("c2", **c),
                      Inertia("J3", J=1.0)],
               [("J1.flange_b", "c1.flange_a"), ("c1.flange_b", "J2.flange_a"), ("J2.flange_b", "c2.flange_a"),
                ("c2.flange_b", "J3.flange_a")])
-    _raises(m, "c1", "c2")
+    s = assemble(m)
+    assert [(f.name, f.group) for f in s.frictions] == [("c1", 0), ("c2", 0)]
 
 
 def test_empty_model_is_rejected():

@@ -1,0 +1,103 @@
+"""Stick/slip friction elements, coupled through the driveline (assembler step 4).
+
+Every friction element j adds an unknown torque F_j to its law, on a tree edge whose relative
+speed state is v_j.  The relative accelerations of the friction edges are linear in the F's,
+``qdd = c0 + A F``, with ``A`` made of inertias and ratios only.  By mode m_j: slipping (+1/-1)
+``F_j = m_j * sliding_j``; stuck (0) the torques ``F_S`` of the stuck set S solve
+``A_SS F_S = -(c0_S + A_SN F_N)``, so every stuck slip acceleration is exactly zero.
+
+Elements linked by a nonzero entry of A form a *group* (a chain of clutches between inertias is
+one group; elements separated by a spring are not).  F_j depends only on the modes of its group:
+a Piecewise over the stuck subsets of the group that contain j, closed form per subset (precomputed
+here, so the rhs, its Jacobian and the events stay plain expressions).  Which modes are consistent
+at an event is decided at run time by the mode logic (System.update_modes and its C twin in
+system/codegen.py), by enumeration over the group's free elements.
+"""
+from __future__ import annotations
+
+from itertools import combinations
+
+import sympy as sp
+
+from ..system.system import FrictionElement
+from .model import ModelError
+
+#: largest group of coupled stick/slip elements: the mode logic enumerates 3**n combinations
+MAX_COUPLED = 6
+
+
+def coupling_groups(A: sp.Matrix) -> list[int]:
+    """Group index of every element: elements linked (directly or through others) by A_ij != 0."""
+    k = A.shape[0]
+    group = list(range(k))
+
+    def root(i):
+        while group[i] != i:
+            i = group[i]
+        return i
+    for i in range(k):
+        for j in range(k):
+            if i != j and sp.simplify(A[i, j]) != 0:
+                group[root(i)] = root(j)
+    roots = [root(i) for i in range(k)]
+    first = {r: n for n, r in enumerate(dict.fromkeys(roots))}
+    return [first[r] for r in roots]
+
+
+def _stuck_torques(A, c0, slip, S, modes):
+    """F_S for the stuck subset S (indices) given the slipping torques F_N = m_N * slip_N."""
+    N = [j for j in range(len(c0)) if j not in S]
+    b = sp.Matrix([-(c0[i] + sum((A[i, j] * modes[j] * slip[j] for j in N), sp.Integer(0))) for i in S])
+    if len(S) == 1:                                    # the single element: -c0/c1 as before
+        return [b[0] / A[S[0], S[0]]]
+    return list(A.extract(list(S), list(S)).LUsolve(b))
+
+
+def resolve_frictions(model_name: str, frictions: list, dvel: list, vel: list, n_pos: int):
+    """The friction torques by mode, substituted into the velocity derivatives ``dvel``.
+
+    ``frictions``: [(component, F symbol, FrictionSpec, index of its relative speed in ``vel``)].
+    Returns (FrictionElement list, mode symbols, new dvel, event indicators [(name, expr)])."""
+    k = len(frictions)
+    if k == 0:
+        return [], [], dvel, []
+    modes = [sp.Symbol(f"__mode_{j}", integer=True) for j in range(k)]
+    Fs = [F for _, F, _, _ in frictions]
+    idx = [i for *_, i in frictions]
+    limits = [spec.limit for _, _, spec, _ in frictions]
+    slip = [spec.limit if spec.sliding is None else spec.sliding for _, _, spec, _ in frictions]
+    zero = {F: 0 for F in Fs}
+    A = sp.Matrix(k, k, lambda i, j: sp.diff(dvel[idx[i]], Fs[j]))
+    c0 = [dvel[i].subs(zero) for i in idx]
+    group = coupling_groups(A)
+    for g in set(group):
+        members = [frictions[j][0].name for j in range(k) if group[j] == g]
+        if len(members) > MAX_COUPLED:
+            raise ModelError(f"{model_name}: {len(members)} stick/slip friction elements are dynamically coupled "
+                             f"({', '.join(members)}); at most {MAX_COUPLED} are supported, use formulation='smooth' "
+                             f"for some")
+    stuck_branches = {j: [] for j in range(k)}       # j -> [(F_j when stuck, condition on the modes)]
+    for g in sorted(set(group)):
+        members = [j for j in range(k) if group[j] == g]
+        for size in range(1, len(members) + 1):
+            for S in combinations(members, size):
+                cond = sp.And(*[sp.Eq(modes[j], 0) for j in S],
+                              *[sp.Ne(modes[j], 0) for j in members if j not in S])
+                for j, Fj in zip(S, _stuck_torques(A, c0, slip, S, modes)):
+                    stuck_branches[j].append((Fj, cond))
+    impulses = [[sp.diff(e, F) for e in dvel] for F in Fs]   # dvel/dF_j: the momentum-conserving jump direction
+    elems, events, subs = [], [], {}
+    for j, (c, F, spec, i) in enumerate(frictions):
+        branches = stuck_branches[j]
+        Fstar = branches[0][0] if len(branches) == 1 else sp.Piecewise(*branches, (0, True))
+        F_expr = sp.Piecewise(*branches, (modes[j] * slip[j], True))
+        subs[F] = F_expr
+        stuck = sp.Eq(modes[j], 0)
+        events += [(f"{c.name}.stick_pos", sp.Piecewise((limits[j] - Fstar, stuck), (vel[i], True))),
+                   (f"{c.name}.stick_neg", sp.Piecewise((limits[j] + Fstar, stuck), (vel[i], True)))]
+        elems.append(FrictionElement(c.name, modes[j], F, Fstar, limits[j], n_pos + i, impulses[j], F_expr,
+                                     group=group[j], sliding=slip[j]))
+    dvel = [e.subs(subs) for e in dvel]
+    for j, i in enumerate(idx):
+        dvel[i] = sp.Piecewise((0, sp.Eq(modes[j], 0)), (dvel[i], True))
+    return elems, modes, dvel, events
