@@ -33,6 +33,7 @@ from ..system.cache import announce
 from ..system.numeric import NumericSystem, code_version, parameter_table
 from ..system.system import System
 from .friction import resolve_frictions
+from .signals import signal_inputs, start_speeds
 from .model import Model, ModelError
 
 
@@ -108,17 +109,18 @@ def merge_bodies(model: Model) -> tuple[list[Body], dict]:
     uf = _WeightedUnionFind()
     comps = model.components
     for c in comps.values():
-        for p in c.ports:
+        for p in c.flanges:
             uf.add(p.path)
     for a, b in model.port_connections():
-        uf.union(a.path, b.path, 1.0, f"connection {a.path} -- {b.path}")
+        if a.kind == "rotational":           # signal connections join no bodies (assembly/signals.py)
+            uf.union(a.path, b.path, 1.0, f"connection {a.path} -- {b.path}")
     for c in comps.values():
         if isinstance(c, PartialRigid):
             for a, b, ratio, why in c.rigid_links():
                 uf.union(a.path, b.path, ratio, why)
     groups = defaultdict(list)
     for c in comps.values():
-        for p in c.ports:
+        for p in c.flanges:
             root, f = uf.find(p.path)
             groups[root].append((p, f))
     bodies, where = [], {}
@@ -229,6 +231,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
         params += c.runtime_parameters()
     inputs = [inp for c in comps.values() for inp in c.inputs()]
     usyms = {name: sp.Symbol(name, real=True) for name, _, _ in inputs}
+    signals, signal_events = signal_inputs(model, t, psyms)
 
     # state symbols
     pos, vel, states = [], [], []   # states: (name, unit_pos, start, atol_pos, atol_vel)
@@ -270,11 +273,12 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     # component laws
     torque = defaultdict(lambda: sp.Integer(0))     # body index -> sum of torques on it
     outputs, events, laws = [], [], {}
+    events += signal_events
     loss_terms, power_terms, potential_terms = [], [], []
     frictions = []
     rel = {}                                        # compliant name -> (q, v, n, fa, fb, A, B)
     for c in comps.values():
-        p = psyms[c.name]
+        p = {**psyms[c.name], **signals.get(c.name, {})}
         if isinstance(c, PartialCompliant):
             (A, fa), (B, fb) = where[c.flange_a.path], where[c.flange_b.path]
             n = c.ratio(p)
@@ -381,6 +385,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     starts = [float(e.subs(numeric)) for e in start_exprs] + [0.0] * len(states)
     for i, r in enumerate(sel.roots):
         starts[len(states) + i] = _periodic_start_speed(r, sel, bodies, where, comps, psyms, W, w0_val, vel)
+    start_speeds(sel, W, vel, starts, len(states), {**numeric, w0_sym: w0_val, t: 0})
     atols = [s[4] for s in states] + [s[5] for s in states]
     units = ["rad"] * len(states) + ["rad/s"] * len(states)
     if energy:

@@ -10,10 +10,13 @@ _MODULES = {
     "HarmonicTorque": "harmonic_torque", "IdealGear": "ideal_gear", "Inertia": "inertia",
     "MotionInput": "prescribed_motion", "PrescribedSpeed": "prescribed_motion", "Damper": "spring_damper",
     "Spring": "spring_damper", "SpringDamper": "spring_damper", "TorqueInput": "torque_input",
+    "FrictionClutch": "friction_clutch", "Brake": "brake", "Torque": "torque", "Constant": "signals",
+    "Step": "signals", "Sine": "signals", "Ramp": "signals", "TimeTable": "signals",
 }
 #: the registered types, in the order of the reference documentation
 _TYPES = ("Inertia", "Fixed", "IdealGear", "Spring", "Damper", "SpringDamper", "Clutch", "GearMesh", "BearingDrag",
-          "HarmonicTorque", "TorqueInput", "PrescribedSpeed", "MotionInput")
+          "HarmonicTorque", "TorqueInput", "PrescribedSpeed", "MotionInput", "FrictionClutch", "Brake", "Torque",
+          "Constant", "Step", "Sine", "Ramp", "TimeTable")
 
 __all__ = ["Component", "FrictionSpec", "Law", "ParameterError", "ParamSpec", "Port", "COMPONENT_TYPES", *_TYPES]
 

@@ -80,6 +80,8 @@ class ParamSpec:
         return text + "".join(f" or {w!r}" for w in self.words)
 
     def check(self, comp: str, name: str, value):
+        if isinstance(value, str) and value in self.words:
+            return value
         if self.choices is not None:
             if value not in self.choices:
                 raise ParameterError(f"{comp}.{name} = {shown(value)}: must be {self.range_text()}")
@@ -256,6 +258,9 @@ class Component:
     PARAMS: ClassVar[dict[str, ParamSpec]] = {}
     PORTS: ClassVar[tuple[str, ...]] = ()
     OPTIONAL_PORTS: ClassVar[tuple[str, ...]] = ()
+    #: port name -> kind for the ports that are not rotational flanges ("signal": a real-valued
+    #: signal, Modelica's RealInput/RealOutput; see PartialSignalSource)
+    PORT_KINDS: ClassVar[dict[str, str]] = {}
     DOC: ClassVar[str] = ""
     #: output name (the signal is "<component>.<name>") -> SI unit, for the outputs this class adds
     OUTPUTS: ClassVar[dict[str, str]] = {}
@@ -302,7 +307,8 @@ class Component:
             self.values[pname] = spec.check(name, pname, v)
         self.validate()
         for p in self.PORTS:
-            setattr(self, p, Port(self, p, required=p not in self.OPTIONAL_PORTS))
+            setattr(self, p, Port(self, p, kind=self.PORT_KINDS.get(p, "rotational"),
+                                  required=p not in self.OPTIONAL_PORTS))
 
     # --- hooks ----------------------------------------------------------------------------
     def validate(self):
@@ -336,6 +342,11 @@ class Component:
     @property
     def ports(self) -> list[Port]:
         return [getattr(self, p) for p in self.PORTS]
+
+    @property
+    def flanges(self) -> list[Port]:
+        """The rotational ports (those that join rigid bodies)."""
+        return [p for p in self.ports if p.kind == "rotational"]
 
     def param_symbols(self) -> dict[str, Any]:
         """Runtime parameters as sympy symbols named 'comp.param'; structural ones as numbers."""
@@ -403,6 +414,57 @@ class PartialRigid(Component):
     #: False where the imposed motion has no acceleration (input driven): the body stays a boundary
     exact_acceleration: ClassVar[bool] = True
 
+    def start_speed(self) -> float | None:
+        """A body's declared start speed [rad/s] at its INERTIA flange, or None (the assembler's)."""
+        return None
+
     def rigid_links(self) -> list[tuple[Port, Port, float, str]]:
         """(port a, port b, c, description): the constraints phi_a = c * phi_b it imposes."""
         return []
+
+
+@dataclass
+class Signal:
+    """What a signal source gives the assembler: its value as a sympy expression of time and its
+    parameters, and event indicators at its discontinuities (a step's start time)."""
+    value: Any
+    events: dict = field(default_factory=dict)      # name -> zero-crossing expression
+
+
+class PartialSignalSource(Component):
+    """A signal source (Modelica.Blocks.Sources): one output port ``y`` of kind "signal", a function
+    of time.  A component reads a connected signal through its signal port: the assembler passes
+    the signal's value in the law's parameter mapping under the port's name."""
+    PORTS = ("y",)
+    OPTIONAL_PORTS = ("y",)
+    PORT_KINDS = {"y": "signal"}
+
+    def signal(self, t, p) -> Signal:
+        raise NotImplementedError
+
+
+def check_table(comp: str, name: str, table: list, *, x_from_zero: bool = False) -> list[tuple[float, float]]:
+    """The rows (x, y) of a table given flattened, [x_1, y_1, x_2, y_2, ...] (Modelica's [x, y]
+    matrix row by row), x strictly increasing; ParameterError (one line) otherwise."""
+    if len(table) < 2 or len(table) % 2:
+        raise ParameterError(f"{comp}.{name} = {table!r}: must be rows [x, y] flattened, an even number "
+                             f"(at least 2) of values")
+    rows = list(zip(table[0::2], table[1::2]))
+    if any(b[0] <= a[0] for a, b in zip(rows, rows[1:])):
+        raise ParameterError(f"{comp}.{name}: its first column must increase strictly, got "
+                             f"{[r[0] for r in rows]!r}")
+    if x_from_zero and rows[0][0] != 0:
+        raise ParameterError(f"{comp}.{name}: its first row must be at 0, got {rows[0][0]!r}")
+    return rows
+
+
+def interpolate(x, rows):
+    """Piecewise-linear y(x) through ``rows`` [(x, y)], extrapolated linearly through the first or
+    last two rows (Modelica.Math.Vectors.interpolate, CombiTable's LastTwoPoints); one row: constant."""
+    if len(rows) == 1:
+        return sp.Float(rows[0][1])
+    pieces = []
+    for i, ((x0, y0), (x1, y1)) in enumerate(zip(rows, rows[1:])):
+        line = y0 + (y1 - y0) / (x1 - x0) * (x - x0)
+        pieces.append((line, True if i == len(rows) - 2 else x < x1))
+    return sp.Piecewise(*pieces)

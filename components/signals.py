@@ -1,0 +1,74 @@
+"""Signal sources (Modelica.Blocks.Sources, same names, parameters and laws): y as a function of time.
+
+Connect ``<source>.y`` to a component's signal port (FrictionClutch.f_normalized, Torque.tau).
+Every discontinuity (a step, the corners of a ramp or table) is an event, so the integrator
+restarts there instead of stepping across it.
+"""
+import sympy as sp
+
+from .base import POSITIVE, ParamSpec, PartialSignalSource, Signal, check_table, interpolate
+
+
+def _after(t, start, value):
+    """0 before ``start``, ``value`` from it on (Modelica: if time < startTime then 0 else ...)."""
+    return sp.Piecewise((0, t < start), (value, True))
+
+
+_OFFSET = ParamSpec("1", 0.0, "offset of the output")
+_START = ParamSpec("s", 0.0, "output = offset for time < startTime")
+
+
+class Constant(PartialSignalSource):
+    DOC = "Constant signal: y = k."
+    PARAMS = {"k": ParamSpec("1", 1.0, "constant output value")}
+
+    def signal(self, t, p):
+        return Signal(p["k"])
+
+
+class Step(PartialSignalSource):
+    DOC = "Step signal: y = offset + (0 if time < startTime else height)."
+    PARAMS = {"height": ParamSpec("1", 1.0, "height of the step"), "offset": _OFFSET, "startTime": _START}
+
+    def signal(self, t, p):
+        return Signal(p["offset"] + _after(t, p["startTime"], p["height"]), {"step": t - p["startTime"]})
+
+
+class Sine(PartialSignalSource):
+    DOC = "Sine signal: y = offset + (0 if time < startTime else amplitude*sin(2*pi*f*(time - startTime) + phase))."
+    PARAMS = {"amplitude": ParamSpec("1", 1.0, "amplitude of the sine wave"),
+              "f": ParamSpec("Hz", doc="frequency of the sine wave", **POSITIVE),
+              "phase": ParamSpec("rad", 0.0, "phase of the sine wave"), "offset": _OFFSET, "startTime": _START}
+
+    def signal(self, t, p):
+        wave = p["amplitude"] * sp.sin(2 * sp.pi * p["f"] * (t - p["startTime"]) + p["phase"])
+        return Signal(p["offset"] + _after(t, p["startTime"], wave), {"start": t - p["startTime"]})
+
+
+class Ramp(PartialSignalSource):
+    DOC = ("Ramp signal: y = offset, then rising linearly by height over duration from startTime, then "
+           "offset + height.")
+    PARAMS = {"height": ParamSpec("1", 1.0, "height of the ramp"),
+              "duration": ParamSpec("s", doc="duration of the ramp", **POSITIVE), "offset": _OFFSET,
+              "startTime": _START}
+
+    def signal(self, t, p):
+        t0, T, h = p["startTime"], p["duration"], p["height"]
+        ramp = sp.Piecewise((0, t < t0), ((t - t0) * h / T, t < t0 + T), (h, True))
+        return Signal(p["offset"] + ramp, {"start": t - t0, "end": t - t0 - T})
+
+
+class TimeTable(PartialSignalSource):
+    DOC = ("Table signal: y = offset before startTime, then offset + the table [time, y] interpolated "
+           "linearly (extrapolated through its first or last two rows).")
+    PARAMS = {"table": ParamSpec("1", doc="rows [time in s, y] flattened: [t_1, y_1, t_2, y_2, ...]",
+                                 structural=True, kind=list),
+              "offset": _OFFSET, "startTime": _START}
+
+    def validate(self):
+        self.rows = check_table(self.name, "table", self.values["table"])
+
+    def signal(self, t, p):
+        events = {"start": t - p["startTime"]}
+        events.update({f"row{i}": t - row[0] for i, row in enumerate(self.rows)})
+        return Signal(p["offset"] + _after(t, p["startTime"], interpolate(t, self.rows)), events)
