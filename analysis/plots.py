@@ -15,7 +15,8 @@ A grid of cases ``(lubrication, H_1, H_2)``
 The engine excitation
     :func:`plot_engine_torque` (arrays), :func:`plot_harmonics` (samples an ``EngineCycle``).
 Linear analysis
-    :func:`plot_campbell` (natural frequencies against engine speed, the engine orders, crossings).
+    :func:`plot_campbell` (natural frequencies against engine speed, the engine orders, crossings),
+    :func:`plot_frf` (each mesh's response to the engine torque, the modes marked).
 
 matplotlib is imported on first use, so importing this module costs nothing.
 """
@@ -35,7 +36,7 @@ __all__ = [
     "plot_time_history", "plot_psd", "plot_impact_histogram", "plot_time_history_comparison",
     "plot_mesh_histories", "plot_mesh_psds", "plot_impact_speed_histograms",
     "plot_gi_vs_h1", "plot_heatmaps", "plot_engine_torque", "plot_harmonics", "plot_result", "default_signals",
-    "backlash_of", "check_figure_path", "plot_campbell",
+    "backlash_of", "check_figure_path", "plot_campbell", "plot_frf",
 ]
 
 # --------------------------------------------------------------------------------------------
@@ -551,4 +552,36 @@ def plot_campbell(speeds_rpm, frequencies_hz, orders, crossings, path, *, fmax: 
     hidden = F.shape[1] - len(shown)
     ax.set_title(title + (f" ({hidden} mode{'s' if hidden != 1 else ''} above {top:.0f} Hz not shown)"
                           if hidden else ""), fontsize=10)
+    return save_figure(fig, path)
+
+
+# --------------------------------------------------------------------------------------------
+# Frequency response (gearrattle frf)
+# --------------------------------------------------------------------------------------------
+def plot_frf(freqs_hz, displacement: Mapping[str, object], modes_hz, path, *, title: str = ""):
+    """Two log-log panels over frequency (Hz): each mesh's line-of-action displacement per unit engine
+    torque (``displacement[mesh]``, complex m/(N*m), shown in µm/(N*m)) and its relative acceleration
+    (-w^2 s, (m/s²)/(N*m)); the natural frequencies ``modes_hz`` in the range as dotted lines."""
+    f = _arr(freqs_hz)
+    w2 = (2 * np.pi * f) ** 2
+    fig = new_figure((PANEL_WIDTH, 2 * PANEL_HEIGHT + FRAME_HEIGHT))
+    ax_s, ax_a = fig.subplots(2, 1, sharex=True)
+    for k, (mesh, h) in enumerate(displacement.items()):
+        mag = np.abs(np.asarray(h, dtype=complex).ravel())
+        ax_s.loglog(f, mag * UM, lw=1.0, color=f"C{k}", label=mesh)
+        ax_a.loglog(f, mag * w2, lw=1.0, color=f"C{k}", label=mesh)
+    shown = [fm for fm in modes_hz if f[0] <= fm <= f[-1]]
+    for ax in (ax_s, ax_a):
+        for j, fm in enumerate(shown):
+            ax.axvline(fm, color=ORDER_COLOUR, ls=":", lw=0.9, label="natural frequencies" if j == 0 else None)
+        ax.grid(True, which="both", alpha=GRID_ALPHA)
+        legend_right(ax)
+    for fm in shown:
+        ax_s.text(fm, 0.98, f"{fm:.0f} Hz ", color=ORDER_COLOUR, fontsize=7, va="top", ha="right", rotation=90,
+                  transform=ax_s.get_xaxis_transform())
+    ax_s.set_ylabel("|s| / T [µm/(N·m)]")
+    ax_a.set_ylabel("|s''| / T [(m/s²)/(N·m)]")
+    ax_a.set_xlabel("frequency [Hz]")
+    ax_a.set_xlim(f[0], f[-1])
+    fig.suptitle(title, fontsize=10)
     return save_figure(fig, path)

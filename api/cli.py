@@ -441,6 +441,7 @@ PASSTHROUGH = {
     "modes": ("cli_nvh", "modes_main", "natural frequencies, damping ratios and mode shapes (linearised)"),
     "plot": ("cli_nvh", "plot_main", "plot the time histories of a saved run (.npz)"),
     "campbell": ("cli_nvh", "campbell_main", "Campbell diagram: natural frequencies against engine speed, orders"),
+    "frf": ("cli_nvh", "frf_main", "frequency response from the engine torque to each mesh's relative motion"),
 }
 
 

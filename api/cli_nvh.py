@@ -1,5 +1,5 @@
-"""``gearrattle modes``, ``gearrattle campbell`` and ``gearrattle plot``: the NVH command lines (gearrattle.analysis.modes,
-gearrattle.analysis.plots).  ``--preset`` and ``--set`` mean what they mean for ``gearrattle simulate``."""
+"""``gearrattle modes``, ``gearrattle campbell``, ``gearrattle frf`` and ``gearrattle plot``: the NVH command lines
+(gearrattle.analysis.modes, gearrattle.analysis.frf, gearrattle.analysis.plots).  ``--preset`` and ``--set`` mean what they mean for ``gearrattle simulate``."""
 from __future__ import annotations
 
 import json
@@ -7,7 +7,7 @@ import json
 from .cli import ArgumentParser, _configured_simulation, check_output, run_command
 
 __all__ = ["build_modes_parser", "modes_main", "build_plot_parser", "plot_main", "plot_signals",
-           "build_campbell_parser", "campbell_main", "check_plot_options"]
+           "build_campbell_parser", "campbell_main", "check_plot_options", "build_frf_parser", "frf_main"]
 
 SET_HELP = "override a runtime parameter: a number in SI, or a number and a unit (\"clutch.k_c1=0.1 N*m/deg\")"
 
@@ -17,6 +17,14 @@ def _add_model_options(ap) -> None:
     ap.add_argument("--preset", default=None, help="parameter preset of the model file (e.g. starved, full)")
     ap.add_argument("--set", action="append", metavar="COMP.PARAM=VALUE", help=SET_HELP)
     ap.add_argument("--formulation", choices=("smooth", "stickslip"), default=None, help="clutch friction law")
+
+
+def _add_linearisation_options(ap) -> None:
+    """The operating point of gearrattle.analysis.modes.operating_point."""
+    ap.add_argument("--contact", choices=("drive", "open"), default="drive",
+                    help="meshes held on the drive flank (default) or open in the middle of the backlash")
+    ap.add_argument("--stage", type=int, choices=(1, 2), default=1,
+                    help="clutch stage linearised about (default 1: inside the transition angle)")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -30,10 +38,7 @@ def build_modes_parser() -> ArgumentParser:
                     "slipping; rigid-body and overdamped eigenvalues left out).",
         epilog="example: gearrattle modes paper_idle --contact open --json")
     _add_model_options(ap)
-    ap.add_argument("--contact", choices=("drive", "open"), default="drive",
-                    help="meshes held on the drive flank (default) or open in the middle of the backlash")
-    ap.add_argument("--stage", type=int, choices=(1, 2), default=1,
-                    help="clutch stage linearised about (default 1: inside the transition angle)")
+    _add_linearisation_options(ap)
     ap.add_argument("--json", action="store_true",
                     help='print one JSON line ("frequencies_hz" ascending, "damping_ratios", "shapes") '
                          'instead of the table')
@@ -143,9 +148,7 @@ def build_campbell_parser() -> ArgumentParser:
     ap.add_argument("--to", dest="n_to", type=float, default=3000.0, help="highest engine speed [rev/min] (default 3000)")
     ap.add_argument("--speeds", type=positive_int, default=57, help="speeds linearised at (default 57: every 50 rev/min)")
     ap.add_argument("--orders", type=_orders, default=(2, 4, 6), help="engine orders drawn (default 2,4,6)")
-    ap.add_argument("--contact", choices=("drive", "open"), default="drive",
-                    help="meshes held on the drive flank (default) or open")
-    ap.add_argument("--stage", type=int, choices=(1, 2), default=1, help="clutch stage (default 1)")
+    _add_linearisation_options(ap)
     ap.add_argument("--json", action="store_true",
                     help='also print one JSON line ("speeds_rpm", "frequencies_hz" per speed, "crossings")')
     return ap
@@ -176,3 +179,73 @@ def cmd_campbell(args) -> int:
 def campbell_main(argv=None) -> int:
     ap = build_campbell_parser()
     return run_command("gearrattle campbell", lambda: cmd_campbell(ap.parse_args(argv)))
+
+
+
+# ----------------------------------------------------------------------------------------------
+# frf
+
+def build_frf_parser() -> ArgumentParser:
+    from .cli import positive_int
+    ap = ArgumentParser(
+        prog="gearrattle frf",
+        description="Frequency response from the engine torque (the model's torque source with engine orders) to "
+                    "each mesh's line-of-action displacement s and relative acceleration, from the linearisation "
+                    "of gearrattle modes.",
+        epilog="example: gearrattle frf paper_idle --fmin 1 --fmax 3000 --plot frf.png")
+    _add_model_options(ap)
+    _add_linearisation_options(ap)
+    ap.add_argument("--fmin", type=float, default=None, help="lowest frequency [Hz] (default: a tenth of the lowest mode, at most 1)")
+    ap.add_argument("--fmax", type=float, default=None, help="highest frequency [Hz] (default: 1.5 times the highest mode)")
+    ap.add_argument("--points", type=positive_int, default=2000, help="log-spaced frequencies (default 2000)")
+    ap.add_argument("--plot", default=None, metavar="FILE.png", help="write the figure (.png, .svg or .pdf)")
+    ap.add_argument("--json", action="store_true",
+                    help='print one JSON line ("frequencies_hz", per mesh "s_magnitude_m_per_Nm", '
+                         '"a_magnitude_m_per_s2_per_Nm", "peaks_hz"; "modes_hz") instead of the table')
+    return ap
+
+
+def _frf_grid(args, modes_hz):
+    import numpy as np
+    from .analysis.frf import MAX_FREQUENCIES, default_grid
+    from .components.errors import UserError
+    auto = default_grid(modes_hz)
+    lo = auto[0] if args.fmin is None else args.fmin
+    hi = auto[-1] if args.fmax is None else args.fmax
+    if not (0 < lo < hi < 1e7) or args.points < 2 or args.points > MAX_FREQUENCIES:
+        raise UserError(f"--fmin {lo:g} --fmax {hi:g} --points {args.points}: need 0 < fmin < fmax < 1e7 Hz "
+                        f"and 2 to {MAX_FREQUENCIES} points")
+    return np.geomspace(lo, hi, args.points)
+
+
+def cmd_frf(args) -> int:
+    from .analysis.frf import engine_source, frequency_response
+    from .analysis.modes import linear_modes
+    if args.plot is not None:
+        check_plot_options(args.plot, None)
+    sim = _configured_simulation(args)
+    source = engine_source(sim.model)
+    modes = linear_modes(sim.system, sim.p, contact=args.contact, stage=args.stage).frequencies_hz
+    fr = frequency_response(sim.system, sim.p, _frf_grid(args, modes), source=source, contact=args.contact,
+                            stage=args.stage)
+    if args.plot:
+        from .analysis.plots import plot_frf
+        plot_frf(fr.frequencies_hz, fr.displacement, fr.modes_hz, args.plot,
+                 title=f"{fr.model}: response to the torque of {source}, meshes {args.contact}, clutch stage {args.stage}")
+    if args.json:
+        print(json.dumps(fr.to_json()))
+        return 0
+    print(f"{fr.model}: frequency response to the torque of {source} ({fr.frequencies_hz[0]:.3g} to "
+          f"{fr.frequencies_hz[-1]:.4g} Hz), meshes {args.contact}, clutch stage {args.stage}")
+    for mesh, h in fr.displacement.items():
+        peaks = ", ".join(f"{f:.4g}" for f in fr.peaks(mesh)) or "none"
+        print(f"  {mesh}: max |s|/T {max(abs(h)) * 1e6:.3g} µm/(N·m); peaks at {peaks} Hz")
+    print("  natural frequencies: " + ", ".join(f"{f:.4g}" for f in fr.modes_hz) + " Hz")
+    if args.plot:
+        print(f"  figure written to {args.plot}")
+    return 0
+
+
+def frf_main(argv=None) -> int:
+    ap = build_frf_parser()
+    return run_command("gearrattle frf", lambda: cmd_frf(ap.parse_args(argv)))

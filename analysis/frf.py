@@ -1,0 +1,145 @@
+"""Frequency response from the engine torque to each mesh's relative motion, from the linearisation
+of :mod:`gearrattle.analysis.modes` (the same operating point and the same averaged Jacobian ``A``).
+
+The input is the torque of one source (a component with the capability ``periodic`` and engine
+orders): its law adds its ``mean`` parameter to the torque, so the input column ``B`` of
+``x' = A x + B T`` is the change of the system's own right-hand side for a unit change of that
+mean (exact: the mean enters linearly; :func:`input_column` checks that).  For ``T = T^ e^{i w t}``
+the response of a state is ``(i w I - A)^{-1} B T^``; a mesh's line-of-action displacement is
+``s = r_S phi_rel`` and its relative acceleration ``-w^2 s``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..components.errors import UserError
+from .modes import jacobian, meshes_of, modes_of_matrix, operating_point
+
+#: the most frequencies one response is evaluated at
+MAX_FREQUENCIES = 100_000
+#: the linearity check of the input column: two unit steps must agree to this relative tolerance
+LINEARITY_RTOL = 1e-6
+
+
+def torque_sources(model) -> list[str]:
+    """The model's engine torque sources: components declaring the capability ``periodic`` whose
+    periodic torque has orders (a constant-torque source of the same class has none)."""
+    out = []
+    for c in model.components.values():
+        periodic = c.periodic_torque() if "periodic" in c.CAPABILITIES else None
+        if periodic is not None and periodic[1]:
+            out.append(c.name)
+    return out
+
+
+def engine_source(model) -> str:
+    """The one engine torque source of ``model`` (a UserError naming the model when there is none or
+    there are several)."""
+    found = torque_sources(model)
+    if len(found) != 1:
+        what = "no torque source with engine orders" if not found else f"several ({', '.join(found)})"
+        raise UserError(f"{model.name}: {what}: the FRF from engine torque needs exactly one component with "
+                        f"the capability 'periodic' and orders")
+    return found[0]
+
+
+def input_column(system, p, x, source: str) -> np.ndarray:
+    """d(x')/dT for the torque of ``source`` at the state ``x``: the right-hand side's change for a
+    unit change of ``<source>.mean`` (mechanical states only)."""
+    i = system.index("param", f"{source}.mean")
+    n = 2 * system.n_dof
+    mode = [1] * system.nm
+
+    def f(dT):
+        q = np.array(p, dtype=float)
+        q[i] += dT
+        return np.asarray(system.rhs(0.0, x, q, None, mode), dtype=float)[:n]
+    base = f(0.0)
+    col, col2 = f(1.0) - base, (f(2.0) - base) / 2.0
+    if not np.allclose(col, col2, rtol=LINEARITY_RTOL, atol=LINEARITY_RTOL * max(np.max(np.abs(col)), 1e-300)):
+        raise UserError(f"{system.name}: the right-hand side is not linear in {source}.mean")
+    return col
+
+
+@dataclass
+class FrequencyResponse:
+    """Response per unit engine torque (complex, at ``frequencies_hz``): each element's relative angle
+    [rad/(N*m)], and for each mesh (``radius``: its r_S) the displacement ``s`` [m/(N*m)] and the
+    relative acceleration [(m/s^2)/(N*m)]; the linearisation's modes alongside."""
+    model: str
+    source: str
+    contact: str
+    stage: int
+    frequencies_hz: np.ndarray
+    relative_angle: dict[str, np.ndarray]
+    radius: dict[str, float]
+    modes_hz: list[float]
+    damping_ratios: list[float] = field(default_factory=list)
+
+    @property
+    def displacement(self) -> dict[str, np.ndarray]:
+        return {m: self.relative_angle[m] * r for m, r in self.radius.items()}
+
+    @property
+    def acceleration(self) -> dict[str, np.ndarray]:
+        w2 = (2 * math.pi * self.frequencies_hz) ** 2
+        return {m: -w2 * h for m, h in self.displacement.items()}
+
+    def peaks(self, element: str) -> list[float]:
+        """Frequencies [Hz] of the local maxima of the response of ``element`` on the evaluated grid."""
+        a = np.abs(self.relative_angle[element])
+        k = np.flatnonzero((a[1:-1] > a[:-2]) & (a[1:-1] >= a[2:])) + 1
+        return [float(self.frequencies_hz[i]) for i in k]
+
+    def to_json(self) -> dict:
+        acc = self.acceleration
+        return {"model": self.model, "source": self.source, "contact": self.contact, "clutch_stage": self.stage,
+                "frequencies_hz": [float(f) for f in self.frequencies_hz], "modes_hz": self.modes_hz,
+                "damping_ratios": self.damping_ratios,
+                "meshes": {m: {"s_magnitude_m_per_Nm": np.abs(h).tolist(),
+                               "s_phase_rad": np.angle(h).tolist(),
+                               "a_magnitude_m_per_s2_per_Nm": np.abs(acc[m]).tolist(),
+                               "peaks_hz": self.peaks(m)} for m, h in self.displacement.items()}}
+
+
+def check_frequencies(freqs_hz) -> np.ndarray:
+    f = np.asarray(freqs_hz, dtype=float).ravel()
+    if not 1 <= f.size <= MAX_FREQUENCIES or not np.all(np.isfinite(f)) or np.any(f <= 0):
+        raise UserError(f"frf: give 1 to {MAX_FREQUENCIES} positive frequencies")
+    return f
+
+
+def default_grid(modes_hz, points: int = 2000) -> np.ndarray:
+    """Log-spaced frequencies from a tenth of the lowest mode (at most 1 Hz) to 1.5 times the highest."""
+    lo = min(1.0, 0.1 * min(modes_hz)) if modes_hz else 1.0
+    hi = 1.5 * max(modes_hz) if modes_hz else 1000.0
+    return np.geomspace(lo, hi, points)
+
+
+def state_response(A, B, freqs_hz) -> np.ndarray:
+    """(i w I - A)^{-1} B at each frequency: rows per frequency, columns per state."""
+    eye = np.eye(A.shape[0])
+    return np.array([np.linalg.solve(2j * math.pi * f * eye - A, B) for f in freqs_hz])
+
+
+def frequency_response(system, p=None, freqs_hz=None, *, source: str, contact: str = "drive",
+                       stage: int = 1, elements=None) -> FrequencyResponse:
+    """The response of each mesh (the model's ``analysis.meshes``) and of the relative angle of each
+    of ``elements`` (compliant elements with a relative-angle state; default the meshes) to the
+    torque of ``source`` about the operating point of :func:`gearrattle.analysis.modes.operating_point`,
+    at ``freqs_hz`` (default :func:`default_grid` of the modes)."""
+    p = system.p0 if p is None else np.asarray(p, dtype=float)
+    x = operating_point(system, p, contact=contact, stage=stage)
+    A = jacobian(system, p, x)
+    B = input_column(system, p, x, source)
+    modes = modes_of_matrix(A, [r[0] for r in system.state_roles[:system.n_dof]])[0]
+    f = check_frequencies(default_grid([m.frequency_hz for m in modes]) if freqs_hz is None else freqs_hz)
+    X = state_response(A, B, f)
+    meshes = meshes_of(system)
+    angles = {e: X[:, system.index("state", f"{e}.phi_rel")] for e in dict.fromkeys([*meshes, *(elements or ())])}
+    radius = {m: float(p[system.index("param", f"{m}.r_S")]) for m in meshes}
+    return FrequencyResponse(system.name, source, contact, stage, f, angles, radius, [m.frequency_hz for m in modes],
+                             [m.damping_ratio for m in modes])
