@@ -17,6 +17,8 @@ The engine excitation
 Linear analysis
     :func:`plot_campbell` (natural frequencies against engine speed, the engine orders, crossings),
     :func:`plot_frf` (each mesh's response to the engine torque, the modes marked).
+Energy
+    :func:`plot_energy_budget` (input work, parametric work, each loss, the stored change).
 
 matplotlib is imported on first use, so importing this module costs nothing.
 """
@@ -37,6 +39,7 @@ __all__ = [
     "plot_mesh_histories", "plot_mesh_psds", "plot_impact_speed_histograms",
     "plot_gi_vs_h1", "plot_heatmaps", "plot_engine_torque", "plot_harmonics", "plot_result", "default_signals",
     "backlash_of", "check_figure_path", "plot_campbell", "plot_frf",
+    "plot_energy_budget",
 ]
 
 # --------------------------------------------------------------------------------------------
@@ -584,4 +587,43 @@ def plot_frf(freqs_hz, displacement: Mapping[str, object], modes_hz, path, *, ti
     ax_a.set_xlabel("frequency [Hz]")
     ax_a.set_xlim(f[0], f[-1])
     fig.suptitle(title, fontsize=10)
+    return save_figure(fig, path)
+
+
+# --------------------------------------------------------------------------------------------
+# Energy budget (gearrattle simulate --energy, gearrattle plot --energy)
+# --------------------------------------------------------------------------------------------
+#: the colours of energy fed in (input and parametric work), lost, and stored
+BUDGET_COLOUR = {"in": "C2", "out": "C3", "stored": "C0"}
+
+
+def plot_energy_budget(budget, path, *, title: str = ""):
+    """One horizontal bar per term of an ``EnergyBudget`` (gearrattle.analysis.energy) at the end of
+    the run, on a log scale of |E| (J) as the terms span decades: the input work, each element's
+    parametric work, each component's loss, the change of the stored energy; the colour says whether
+    a term feeds the driveline, takes from it or is stored, the residual of the balance is in the title."""
+    rows = [("input work", budget.input_work)]
+    rows += [(f"parametric work, {n}", e) for n, e in budget.parametric.items()]
+    rows += [(f"loss, {n}", -e) for n, e in budget.losses.items()]
+    rows.append(("stored (kinetic + elastic) change", budget.stored_change))
+    rows = [(label, e) for label, e in rows if e != 0]
+    kind = ["stored" if lab.startswith("stored") else ("in" if e > 0 else "out") for lab, e in rows]
+    fig = new_figure((PANEL_WIDTH, 0.35 * len(rows) + 1.6))
+    ax = fig.subplots()
+    y = np.arange(len(rows))[::-1]
+    mags = np.array([abs(e) for _, e in rows])
+    ax.barh(y, mags, color=[BUDGET_COLOUR[k] for k in kind], height=0.6)
+    for yi, (label, e) in zip(y, rows):
+        ax.text(abs(e), yi, f" {e:+.4g} J", va="center", fontsize=7)
+    ax.set_yticks(y, [label for label, _ in rows], fontsize=8)
+    ax.set_xscale("log")
+    ax.set_xlim(mags.min() / 3, mags.max() * 30)
+    ax.set_xlabel("|energy| at the end of the run [J]")
+    ax.grid(True, axis="x", which="both", alpha=GRID_ALPHA)
+    from matplotlib.patches import Patch
+    legend_right(ax, handles=[Patch(color=BUDGET_COLOUR["in"], label="fed in (+)"),
+                              Patch(color=BUDGET_COLOUR["out"], label="taken out (-)"),
+                              Patch(color=BUDGET_COLOUR["stored"], label="stored")])
+    ax.set_title((title + ": " if title else "") + f"{budget.t_end:g} s, balance residual "
+                 f"{budget.residual:.2g} of the input work", fontsize=10)
     return save_figure(fig, path)

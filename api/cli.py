@@ -256,7 +256,7 @@ def _stats_json(s) -> dict:
             for k, v in (("mean", s.mean), ("sem", s.sem), ("std", s.std), ("n", s.n))}
 
 
-def _simulate_json(res, ens, transient) -> str:
+def _simulate_json(res, ens, transient, energy: bool = False) -> str:
     st = res.stats
     out = {"gear_index": res.gear_indices(start=transient),
            "stats": {k: v for k, v in st.items() if isinstance(v, (int, float, str))}}
@@ -265,6 +265,9 @@ def _simulate_json(res, ens, transient) -> str:
         out["ensemble"] = {m: _stats_json(s) for m, s in ens.items()}
     if transient is not None:
         out["transient"] = transient
+    if energy:
+        from .analysis.energy import energy_budget
+        out.update(energy_budget(res).to_json())
     return json.dumps(out)
 
 
@@ -272,7 +275,7 @@ def cmd_simulate(args):
     from .results import Result
     from .solver import SolveError
     check_output(args.out, "--out")
-    sim = _configured_simulation(args)
+    sim = _configured_simulation(args, energy=args.energy)
     if args.plot is not None:
         from .cli_nvh import check_plot_options
         check_plot_options(args.plot, args.signals, sim.system)
@@ -296,6 +299,9 @@ def cmd_simulate(args):
     else:
         for m, g in res.gear_indices(start=args.transient).items():
             print(f"  G.I. {m}: {g:.3f}")
+    if args.energy:
+        from .cli_nvh import energy_lines
+        print("\n".join(energy_lines(res)))
     if args.out:
         Result.of(res).to_npz(args.out)
         print(f"  time histories written to {args.out}")
@@ -304,7 +310,7 @@ def cmd_simulate(args):
         plot_signals(Result.of(res), args.plot, args.signals)
         print(f"  figure written to {args.plot}")
     if args.json:
-        print(_simulate_json(res, ens, args.transient))
+        print(_simulate_json(res, ens, args.transient, energy=args.energy))
     return 0
 
 
@@ -402,6 +408,9 @@ def build_parser():
                    help="plot the time histories (.png, .svg, .pdf; meshes with their flanks at ±b)")
     s.add_argument("--signals", default=None, metavar="A,B,...",
                    help="with --plot: signals to plot, comma separated (default: each mesh's s)")
+    s.add_argument("--energy", action="store_true",
+                   help="integrate the energy budget (input, parametric work, each loss); print it and, with "
+                        '--json, "energy_residual" (the balance\'s largest imbalance / the input work)')
     s.set_defaults(func=cmd_simulate)
 
     i = sub.add_parser("info", help="show the assembled system: states, parameters, bodies")

@@ -7,7 +7,8 @@ import json
 from .cli import ArgumentParser, _configured_simulation, check_output, run_command
 
 __all__ = ["build_modes_parser", "modes_main", "build_plot_parser", "plot_main", "plot_signals",
-           "build_campbell_parser", "campbell_main", "check_plot_options", "build_frf_parser", "frf_main"]
+           "build_campbell_parser", "campbell_main", "check_plot_options", "build_frf_parser", "frf_main",
+           "energy_lines"]
 
 SET_HELP = "override a runtime parameter: a number in SI, or a number and a unit (\"clutch.k_c1=0.1 N*m/deg\")"
 
@@ -104,13 +105,34 @@ def build_plot_parser() -> ArgumentParser:
     ap.add_argument("--out", required=True, help="the figure to write (.png, .svg or .pdf)")
     ap.add_argument("--signals", default=None, metavar="A,B,...",
                     help="signals to plot, comma separated (default: each mesh's s)")
+    ap.add_argument("--energy", action="store_true",
+                    help="plot the energy budget instead (a run of gearrattle simulate --energy): input work, "
+                         "parametric work, each loss, the stored change")
     return ap
+
+
+def energy_lines(result) -> list[str]:
+    """The energy budget of ``result`` (gearrattle.analysis.energy), one line per term."""
+    from .analysis.energy import energy_budget
+    b = energy_budget(result)
+    lines = [f"  energy over {b.t_end:g} s: input work {b.input_work:.6g} J, stored change {b.stored_change:.6g} J"]
+    lines += [f"    parametric work {n}: {e:+.4g} J" for n, e in b.parametric.items()]
+    lines += [f"    loss {n}: {e:.4g} J" for n, e in b.losses.items()]
+    lines.append(f"  balance residual {b.residual:.3g} of the input work "
+                 f"({b.residual_without_parametric:.3g} without the parametric work)")
+    return lines
 
 
 def cmd_plot(args) -> int:
     from .results import Result
-    check_plot_options(args.out, args.signals, option="--out")
-    plot_signals(Result.load(args.result), args.out, args.signals)
+    check_plot_options(args.out, None if args.energy else args.signals, option="--out")
+    result = Result.load(args.result)
+    if args.energy:
+        from .analysis.energy import energy_budget
+        from .analysis.plots import plot_energy_budget
+        plot_energy_budget(energy_budget(result), args.out, title=result.layout.name)
+    else:
+        plot_signals(result, args.out, args.signals)
     print(f"figure written to {args.out}")
     return 0
 

@@ -208,8 +208,11 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     """Compile a declared model into a :class:`~gearrattle.system.System`.
 
     ``w0`` is the start (and reference) speed of every free root body [rad/s]; default the
-    model's ``experiment.speed`` or 0. ``energy=True`` appends two quadrature states, the
-    dissipated energy and the input work, for energy-balance checks.
+    model's ``experiment.speed`` or 0. ``energy=True`` appends quadrature states for energy-balance
+    checks: each component's dissipated energy ``energy.loss.<name>``; for an element whose potential
+    depends on its angle or time (a mesh), its potential as the output ``energy.potential.<name>`` and
+    the quadratures ``energy.elastic.<name>`` and ``energy.parametric.<name>`` (:func:`potential_rates`);
+    then the dissipated energy and the input work (``energy.dissipated``, ``energy.input_work``, the last two).
     """
     check_names(model)
     check_ports(model)
@@ -272,8 +275,10 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     loss_terms, power_terms, potential_terms = [], [], []
     frictions = []
     rel = {}                                        # compliant name -> (q, v, n, fa, fb, A, B)
+    losses_of, parametric_of = {}, {}               # component -> its loss terms, its parametric power
     for c in comps.values():
         p = psyms[c.name]
+        first_loss = len(loss_terms)
         if isinstance(c, PartialCompliant):
             (A, fa), (B, fb) = where[c.flange_a.path], where[c.flange_b.path]
             n = c.ratio(p)
@@ -283,6 +288,10 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
                 q = fb * Phi[B.index] - n * fa * Phi[A.index]
                 v = fb * W[B.index] - n * fa * W[A.index]
             law = c.law(q, v, fa * Phi[A.index], t, p)
+            if energy:
+                elastic, parametric = potential_rates(c, p, t, q, v, fa * Phi[A.index], fa * W[A.index])
+                if parametric != 0:
+                    parametric_of[c.name] = (law.potential, elastic, parametric)
             tau = law.tau
             if law.friction is not None:
                 if "friction" not in c.CAPABILITIES:
@@ -320,6 +329,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
             events.append((f"{c.name}.{k}", e))
         for k, e in law.outputs.items():
             outputs.append(output(model, c, k, e))
+        losses_of[c.name] = loss_terms[first_loss:]
 
     # Newton for every free body, imposed motion for kinematic ones
     accel = {}
@@ -400,7 +410,12 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     atols = [s[4] for s in states] + [s[5] for s in states]
     units = ["rad"] * len(states) + ["rad/s"] * len(states)
     if energy:
-        for nm, e in (("energy.dissipated", sum(loss_terms)), ("energy.input_work", sum(power_terms))):
+        # per component its losses and parametric work, then the totals (the last two states)
+        budget = [(f"energy.loss.{n}", sum(terms)) for n, terms in losses_of.items() if terms]
+        for n, (V, elastic, parametric) in parametric_of.items():
+            budget += [(f"energy.elastic.{n}", elastic), (f"energy.parametric.{n}", parametric)]
+            outputs.append((f"energy.potential.{n}", V, "J"))
+        for nm, e in (*budget, ("energy.dissipated", sum(loss_terms)), ("energy.input_work", sum(power_terms))):
             xs.append(sp.Symbol(nm, real=True))
             rhs.append(final(e))
             names.append(nm)
@@ -436,6 +451,20 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
                   tree_edges=[c.name for c, _, _ in sel.tree_edges], loop_edges=[c.name for c in sel.loop_edges],
                   analysis=dict(model.analysis), experiment=dict(model.experiment), source=model.source),
     )
+
+
+def potential_rates(c, p, t, q, v, phi_a, w_a):
+    """The two parts of the rate of ``c``'s potential V(q, phi_a, t), differentiated from its law (the
+    potential with the coordinates as placeholders): the elastic power dV/dq q' its force takes from
+    the bodies, and the parametric power dV/dphi_a w_a + dV/dt fed in by its explicit angle and time
+    dependence (a mesh stiffness K(phi_P): 1/2 K'(phi_P) w_P delta^2).  The jumps of V in phi_a (a pair
+    entering or leaving the mesh) are in neither: V(t) - V(0) - the elastic work holds them."""
+    Q, Qd, Pa = sp.Dummy("q", real=True), sp.Dummy("v", real=True), sp.Dummy("phi_a", real=True)
+    V = sp.sympify(c.law(Q, Qd, Pa, t, p).potential)
+    at = {Q: q, Qd: v, Pa: phi_a}
+    rates = [sp.diff(V, Q).xreplace(at) * v, (sp.diff(V, Pa) * w_a + sp.diff(V, t)).xreplace(at)]
+    # d|x|/dx = sign(x) as a step whose own derivative (in the Jacobian) is 0, not a DiracDelta
+    return [r.replace(sp.sign, lambda x: sp.Piecewise((1, x > 0), (-1, x < 0), (0, True))) for r in rates]
 
 
 def assemble_numeric(model: Model, *, energy: bool = False):
