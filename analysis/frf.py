@@ -24,15 +24,25 @@ MAX_FREQUENCIES = 100_000
 LINEARITY_RTOL = 1e-6
 
 
-def torque_sources(model) -> list[str]:
-    """The model's engine torque sources: components declaring the capability ``periodic`` whose
-    periodic torque has orders (a constant-torque source of the same class has none)."""
+def _sources_with_orders(model, capability: str, hook: str) -> list[str]:
+    """Components declaring ``capability`` whose periodic terms (from ``hook``) have orders."""
     out = []
     for c in model.components.values():
-        periodic = c.periodic_torque() if "periodic" in c.CAPABILITIES else None
+        periodic = getattr(c, hook)() if capability in c.CAPABILITIES else None
         if periodic is not None and periodic[1]:
             out.append(c.name)
     return out
+
+
+def torque_sources(model) -> list[str]:
+    """The model's engine torque sources: components declaring the capability ``periodic`` whose
+    periodic torque has orders (a constant-torque source of the same class has none)."""
+    return _sources_with_orders(model, "periodic", "periodic_torque")
+
+
+def motion_sources(model) -> list[str]:
+    """The model's imposed periodic motions with orders (capability ``periodic_motion``)."""
+    return _sources_with_orders(model, "periodic_motion", "periodic_speed")
 
 
 def engine_source(model) -> str:

@@ -19,6 +19,9 @@ Linear analysis
     :func:`plot_frf` (each mesh's response to the engine torque, the modes marked).
 Energy
     :func:`plot_energy_budget` (input work, parametric work, each loss, the stored change).
+Run-up (``RunupRows`` of gearrattle.analysis.runup)
+    :func:`plot_waterfall` (speed x frequency, the orders drawn), :func:`plot_order_cuts`,
+    :func:`plot_rattle_vs_speed` (G.I. and impact rate against speed).
 
 matplotlib is imported on first use, so importing this module costs nothing.
 """
@@ -39,7 +42,7 @@ __all__ = [
     "plot_mesh_histories", "plot_mesh_psds", "plot_impact_speed_histograms",
     "plot_gi_vs_h1", "plot_heatmaps", "plot_engine_torque", "plot_harmonics", "plot_result", "default_signals",
     "backlash_of", "check_figure_path", "plot_campbell", "plot_frf",
-    "plot_energy_budget",
+    "plot_energy_budget", "plot_waterfall", "plot_order_cuts", "plot_rattle_vs_speed",
 ]
 
 # --------------------------------------------------------------------------------------------
@@ -626,4 +629,76 @@ def plot_energy_budget(budget, path, *, title: str = ""):
                               Patch(color=BUDGET_COLOUR["stored"], label="stored")])
     ax.set_title((title + ": " if title else "") + f"{budget.t_end:g} s, balance residual "
                  f"{budget.residual:.2g} of the input work", fontsize=10)
+    return save_figure(fig, path)
+
+
+# --------------------------------------------------------------------------------------------
+# Run-up (gearrattle runup)
+# --------------------------------------------------------------------------------------------
+#: the dynamic range of a waterfall's colours [dB]
+WATERFALL_RANGE_DB = 60.0
+
+
+def plot_waterfall(rows, mesh: str, path, *, fmax: float | None = None, unit: str = "m/s²", title: str = ""):
+    """The waterfall of ``mesh`` in ``rows`` (gearrattle.analysis.runup.RunupRows): amplitude in dB re
+    1 ``unit`` over engine speed (rev/min, x) and frequency (Hz, y), the top :data:`WATERFALL_RANGE_DB`
+    coloured, each tracked order's line f = order * speed / 60 dashed and labelled."""
+    n, f = _arr(rows.speed_rpm), _arr(rows.frequencies_hz)
+    top = fmax if fmax is not None else min(f[-1], 1.5 * max(rows.orders[mesh]) * n.max() / 60.0)
+    keep = f <= top
+    amp = np.asarray(rows.waterfall[mesh], dtype=float)[:, keep]
+    db = 20 * np.log10(np.maximum(amp, 1e-300))
+    fig = new_figure(SINGLE_SIZE)
+    ax = fig.subplots()
+    im = ax.pcolormesh(n, f[keep], db.T, shading="nearest", cmap="viridis", vmin=db.max() - WATERFALL_RANGE_DB,
+                       vmax=db.max(), rasterized=True)
+    for order, dash in zip(rows.orders[mesh], itertools.cycle(ORDER_DASHES)):
+        ax.plot(n, order * n / 60.0, ls=dash, lw=0.9, color="w")
+        end = min(n.max(), top * 60.0 / order)
+        ax.text(end, order * end / 60.0, f"{order:g} ", color="w", fontsize=8, va="bottom", ha="right")
+    ax.set_xlim(n.min(), n.max())
+    ax.set_ylim(0.0, top)
+    ax.set_xlabel("engine speed [rev/min]")
+    ax.set_ylabel("frequency [Hz]")
+    cb = fig.colorbar(im, ax=ax)
+    cb.set_label(f"{mesh} s'' amplitude [dB re 1 {unit}]", fontsize=8)
+    ax.set_title(title or f"{mesh}: relative acceleration along the line of action (orders dashed)", fontsize=10)
+    return save_figure(fig, path)
+
+
+def plot_order_cuts(rows, path, *, unit: str = "m/s²", title: str = ""):
+    """One panel per mesh: the amplitude of each tracked order (``unit``) against engine speed."""
+    meshes = list(rows.orders)
+    fig, panels = _mesh_panels(meshes, PANEL_HEIGHT, None)
+    n = _arr(rows.speed_rpm)
+    for ax, m in panels:
+        for k, (order, amp) in enumerate(rows.orders[m].items()):
+            ax.semilogy(n, np.maximum(_arr(amp), 1e-300), lw=1.0, color=f"C{k}", label=f"order {order:g}")
+        ax.set_ylabel(f"s'' order amplitude [{unit}]")
+        ax.set_xlim(n.min(), n.max())
+        ax.grid(True, which="both", alpha=GRID_ALPHA)
+        legend_right(ax)
+    panels[-1][0].set_xlabel("engine speed [rev/min]")
+    fig.suptitle(title or "order cuts of the relative acceleration", fontsize=10)
+    return save_figure(fig, path)
+
+
+def plot_rattle_vs_speed(rows, path, *, title: str = ""):
+    """Two panels against engine speed: each mesh's G.I. and its impact rate (both flanks, 1/s)."""
+    fig = new_figure((PANEL_WIDTH, 2 * PANEL_HEIGHT + FRAME_HEIGHT))
+    ax_gi, ax_rate = fig.subplots(2, 1, sharex=True)
+    n = _arr(rows.speed_rpm)
+    for k, m in enumerate(rows.impact_rate):
+        if m in rows.gear_index:
+            ax_gi.plot(n, _arr(rows.gear_index[m]), lw=1.0, marker=".", color=f"C{k}", label=m)
+        ax_rate.plot(n, _arr(rows.impact_rate[m]), lw=1.0, marker=".", color=f"C{k}", label=m)
+    ax_gi.set_ylabel("G.I. [-]")
+    ax_rate.set_ylabel("impact rate [1/s]")
+    ax_rate.set_xlabel("engine speed [rev/min]")
+    ax_rate.set_xlim(n.min(), n.max())
+    for ax in (ax_gi, ax_rate):
+        ax.set_ylim(bottom=0.0)
+        ax.grid(True, alpha=GRID_ALPHA)
+        legend_right(ax)
+    fig.suptitle(title or "rattle against engine speed", fontsize=10)
     return save_figure(fig, path)

@@ -451,6 +451,7 @@ PASSTHROUGH = {
     "plot": ("cli_nvh", "plot_main", "plot the time histories of a saved run (.npz)"),
     "campbell": ("cli_nvh", "campbell_main", "Campbell diagram: natural frequencies against engine speed, orders"),
     "frf": ("cli_nvh", "frf_main", "frequency response from the engine torque to each mesh's relative motion"),
+    "runup": ("cli_nvh", "runup_main", "run-up: engine speed ramp, waterfall, order cuts, G.I. against speed"),
 }
 
 

@@ -8,7 +8,7 @@ from .cli import ArgumentParser, _configured_simulation, check_output, run_comma
 
 __all__ = ["build_modes_parser", "modes_main", "build_plot_parser", "plot_main", "plot_signals",
            "build_campbell_parser", "campbell_main", "check_plot_options", "build_frf_parser", "frf_main",
-           "energy_lines"]
+           "energy_lines", "build_runup_parser", "runup_main"]
 
 SET_HELP = "override a runtime parameter: a number in SI, or a number and a unit (\"clutch.k_c1=0.1 N*m/deg\")"
 
@@ -271,3 +271,93 @@ def cmd_frf(args) -> int:
 def frf_main(argv=None) -> int:
     ap = build_frf_parser()
     return run_command("gearrattle frf", lambda: cmd_frf(ap.parse_args(argv)))
+
+
+
+# ----------------------------------------------------------------------------------------------
+# runup
+
+def build_runup_parser() -> ArgumentParser:
+    ap = ArgumentParser(
+        prog="gearrattle runup",
+        description="Run-up: the engine speed ramped linearly (the source's own law with its ramp parameter; the "
+                    "orders follow the speed), simulated with progress; writes DIR/runup.csv (per window: speed, "
+                    "each mesh's G.I., impact rate and order amplitudes of its relative acceleration), "
+                    "DIR/waterfall_<mesh>.png, DIR/order_cuts.png and DIR/rattle_vs_speed.png.",
+        epilog="example: gearrattle runup paper_idle --from 700 --to 3000 --duration 20 --out runup")
+    _add_model_options(ap)
+    ap.add_argument("--from", dest="n_from", type=float, default=700.0, help="start speed [rev/min] (default 700)")
+    ap.add_argument("--to", dest="n_to", type=float, default=3000.0, help="end speed [rev/min] (default 3000)")
+    ap.add_argument("--duration", type=float, default=20.0, help="time of the ramp [s] (default 20)")
+    ap.add_argument("--out", required=True, metavar="DIR", help="folder for runup.csv and the figures (made if missing)")
+    ap.add_argument("--window", type=float, default=0.2, help="analysis window [s] (default 0.2, half overlapping)")
+    ap.add_argument("--orders", type=_orders, default=(2, 4, 6), help="engine orders tracked (default 2,4,6)")
+    ap.add_argument("--sample-rate", type=float, default=None, help="samples per second (default: the model's)")
+    ap.add_argument("--fmax", type=float, default=None, help="top of the waterfalls [Hz] (default 1.5 x the highest order)")
+    ap.add_argument("--method", default="auto", help="solver method (default auto)")
+    ap.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance (default 1e-6)")
+    return ap
+
+
+def _runup_folder(path: str):
+    from pathlib import Path
+    from .components.errors import UserError
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {path}: exists and is not a folder")
+    check_output(out / "runup.csv" if out.is_dir() else out, "--out")
+    out.mkdir(exist_ok=True)
+    return out
+
+
+def write_table_csv(path, columns, values) -> None:
+    """``values`` (rows x columns) as CSV with a header, through a temporary file (never half written)."""
+    import os
+    import numpy as np
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        np.savetxt(tmp, values, delimiter=",", header=",".join(columns), comments="", fmt="%.9g")
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def cmd_runup(args) -> int:
+    from .analysis import plots
+    from .components.errors import UserError
+    from .runs.runup import analyse_meshes, mesh_signals, runup_setup, simulate_runup
+    out = _runup_folder(args.out)
+    sim = _configured_simulation(args)
+    system = sim.system
+    setup = runup_setup(system, sim.model, sim.p, args.n_from, args.n_to, args.duration)
+    fs = args.sample_rate or system.info.get("experiment", {}).get("sample_rate", 1e4)
+    if not (0 < fs <= 1e6) or not (0 < args.window < args.duration):
+        raise UserError(f"--sample-rate {fs:g} --window {args.window:g}: need 0 < sample rate <= 1e6 Hz and "
+                        f"0 < window < duration")
+    record = simulate_runup(system, setup, args.duration, mesh_signals(system), sample_rate=fs, method=args.method,
+                            rtol=args.rtol)
+    try:
+        rows = analyse_meshes(system, setup.p, record, window=args.window, orders=args.orders)
+    except ValueError as e:
+        raise UserError(f"--window {args.window:g}: {e}") from None
+    write_table_csv(out / "runup.csv", *rows.table())
+    for mesh in rows.waterfall:
+        plots.plot_waterfall(rows, mesh, out / f"waterfall_{mesh}.png", fmax=args.fmax,
+                             title=f"{system.name}, {mesh}: s'' over the run-up (orders dashed)")
+    plots.plot_order_cuts(rows, out / "order_cuts.png", title=f"{system.name}: order cuts of s''")
+    plots.plot_rattle_vs_speed(rows, out / "rattle_vs_speed.png", title=f"{system.name}: rattle over the run-up")
+    print(f"{system.name}: run-up of {setup.source} from {args.n_from:g} to {args.n_to:g} rev/min in "
+          f"{args.duration:g} s, {len(rows.t_mid)} windows of {args.window:g} s")
+    for mesh in rows.waterfall:
+        gi = rows.gear_index.get(mesh)
+        peak = {k: rows.speed_rpm[int(a.argmax())] for k, a in rows.orders[mesh].items()}
+        print(f"  {mesh}: G.I. {gi.min():.3g} to {gi.max():.3g}; " if gi is not None else f"  {mesh}: ", end="")
+        print("largest order amplitude at " + ", ".join(f"order {k:g} {n:.0f}" for k, n in peak.items()) + " rev/min")
+    print(f"  written to {out}: runup.csv, waterfall_<mesh>.png, order_cuts.png, rattle_vs_speed.png")
+    return 0
+
+
+def runup_main(argv=None) -> int:
+    ap = build_runup_parser()
+    return run_command("gearrattle runup", lambda: cmd_runup(ap.parse_args(argv)))

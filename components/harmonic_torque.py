@@ -1,8 +1,10 @@
-"""Engine torque as a Fourier series in crank angle at constant crank speed (time based):
+"""Engine torque as a Fourier series in the crank angle theta_c(t) = w_c t + ramp t^2 / 2 (time based):
 
-T_e(t) = mean + sum_k A_k cos(k * w_c * t + phase_k)
+T_e(t) = mean + sum_k A_k cos(k * theta_c(t) + phase_k)
 
-k are orders of crank speed (a 4-stroke 4-cylinder fires at order 2: 25 Hz at 750 rev/min).
+k are orders of crank speed (a 4-stroke 4-cylinder fires at order 2: 25 Hz at 750 rev/min).  With
+``ramp`` > 0 the crank speed w_c + ramp t rises linearly (a run-up) and the orders follow it; the
+driveline follows when the mean also supplies its inertia times the acceleration (gearrattle runup).
 ``mean`` may be a number or the string "balance": the assembler then sets it to the losses of the
 driveline at the start speed divided by the crank speed, so that the idle speed holds.
 Build it from a pressure cycle (slider crank, 4 cylinders 1-3-4-2, synthetic diesel cycle or a
@@ -55,11 +57,14 @@ def engine_cycle_fields() -> dict[str, ParamSpec]:
 
 
 class HarmonicTorque(PartialOneFlange):
-    DOC = "Torque source T = mean + sum_k A_k cos(k*w_c*t + phase_k); mean='balance' holds the idle speed."
+    DOC = ("Torque source T = mean + sum_k A_k cos(k*(w_c*t + ramp*t^2/2) + phase_k); mean='balance' holds the "
+           "idle speed, ramp > 0 raises the orders' speed (a run-up).")
     PARAMS = {
         "mean": ParamSpec("N*m", 0.0, "mean torque; 'balance': the driveline's losses at the start speed",
                           words=("balance",)),
-        "w_c": ParamSpec("rad/s", doc="crank speed that defines the orders", **POSITIVE),
+        "w_c": ParamSpec("rad/s", doc="crank speed that defines the orders (at t = 0)", **POSITIVE),
+        "ramp": ParamSpec("rad/s^2", 0.0, "crank acceleration: the orders' speed is w_c + ramp t (a run-up)",
+                          lo=-1e5, hi=1e5),
         "orders": ParamSpec("1", [], "orders of crank speed", structural=True, kind=list),
         "amplitudes": ParamSpec("N*m", [], "amplitude of each order", structural=True, kind=list),
         "phases": ParamSpec("rad", [], "phase of each order", structural=True, kind=list),
@@ -132,6 +137,6 @@ class HarmonicTorque(PartialOneFlange):
     def law(self, phi, w, t, p, u):
         v = self.values
         phases = v["phases"] or [0.0] * len(v["orders"])
-        T = p["mean"] + sum(A * sp.cos(k * p["w_c"] * t + ph)
-                            for k, A, ph in zip(v["orders"], v["amplitudes"], phases))
+        crank = p["w_c"] * t + p["ramp"] * t ** 2 / 2
+        T = p["mean"] + sum(A * sp.cos(k * crank + ph) for k, A, ph in zip(v["orders"], v["amplitudes"], phases))
         return Law(tau=-T, power_in=T * w, outputs={"torque": T})

@@ -1,7 +1,9 @@
 """Kinematic sources: a flange whose motion is imposed (removes a degree of freedom).
 
 PrescribedSpeed: w(t) = w0 + sum_k dw_k sin(k w_c t + phase_k) (a pinion speed fluctuation as in
-the one-pair rattle model), angle and acceleration from the same expression.
+the one-pair rattle model), angle and acceleration from the same expression.  With ``ramp`` the
+crank angle is theta_c = w_c t + ramp t^2/2, the mean speed w0 + ramp t, and each order's angle
+amplitude dw_k / (k w_c) is kept, so its speed amplitude grows with the crank speed (a run-up).
 MotionInput: angle and speed taken from external inputs (FMU cut interfaces); the assembler
 gives it the outputs of the torque on it and that torque's linearization (for co-simulation).
 """
@@ -11,12 +13,14 @@ from .base import ParameterError, ParamSpec, PartialRigid, POSITIVE
 
 
 class PrescribedSpeed(PartialRigid):
-    DOC = ("Imposed motion w(t) = w0 + sum_k dw_k sin(k*w_c*t + phase_k), phi(0) = 0. Output <name>.power: "
+    DOC = ("Imposed motion w(t) = w0 + sum_k dw_k sin(k*w_c*t + phase_k), phi(0) = 0; ramp > 0: a run-up (mean "
+           "and crank speed rise by ramp*t, each order's angle amplitude kept). Output <name>.power: "
            "the power the source delivers (counted in the energy balance).")
     PORTS = ("flange",)
     PARAMS = {
         "w0": ParamSpec("rad/s", doc="mean speed"),
-        "w_c": ParamSpec("rad/s", doc="crank speed that defines the orders", **POSITIVE),
+        "w_c": ParamSpec("rad/s", doc="crank speed that defines the orders (at t = 0)", **POSITIVE),
+        "ramp": ParamSpec("rad/s^2", 0.0, "acceleration of the mean and the crank speed (a run-up)", lo=-1e5, hi=1e5),
         "orders": ParamSpec("1", [], "orders", structural=True, kind=list),
         "amplitudes": ParamSpec("rad/s", [], "speed amplitude of each order", structural=True, kind=list),
         "phases": ParamSpec("rad", [], "phase of each order", structural=True, kind=list),
@@ -37,9 +41,10 @@ class PrescribedSpeed(PartialRigid):
     def kinematics(self, t, p, u):
         v = self.values
         phases = v["phases"] or [0.0] * len(v["orders"])
-        w = p["w0"] + sum(dw * sp.sin(k * p["w_c"] * t + ph) for k, dw, ph in zip(v["orders"], v["amplitudes"], phases))
-        phi = (p["w0"] * t + sum(dw / (k * p["w_c"]) * (sp.cos(ph) - sp.cos(k * p["w_c"] * t + ph))
-                              for k, dw, ph in zip(v["orders"], v["amplitudes"], phases)))
+        crank = p["w_c"] * t + p["ramp"] * t ** 2 / 2
+        phi = (p["w0"] * t + p["ramp"] * t ** 2 / 2 + sum(dw / (k * p["w_c"]) * (sp.cos(ph) - sp.cos(k * crank + ph))
+                                                        for k, dw, ph in zip(v["orders"], v["amplitudes"], phases)))
+        w = sp.diff(phi, t)
         return phi, w, sp.diff(w, t)
 
 
