@@ -1,12 +1,15 @@
-"""Frequency response from the engine torque to each mesh's relative motion, from the linearisation
+"""Frequency response from the engine excitation to each mesh's relative motion, from the linearisation
 of :mod:`gearrattle.analysis.modes` (the same operating point and the same averaged Jacobian ``A``).
 
-The input is the torque of one source (a component with the capability ``periodic`` and engine
-orders): its law adds its ``mean`` parameter to the torque, so the input column ``B`` of
-``x' = A x + B T`` is the change of the system's own right-hand side for a unit change of that
-mean (exact: the mean enters linearly; :func:`input_column` checks that).  For ``T = T^ e^{i w t}``
-the response of a state is ``(i w I - A)^{-1} B T^``; a mesh's line-of-action displacement is
-``s = r_S phi_rel`` and its relative acceleration ``-w^2 s``.
+The input is the model's one source with engine orders.  A torque source (capability ``periodic``:
+HarmonicTorque) adds its ``mean`` to the torque, so the input column ``B`` of ``x' = A x + B u`` is the
+change of the system's own right-hand side for a unit change of that mean: the response per N*m.
+An imposed motion (capability ``periodic_motion``: PrescribedSpeed) accelerates its body by its
+``ramp`` at t = 0, so the same difference gives the response per unit imposed acceleration; times
+``i w`` it is the response per rad/s of imposed speed.  Both parameters enter linearly
+(:func:`input_column` checks that).  For ``u = u^ e^{i w t}`` the response of a state is
+``(i w I - A)^{-1} B u^``; a mesh's line-of-action displacement is ``s = r_S phi_rel`` and its
+relative acceleration ``-w^2 s``.
 """
 from __future__ import annotations
 
@@ -45,21 +48,25 @@ def motion_sources(model) -> list[str]:
     return _sources_with_orders(model, "periodic_motion", "periodic_speed")
 
 
-def engine_source(model) -> str:
-    """The one engine torque source of ``model`` (a UserError naming the model when there is none or
-    there are several)."""
-    found = torque_sources(model)
+#: what each kind of source's input is: (its parameter the input column is taken of, the input's unit)
+INPUTS = {"torque": ("mean", "N*m"), "speed": ("ramp", "rad/s")}
+
+
+def excitation_source(model) -> tuple[str, str]:
+    """The one source with engine orders of ``model`` and its kind ("torque" or "speed"); a UserError
+    naming the model when there is none or there are several."""
+    found = [(n, "torque") for n in torque_sources(model)] + [(n, "speed") for n in motion_sources(model)]
     if len(found) != 1:
-        what = "no torque source with engine orders" if not found else f"several ({', '.join(found)})"
-        raise UserError(f"{model.name}: {what}: the FRF from engine torque needs exactly one component with "
-                        f"the capability 'periodic' and orders")
+        what = "no source with engine orders" if not found else f"several ({', '.join(n for n, _ in found)})"
+        raise UserError(f"{model.name}: {what}: the FRF needs exactly one torque source (capability 'periodic') "
+                        f"or imposed motion ('periodic_motion') with orders")
     return found[0]
 
 
-def input_column(system, p, x, source: str) -> np.ndarray:
-    """d(x')/dT for the torque of ``source`` at the state ``x``: the right-hand side's change for a
-    unit change of ``<source>.mean`` (mechanical states only)."""
-    i = system.index("param", f"{source}.mean")
+def input_column(system, p, x, source: str, parameter: str = "mean") -> np.ndarray:
+    """d(x')/d(<source>.<parameter>) at the state ``x`` and t = 0: the right-hand side's change for a
+    unit change of the parameter (mechanical states only)."""
+    i = system.index("param", f"{source}.{parameter}")
     n = 2 * system.n_dof
     mode = [1] * system.nm
 
@@ -70,17 +77,19 @@ def input_column(system, p, x, source: str) -> np.ndarray:
     base = f(0.0)
     col, col2 = f(1.0) - base, (f(2.0) - base) / 2.0
     if not np.allclose(col, col2, rtol=LINEARITY_RTOL, atol=LINEARITY_RTOL * max(np.max(np.abs(col)), 1e-300)):
-        raise UserError(f"{system.name}: the right-hand side is not linear in {source}.mean")
+        raise UserError(f"{system.name}: the right-hand side is not linear in {source}.{parameter}")
     return col
 
 
 @dataclass
 class FrequencyResponse:
-    """Response per unit engine torque (complex, at ``frequencies_hz``): each element's relative angle
-    [rad/(N*m)], and for each mesh (``radius``: its r_S) the displacement ``s`` [m/(N*m)] and the
-    relative acceleration [(m/s^2)/(N*m)]; the linearisation's modes alongside."""
+    """Response per unit input (complex, at ``frequencies_hz``; ``input_unit`` N*m of torque or rad/s of
+    imposed speed): each element's relative angle [rad per unit], and for each mesh (``radius``: its r_S)
+    the displacement ``s`` [m per unit] and the relative acceleration [m/s^2 per unit]; the
+    linearisation's modes alongside."""
     model: str
     source: str
+    input_unit: str
     contact: str
     stage: int
     frequencies_hz: np.ndarray
@@ -106,12 +115,11 @@ class FrequencyResponse:
 
     def to_json(self) -> dict:
         acc = self.acceleration
-        return {"model": self.model, "source": self.source, "contact": self.contact, "clutch_stage": self.stage,
-                "frequencies_hz": [float(f) for f in self.frequencies_hz], "modes_hz": self.modes_hz,
-                "damping_ratios": self.damping_ratios,
-                "meshes": {m: {"s_magnitude_m_per_Nm": np.abs(h).tolist(),
-                               "s_phase_rad": np.angle(h).tolist(),
-                               "a_magnitude_m_per_s2_per_Nm": np.abs(acc[m]).tolist(),
+        return {"model": self.model, "source": self.source, "input_unit": self.input_unit, "contact": self.contact,
+                "clutch_stage": self.stage, "frequencies_hz": [float(f) for f in self.frequencies_hz],
+                "modes_hz": self.modes_hz, "damping_ratios": self.damping_ratios,
+                "meshes": {m: {"s_magnitude": np.abs(h).tolist(), "s_phase_rad": np.angle(h).tolist(),
+                               "a_magnitude": np.abs(acc[m]).tolist(),
                                "peaks_hz": self.peaks(m)} for m, h in self.displacement.items()}}
 
 
@@ -135,21 +143,27 @@ def state_response(A, B, freqs_hz) -> np.ndarray:
     return np.array([np.linalg.solve(2j * math.pi * f * eye - A, B) for f in freqs_hz])
 
 
-def frequency_response(system, p=None, freqs_hz=None, *, source: str, contact: str = "drive",
+def frequency_response(system, p=None, freqs_hz=None, *, source: str, kind: str = "torque", contact: str = "drive",
                        stage: int = 1, elements=None) -> FrequencyResponse:
     """The response of each mesh (the model's ``analysis.meshes``) and of the relative angle of each
     of ``elements`` (compliant elements with a relative-angle state; default the meshes) to the
-    torque of ``source`` about the operating point of :func:`gearrattle.analysis.modes.operating_point`,
-    at ``freqs_hz`` (default :func:`default_grid` of the modes)."""
+    ``kind`` of input (:data:`INPUTS`: "torque" or "speed") of ``source`` about the operating point of
+    :func:`gearrattle.analysis.modes.operating_point`, at ``freqs_hz`` (default :func:`default_grid` of
+    the modes)."""
+    if kind not in INPUTS:
+        raise UserError(f"frf: input kind {kind!r}: choose one of {', '.join(INPUTS)}")
+    parameter, unit = INPUTS[kind]
     p = system.p0 if p is None else np.asarray(p, dtype=float)
     x = operating_point(system, p, contact=contact, stage=stage)
     A = jacobian(system, p, x)
-    B = input_column(system, p, x, source)
+    B = input_column(system, p, x, source, parameter)
     modes = modes_of_matrix(A, [r[0] for r in system.state_roles[:system.n_dof]])[0]
     f = check_frequencies(default_grid([m.frequency_hz for m in modes]) if freqs_hz is None else freqs_hz)
     X = state_response(A, B, f)
+    if kind == "speed":                                    # per unit imposed speed: a = i w times it
+        X = X * (2j * math.pi * f)[:, None]
     meshes = meshes_of(system)
     angles = {e: X[:, system.index("state", f"{e}.phi_rel")] for e in dict.fromkeys([*meshes, *(elements or ())])}
     radius = {m: float(p[system.index("param", f"{m}.r_S")]) for m in meshes}
-    return FrequencyResponse(system.name, source, contact, stage, f, angles, radius, [m.frequency_hz for m in modes],
+    return FrequencyResponse(system.name, source, unit, contact, stage, f, angles, radius, [m.frequency_hz for m in modes],
                              [m.damping_ratio for m in modes])

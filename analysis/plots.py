@@ -564,10 +564,11 @@ def plot_campbell(speeds_rpm, frequencies_hz, orders, crossings, path, *, fmax: 
 # --------------------------------------------------------------------------------------------
 # Frequency response (gearrattle frf)
 # --------------------------------------------------------------------------------------------
-def plot_frf(freqs_hz, displacement: Mapping[str, object], modes_hz, path, *, title: str = ""):
-    """Two log-log panels over frequency (Hz): each mesh's line-of-action displacement per unit engine
-    torque (``displacement[mesh]``, complex m/(N*m), shown in µm/(N*m)) and its relative acceleration
-    (-w^2 s, (m/s²)/(N*m)); the natural frequencies ``modes_hz`` in the range as dotted lines."""
+def plot_frf(freqs_hz, displacement: Mapping[str, object], modes_hz, path, *, input_unit: str = "N*m",
+             title: str = ""):
+    """Two log-log panels over frequency (Hz): each mesh's line-of-action displacement per unit input
+    (``displacement[mesh]``, complex m per ``input_unit``, shown in µm) and its relative acceleration
+    (-w^2 s, m/s² per unit); the natural frequencies ``modes_hz`` in the range as dotted lines."""
     f = _arr(freqs_hz)
     w2 = (2 * np.pi * f) ** 2
     fig = new_figure((PANEL_WIDTH, 2 * PANEL_HEIGHT + FRAME_HEIGHT))
@@ -585,8 +586,9 @@ def plot_frf(freqs_hz, displacement: Mapping[str, object], modes_hz, path, *, ti
     for fm in shown:
         ax_s.text(fm, 0.98, f"{fm:.0f} Hz ", color=ORDER_COLOUR, fontsize=7, va="top", ha="right", rotation=90,
                   transform=ax_s.get_xaxis_transform())
-    ax_s.set_ylabel("|s| / T [µm/(N·m)]")
-    ax_a.set_ylabel("|s''| / T [(m/s²)/(N·m)]")
+    shown_unit = {"N*m": "N·m", "rad/s": "rad/s"}.get(input_unit, input_unit)
+    ax_s.set_ylabel(f"|s| per input [µm/({shown_unit})]")
+    ax_a.set_ylabel(f"|s''| per input [(m/s²)/({shown_unit})]")
     ax_a.set_xlabel("frequency [Hz]")
     ax_a.set_xlim(f[0], f[-1])
     fig.suptitle(title, fontsize=10)

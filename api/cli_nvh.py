@@ -211,9 +211,9 @@ def build_frf_parser() -> ArgumentParser:
     from .cli import positive_int
     ap = ArgumentParser(
         prog="gearrattle frf",
-        description="Frequency response from the engine torque (the model's torque source with engine orders) to "
-                    "each mesh's line-of-action displacement s and relative acceleration, from the linearisation "
-                    "of gearrattle modes.",
+        description="Frequency response from the engine excitation (the model's torque source with engine orders, "
+                    "per N*m, or its imposed motion, per rad/s) to each mesh's line-of-action displacement s and "
+                    "relative acceleration, from the linearisation of gearrattle modes.",
         epilog="example: gearrattle frf paper_idle --fmin 1 --fmax 3000 --plot frf.png")
     _add_model_options(ap)
     _add_linearisation_options(ap)
@@ -222,8 +222,8 @@ def build_frf_parser() -> ArgumentParser:
     ap.add_argument("--points", type=positive_int, default=2000, help="log-spaced frequencies (default 2000)")
     ap.add_argument("--plot", default=None, metavar="FILE.png", help="write the figure (.png, .svg or .pdf)")
     ap.add_argument("--json", action="store_true",
-                    help='print one JSON line ("frequencies_hz", per mesh "s_magnitude_m_per_Nm", '
-                         '"a_magnitude_m_per_s2_per_Nm", "peaks_hz"; "modes_hz") instead of the table')
+                    help='print one JSON line ("frequencies_hz", "input_unit", per mesh "s_magnitude" [m per input '
+                         'unit], "a_magnitude" [m/s^2 per unit], "peaks_hz"; "modes_hz") instead of the table')
     return ap
 
 
@@ -241,27 +241,28 @@ def _frf_grid(args, modes_hz):
 
 
 def cmd_frf(args) -> int:
-    from .analysis.frf import engine_source, frequency_response
+    from .analysis.frf import excitation_source, frequency_response
     from .analysis.modes import linear_modes
     if args.plot is not None:
         check_plot_options(args.plot, None)
     sim = _configured_simulation(args)
-    source = engine_source(sim.model)
+    source, kind = excitation_source(sim.model)
     modes = linear_modes(sim.system, sim.p, contact=args.contact, stage=args.stage).frequencies_hz
-    fr = frequency_response(sim.system, sim.p, _frf_grid(args, modes), source=source, contact=args.contact,
-                            stage=args.stage)
+    fr = frequency_response(sim.system, sim.p, _frf_grid(args, modes), source=source, kind=kind,
+                            contact=args.contact, stage=args.stage)
+    what = f"the {kind} of {source} [{fr.input_unit}]"
     if args.plot:
         from .analysis.plots import plot_frf
-        plot_frf(fr.frequencies_hz, fr.displacement, fr.modes_hz, args.plot,
-                 title=f"{fr.model}: response to the torque of {source}, meshes {args.contact}, clutch stage {args.stage}")
+        plot_frf(fr.frequencies_hz, fr.displacement, fr.modes_hz, args.plot, input_unit=fr.input_unit,
+                 title=f"{fr.model}: response to {what}, meshes {args.contact}, clutch stage {args.stage}")
     if args.json:
         print(json.dumps(fr.to_json()))
         return 0
-    print(f"{fr.model}: frequency response to the torque of {source} ({fr.frequencies_hz[0]:.3g} to "
+    print(f"{fr.model}: frequency response to {what} ({fr.frequencies_hz[0]:.3g} to "
           f"{fr.frequencies_hz[-1]:.4g} Hz), meshes {args.contact}, clutch stage {args.stage}")
     for mesh, h in fr.displacement.items():
         peaks = ", ".join(f"{f:.4g}" for f in fr.peaks(mesh)) or "none"
-        print(f"  {mesh}: max |s|/T {max(abs(h)) * 1e6:.3g} µm/(N·m); peaks at {peaks} Hz")
+        print(f"  {mesh}: max |s| {max(abs(h)) * 1e6:.3g} µm per {fr.input_unit}; peaks at {peaks} Hz")
     print("  natural frequencies: " + ", ".join(f"{f:.4g}" for f in fr.modes_hz) + " Hz")
     if args.plot:
         print(f"  figure written to {args.plot}")

@@ -1,5 +1,5 @@
-"""Frequency response from the engine torque (gearrattle.analysis.frf, plot_frf, gearrattle frf)
-against a closed form and the modes of the same linearisation."""
+"""Frequency response from the engine excitation (gearrattle.analysis.frf, plot_frf, gearrattle frf)
+against closed forms and the modes of the same linearisation."""
 import json
 import math
 
@@ -7,12 +7,14 @@ import numpy as np
 import pytest
 
 from gearrattle import Simulation
-from gearrattle.analysis.frf import engine_source, frequency_response, torque_sources
+from gearrattle.analysis.frf import excitation_source, frequency_response, torque_sources
+from gearrattle.analysis.modes import linear_modes
 from gearrattle.assembly import Model, assemble
 from gearrattle.cli import main
 from gearrattle.components import HarmonicTorque, Inertia, SpringDamper
+from gearrattle.components.errors import UserError
 
-MODELS = ["paper_idle", "three_pairs", "loaded_in_gear", "dual_mass_flywheel"]
+MODELS = ["paper_idle", "three_pairs", "loaded_in_gear", "dual_mass_flywheel", "single_pair"]
 
 
 def _two_inertias(J1, J2, k, d, constant=None):
@@ -30,7 +32,7 @@ def test_two_inertia_chain_against_its_closed_form():
     q'' = -(k q + d q') (1/J1 + 1/J2) - T/J1, so Q/T = -(1/J1) / (k/Je - w^2 + i w d/Je)."""
     J1, J2, k, d = 0.1, 0.02, 2.0e3, 0.4
     model = _two_inertias(J1, J2, k, d, constant=True)
-    assert torque_sources(model) == ["engine"] and engine_source(model) == "engine"
+    assert torque_sources(model) == ["engine"] and excitation_source(model) == ("engine", "torque")
     f = np.geomspace(0.5, 500.0, 301)
     fr = frequency_response(assemble(model, w0=80.0), freqs_hz=f, source="engine", elements=["k"])
     je = J1 * J2 / (J1 + J2)
@@ -71,16 +73,35 @@ def test_frf_command_on_every_model_with_an_engine(name, tmp_path, capsys):
     sim = Simulation(name)
     assert list(out["meshes"]) == sim.system.info["analysis"]["meshes"]
     assert len(out["frequencies_hz"]) == 300 and out["modes_hz"] == sorted(out["modes_hz"])
+    assert out["input_unit"] == ("rad/s" if name == "single_pair" else "N*m")
     for rec in out["meshes"].values():
-        assert all(v > 0 for v in rec["s_magnitude_m_per_Nm"])
+        assert all(v > 0 for v in rec["s_magnitude"])
         assert rec["peaks_hz"]
     assert fig.stat().st_size > 20_000
 
 
-def test_frf_refuses_a_model_without_an_engine_torque_and_bad_ranges(capsys):
-    assert main(["frf", "single_pair"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "single_pair" in err[0] and "torque source" in err[0]
+def test_imposed_speed_input_of_the_single_pair_against_its_closed_form():
+    """single_pair: the wheel on the mesh stiffness behind an imposed pinion speed W e^(i w t).  With
+    q = phi_S - n phi_P: q'' = -2 zeta wn q' - wn^2 q - n a_P, so Q/W = -n i w / (wn^2 - w^2 + 2 i zeta wn w),
+    wn and zeta those of its one mode (the drag's linearised damping)."""
+    sim = Simulation("single_pair")
+    assert excitation_source(sim.model) == ("driver", "speed")
+    lin = linear_modes(sim.system, sim.p)
+    (fn,), (zeta,) = lin.frequencies_hz, lin.damping_ratios
+    f = np.array([5.0, 50.0, 0.5 * fn, 2.0 * fn, 5.0 * fn])
+    fr = frequency_response(sim.system, sim.p, f, source="driver", kind="speed")
+    n = sim.p[sim.system.index("param", "mesh.r_P")] / sim.p[sim.system.index("param", "mesh.r_S")]
+    w, wn = 2 * np.pi * f, 2 * np.pi * fn
+    closed = -n * 1j * w / (wn ** 2 - w ** 2 + 2j * zeta * wn * w)
+    np.testing.assert_allclose(fr.relative_angle["mesh"], closed, rtol=1e-6)
+    assert fr.input_unit == "rad/s"
+
+
+def test_frf_refuses_a_model_without_a_source_with_orders_and_bad_ranges(capsys):
+    model = Model("quiet", [HarmonicTorque("load", mean=-0.1, w_c=1.0), Inertia("a", J=1.0)],
+                  [("load.flange", "a.flange_a")])
+    with pytest.raises(UserError, match="quiet: no source with engine orders"):
+        excitation_source(model)
     assert main(["frf", "paper_idle", "--fmin", "100", "--fmax", "10"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--fmin" in err[0]
