@@ -15,7 +15,13 @@ A grid of cases ``(lubrication, H_1, H_2)``
 The engine excitation
     :func:`plot_engine_torque` (arrays), :func:`plot_harmonics` (samples an ``EngineCycle``).
 Linear analysis
-    :func:`plot_campbell` (natural frequencies against engine speed, the engine orders, crossings).
+    :func:`plot_campbell` (natural frequencies against engine speed, the engine orders, crossings),
+    :func:`plot_frf` (each mesh's response to the engine torque, the modes marked).
+Energy
+    :func:`plot_energy_budget` (input work, parametric work, each loss, the stored change).
+Run-up (``RunupRows`` of gearrattle.analysis.runup)
+    :func:`plot_waterfall` (speed x frequency, the orders drawn), :func:`plot_order_cuts`,
+    :func:`plot_rattle_vs_speed` (G.I. and impact rate against speed).
 The driveline
     :func:`plot_schematic` (the component graph as a torsional schematic, gearrattle.analysis.schematic).
 
@@ -37,7 +43,8 @@ __all__ = [
     "plot_time_history", "plot_psd", "plot_impact_histogram", "plot_time_history_comparison",
     "plot_mesh_histories", "plot_mesh_psds", "plot_impact_speed_histograms",
     "plot_gi_vs_h1", "plot_heatmaps", "plot_engine_torque", "plot_harmonics", "plot_result", "default_signals",
-    "backlash_of", "check_figure_path", "plot_campbell", "plot_schematic",
+    "backlash_of", "check_figure_path", "plot_campbell", "plot_frf",
+    "plot_energy_budget", "plot_waterfall", "plot_order_cuts", "plot_rattle_vs_speed", "plot_schematic",
 ]
 
 # --------------------------------------------------------------------------------------------
@@ -722,4 +729,149 @@ def plot_campbell(speeds_rpm, frequencies_hz, orders, crossings, path, *, fmax: 
     hidden = F.shape[1] - len(shown)
     ax.set_title(title + (f" ({hidden} mode{'s' if hidden != 1 else ''} above {top:.0f} Hz not shown)"
                           if hidden else ""), fontsize=10)
+    return save_figure(fig, path)
+
+
+# --------------------------------------------------------------------------------------------
+# Frequency response (gearrattle frf)
+# --------------------------------------------------------------------------------------------
+def plot_frf(freqs_hz, displacement: Mapping[str, object], modes_hz, path, *, input_unit: str = "N*m",
+             title: str = ""):
+    """Two log-log panels over frequency (Hz): each mesh's line-of-action displacement per unit input
+    (``displacement[mesh]``, complex m per ``input_unit``, shown in µm) and its relative acceleration
+    (-w^2 s, m/s² per unit); the natural frequencies ``modes_hz`` in the range as dotted lines."""
+    f = _arr(freqs_hz)
+    w2 = (2 * np.pi * f) ** 2
+    fig = new_figure((PANEL_WIDTH, 2 * PANEL_HEIGHT + FRAME_HEIGHT))
+    ax_s, ax_a = fig.subplots(2, 1, sharex=True)
+    for k, (mesh, h) in enumerate(displacement.items()):
+        mag = np.abs(np.asarray(h, dtype=complex).ravel())
+        ax_s.loglog(f, mag * UM, lw=1.0, color=f"C{k}", label=mesh)
+        ax_a.loglog(f, mag * w2, lw=1.0, color=f"C{k}", label=mesh)
+    shown = [fm for fm in modes_hz if f[0] <= fm <= f[-1]]
+    for ax in (ax_s, ax_a):
+        for j, fm in enumerate(shown):
+            ax.axvline(fm, color=ORDER_COLOUR, ls=":", lw=0.9, label="natural frequencies" if j == 0 else None)
+        ax.grid(True, which="both", alpha=GRID_ALPHA)
+        legend_right(ax)
+    for fm in shown:
+        ax_s.text(fm, 0.98, f"{fm:.0f} Hz ", color=ORDER_COLOUR, fontsize=7, va="top", ha="right", rotation=90,
+                  transform=ax_s.get_xaxis_transform())
+    shown_unit = {"N*m": "N·m", "rad/s": "rad/s"}.get(input_unit, input_unit)
+    ax_s.set_ylabel(f"|s| per input [µm/({shown_unit})]")
+    ax_a.set_ylabel(f"|s''| per input [(m/s²)/({shown_unit})]")
+    ax_a.set_xlabel("frequency [Hz]")
+    ax_a.set_xlim(f[0], f[-1])
+    fig.suptitle(title, fontsize=10)
+    return save_figure(fig, path)
+
+
+# --------------------------------------------------------------------------------------------
+# Energy budget (gearrattle simulate --energy, gearrattle plot --energy)
+# --------------------------------------------------------------------------------------------
+#: the colours of energy fed in (input and parametric work), lost, and stored
+BUDGET_COLOUR = {"in": "C2", "out": "C3", "stored": "C0"}
+
+
+def plot_energy_budget(budget, path, *, title: str = ""):
+    """One horizontal bar per term of an ``EnergyBudget`` (gearrattle.analysis.energy) at the end of
+    the run, on a log scale of |E| (J) as the terms span decades: the input work, each element's
+    parametric work, each component's loss, the change of the stored energy; the colour says whether
+    a term feeds the driveline, takes from it or is stored, the residual of the balance is in the title."""
+    rows = [("input work", budget.input_work)]
+    rows += [(f"parametric work, {n}", e) for n, e in budget.parametric.items()]
+    rows += [(f"loss, {n}", -e) for n, e in budget.losses.items()]
+    rows.append(("stored (kinetic + elastic) change", budget.stored_change))
+    rows = [(label, e) for label, e in rows if e != 0]
+    kind = ["stored" if lab.startswith("stored") else ("in" if e > 0 else "out") for lab, e in rows]
+    fig = new_figure((PANEL_WIDTH, 0.35 * len(rows) + 1.6))
+    ax = fig.subplots()
+    y = np.arange(len(rows))[::-1]
+    mags = np.array([abs(e) for _, e in rows])
+    ax.barh(y, mags, color=[BUDGET_COLOUR[k] for k in kind], height=0.6)
+    for yi, (label, e) in zip(y, rows):
+        ax.text(abs(e), yi, f" {e:+.4g} J", va="center", fontsize=7)
+    ax.set_yticks(y, [label for label, _ in rows], fontsize=8)
+    ax.set_xscale("log")
+    ax.set_xlim(mags.min() / 3, mags.max() * 30)
+    ax.set_xlabel("|energy| at the end of the run [J]")
+    ax.grid(True, axis="x", which="both", alpha=GRID_ALPHA)
+    from matplotlib.patches import Patch
+    legend_right(ax, handles=[Patch(color=BUDGET_COLOUR["in"], label="fed in (+)"),
+                              Patch(color=BUDGET_COLOUR["out"], label="taken out (-)"),
+                              Patch(color=BUDGET_COLOUR["stored"], label="stored")])
+    ax.set_title((title + ": " if title else "") + f"{budget.t_end:g} s, balance residual "
+                 f"{budget.residual:.2g} of the input work", fontsize=10)
+    return save_figure(fig, path)
+
+
+# --------------------------------------------------------------------------------------------
+# Run-up (gearrattle runup)
+# --------------------------------------------------------------------------------------------
+#: the dynamic range of a waterfall's colours [dB]
+WATERFALL_RANGE_DB = 60.0
+
+
+def plot_waterfall(rows, mesh: str, path, *, fmax: float | None = None, unit: str = "m/s²", title: str = ""):
+    """The waterfall of ``mesh`` in ``rows`` (gearrattle.analysis.runup.RunupRows): amplitude in dB re
+    1 ``unit`` over engine speed (rev/min, x) and frequency (Hz, y), the top :data:`WATERFALL_RANGE_DB`
+    coloured, each tracked order's line f = order * speed / 60 dashed and labelled."""
+    n, f = _arr(rows.speed_rpm), _arr(rows.frequencies_hz)
+    top = fmax if fmax is not None else min(f[-1], 1.5 * max(rows.orders[mesh]) * n.max() / 60.0)
+    keep = f <= top
+    amp = np.asarray(rows.waterfall[mesh], dtype=float)[:, keep]
+    db = 20 * np.log10(np.maximum(amp, 1e-300))
+    fig = new_figure(SINGLE_SIZE)
+    ax = fig.subplots()
+    im = ax.pcolormesh(n, f[keep], db.T, shading="nearest", cmap="viridis", vmin=db.max() - WATERFALL_RANGE_DB,
+                       vmax=db.max(), rasterized=True)
+    for order, dash in zip(rows.orders[mesh], itertools.cycle(ORDER_DASHES)):
+        ax.plot(n, order * n / 60.0, ls=dash, lw=0.9, color="w")
+        end = min(n.max(), top * 60.0 / order)
+        ax.text(end, order * end / 60.0, f"{order:g} ", color="w", fontsize=8, va="bottom", ha="right")
+    ax.set_xlim(n.min(), n.max())
+    ax.set_ylim(0.0, top)
+    ax.set_xlabel("engine speed [rev/min]")
+    ax.set_ylabel("frequency [Hz]")
+    cb = fig.colorbar(im, ax=ax)
+    cb.set_label(f"{mesh} s'' amplitude [dB re 1 {unit}]", fontsize=8)
+    ax.set_title(title or f"{mesh}: relative acceleration along the line of action (orders dashed)", fontsize=10)
+    return save_figure(fig, path)
+
+
+def plot_order_cuts(rows, path, *, unit: str = "m/s²", title: str = ""):
+    """One panel per mesh: the amplitude of each tracked order (``unit``) against engine speed."""
+    meshes = list(rows.orders)
+    fig, panels = _mesh_panels(meshes, PANEL_HEIGHT, None)
+    n = _arr(rows.speed_rpm)
+    for ax, m in panels:
+        for k, (order, amp) in enumerate(rows.orders[m].items()):
+            ax.semilogy(n, np.maximum(_arr(amp), 1e-300), lw=1.0, color=f"C{k}", label=f"order {order:g}")
+        ax.set_ylabel(f"s'' order amplitude [{unit}]")
+        ax.set_xlim(n.min(), n.max())
+        ax.grid(True, which="both", alpha=GRID_ALPHA)
+        legend_right(ax)
+    panels[-1][0].set_xlabel("engine speed [rev/min]")
+    fig.suptitle(title or "order cuts of the relative acceleration", fontsize=10)
+    return save_figure(fig, path)
+
+
+def plot_rattle_vs_speed(rows, path, *, title: str = ""):
+    """Two panels against engine speed: each mesh's G.I. and its impact rate (both flanks, 1/s)."""
+    fig = new_figure((PANEL_WIDTH, 2 * PANEL_HEIGHT + FRAME_HEIGHT))
+    ax_gi, ax_rate = fig.subplots(2, 1, sharex=True)
+    n = _arr(rows.speed_rpm)
+    for k, m in enumerate(rows.impact_rate):
+        if m in rows.gear_index:
+            ax_gi.plot(n, _arr(rows.gear_index[m]), lw=1.0, marker=".", color=f"C{k}", label=m)
+        ax_rate.plot(n, _arr(rows.impact_rate[m]), lw=1.0, marker=".", color=f"C{k}", label=m)
+    ax_gi.set_ylabel("G.I. [-]")
+    ax_rate.set_ylabel("impact rate [1/s]")
+    ax_rate.set_xlabel("engine speed [rev/min]")
+    ax_rate.set_xlim(n.min(), n.max())
+    for ax in (ax_gi, ax_rate):
+        ax.set_ylim(bottom=0.0)
+        ax.grid(True, alpha=GRID_ALPHA)
+        legend_right(ax)
+    fig.suptitle(title or "rattle against engine speed", fontsize=10)
     return save_figure(fig, path)

@@ -1,5 +1,5 @@
-"""``gearrattle modes``, ``gearrattle campbell`` and ``gearrattle plot``: the NVH command lines (gearrattle.analysis.modes,
-gearrattle.analysis.plots).  ``--preset`` and ``--set`` mean what they mean for ``gearrattle simulate``."""
+"""``gearrattle modes``, ``gearrattle campbell``, ``gearrattle frf`` and ``gearrattle plot``: the NVH command lines
+(gearrattle.analysis.modes, gearrattle.analysis.frf, gearrattle.analysis.plots).  ``--preset`` and ``--set`` mean what they mean for ``gearrattle simulate``."""
 from __future__ import annotations
 
 import json
@@ -7,7 +7,8 @@ import json
 from .cli import ArgumentParser, _configured_simulation, check_output, run_command
 
 __all__ = ["build_modes_parser", "modes_main", "build_plot_parser", "plot_main", "plot_signals",
-           "build_campbell_parser", "campbell_main", "check_plot_options"]
+           "build_campbell_parser", "campbell_main", "check_plot_options", "build_frf_parser", "frf_main",
+           "energy_lines", "build_runup_parser", "runup_main"]
 
 SET_HELP = "override a runtime parameter: a number in SI, or a number and a unit (\"clutch.k_c1=0.1 N*m/deg\")"
 
@@ -17,6 +18,14 @@ def _add_model_options(ap) -> None:
     ap.add_argument("--preset", default=None, help="parameter preset of the model file (e.g. starved, full)")
     ap.add_argument("--set", action="append", metavar="COMP.PARAM=VALUE", help=SET_HELP)
     ap.add_argument("--formulation", choices=("smooth", "stickslip"), default=None, help="clutch friction law")
+
+
+def _add_linearisation_options(ap) -> None:
+    """The operating point of gearrattle.analysis.modes.operating_point."""
+    ap.add_argument("--contact", choices=("drive", "open"), default="drive",
+                    help="meshes held on the drive flank (default) or open in the middle of the backlash")
+    ap.add_argument("--stage", type=int, choices=(1, 2), default=1,
+                    help="clutch stage linearised about (default 1: inside the transition angle)")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -30,10 +39,7 @@ def build_modes_parser() -> ArgumentParser:
                     "slipping; rigid-body and overdamped eigenvalues left out).",
         epilog="example: gearrattle modes paper_idle --contact open --json")
     _add_model_options(ap)
-    ap.add_argument("--contact", choices=("drive", "open"), default="drive",
-                    help="meshes held on the drive flank (default) or open in the middle of the backlash")
-    ap.add_argument("--stage", type=int, choices=(1, 2), default=1,
-                    help="clutch stage linearised about (default 1: inside the transition angle)")
+    _add_linearisation_options(ap)
     ap.add_argument("--json", action="store_true",
                     help='print one JSON line ("frequencies_hz" ascending, "damping_ratios", "shapes") '
                          'instead of the table')
@@ -99,13 +105,34 @@ def build_plot_parser() -> ArgumentParser:
     ap.add_argument("--out", required=True, help="the figure to write (.png, .svg or .pdf)")
     ap.add_argument("--signals", default=None, metavar="A,B,...",
                     help="signals to plot, comma separated (default: each mesh's s)")
+    ap.add_argument("--energy", action="store_true",
+                    help="plot the energy budget instead (a run of gearrattle simulate --energy): input work, "
+                         "parametric work, each loss, the stored change")
     return ap
+
+
+def energy_lines(result) -> list[str]:
+    """The energy budget of ``result`` (gearrattle.analysis.energy), one line per term."""
+    from .analysis.energy import energy_budget
+    b = energy_budget(result)
+    lines = [f"  energy over {b.t_end:g} s: input work {b.input_work:.6g} J, stored change {b.stored_change:.6g} J"]
+    lines += [f"    parametric work {n}: {e:+.4g} J" for n, e in b.parametric.items()]
+    lines += [f"    loss {n}: {e:.4g} J" for n, e in b.losses.items()]
+    lines.append(f"  balance residual {b.residual:.3g} of the input work "
+                 f"({b.residual_without_parametric:.3g} without the parametric work)")
+    return lines
 
 
 def cmd_plot(args) -> int:
     from .results import Result
-    check_plot_options(args.out, args.signals, option="--out")
-    plot_signals(Result.load(args.result), args.out, args.signals)
+    check_plot_options(args.out, None if args.energy else args.signals, option="--out")
+    result = Result.load(args.result)
+    if args.energy:
+        from .analysis.energy import energy_budget
+        from .analysis.plots import plot_energy_budget
+        plot_energy_budget(energy_budget(result), args.out, title=result.layout.name)
+    else:
+        plot_signals(result, args.out, args.signals)
     print(f"figure written to {args.out}")
     return 0
 
@@ -143,9 +170,7 @@ def build_campbell_parser() -> ArgumentParser:
     ap.add_argument("--to", dest="n_to", type=float, default=3000.0, help="highest engine speed [rev/min] (default 3000)")
     ap.add_argument("--speeds", type=positive_int, default=57, help="speeds linearised at (default 57: every 50 rev/min)")
     ap.add_argument("--orders", type=_orders, default=(2, 4, 6), help="engine orders drawn (default 2,4,6)")
-    ap.add_argument("--contact", choices=("drive", "open"), default="drive",
-                    help="meshes held on the drive flank (default) or open")
-    ap.add_argument("--stage", type=int, choices=(1, 2), default=1, help="clutch stage (default 1)")
+    _add_linearisation_options(ap)
     ap.add_argument("--json", action="store_true",
                     help='also print one JSON line ("speeds_rpm", "frequencies_hz" per speed, "crossings")')
     return ap
@@ -176,3 +201,164 @@ def cmd_campbell(args) -> int:
 def campbell_main(argv=None) -> int:
     ap = build_campbell_parser()
     return run_command("gearrattle campbell", lambda: cmd_campbell(ap.parse_args(argv)))
+
+
+
+# ----------------------------------------------------------------------------------------------
+# frf
+
+def build_frf_parser() -> ArgumentParser:
+    from .cli import positive_int
+    ap = ArgumentParser(
+        prog="gearrattle frf",
+        description="Frequency response from the engine excitation (the model's torque source with engine orders, "
+                    "per N*m, or its imposed motion, per rad/s) to each mesh's line-of-action displacement s and "
+                    "relative acceleration, from the linearisation of gearrattle modes.",
+        epilog="example: gearrattle frf paper_idle --fmin 1 --fmax 3000 --plot frf.png")
+    _add_model_options(ap)
+    _add_linearisation_options(ap)
+    ap.add_argument("--fmin", type=float, default=None, help="lowest frequency [Hz] (default: a tenth of the lowest mode, at most 1)")
+    ap.add_argument("--fmax", type=float, default=None, help="highest frequency [Hz] (default: 1.5 times the highest mode)")
+    ap.add_argument("--points", type=positive_int, default=2000, help="log-spaced frequencies (default 2000)")
+    ap.add_argument("--plot", default=None, metavar="FILE.png", help="write the figure (.png, .svg or .pdf)")
+    ap.add_argument("--json", action="store_true",
+                    help='print one JSON line ("frequencies_hz", "input_unit", per mesh "s_magnitude" [m per input '
+                         'unit], "a_magnitude" [m/s^2 per unit], "peaks_hz"; "modes_hz") instead of the table')
+    return ap
+
+
+def _frf_grid(args, modes_hz):
+    import numpy as np
+    from .analysis.frf import MAX_FREQUENCIES, default_grid
+    from .components.errors import UserError
+    auto = default_grid(modes_hz)
+    lo = auto[0] if args.fmin is None else args.fmin
+    hi = auto[-1] if args.fmax is None else args.fmax
+    if not (0 < lo < hi < 1e7) or args.points < 2 or args.points > MAX_FREQUENCIES:
+        raise UserError(f"--fmin {lo:g} --fmax {hi:g} --points {args.points}: need 0 < fmin < fmax < 1e7 Hz "
+                        f"and 2 to {MAX_FREQUENCIES} points")
+    return np.geomspace(lo, hi, args.points)
+
+
+def cmd_frf(args) -> int:
+    from .analysis.frf import excitation_source, frequency_response
+    from .analysis.modes import linear_modes
+    if args.plot is not None:
+        check_plot_options(args.plot, None)
+    sim = _configured_simulation(args)
+    source, kind = excitation_source(sim.model)
+    modes = linear_modes(sim.system, sim.p, contact=args.contact, stage=args.stage).frequencies_hz
+    fr = frequency_response(sim.system, sim.p, _frf_grid(args, modes), source=source, kind=kind,
+                            contact=args.contact, stage=args.stage)
+    what = f"the {kind} of {source} [{fr.input_unit}]"
+    if args.plot:
+        from .analysis.plots import plot_frf
+        plot_frf(fr.frequencies_hz, fr.displacement, fr.modes_hz, args.plot, input_unit=fr.input_unit,
+                 title=f"{fr.model}: response to {what}, meshes {args.contact}, clutch stage {args.stage}")
+    if args.json:
+        print(json.dumps(fr.to_json()))
+        return 0
+    print(f"{fr.model}: frequency response to {what} ({fr.frequencies_hz[0]:.3g} to "
+          f"{fr.frequencies_hz[-1]:.4g} Hz), meshes {args.contact}, clutch stage {args.stage}")
+    for mesh, h in fr.displacement.items():
+        peaks = ", ".join(f"{f:.4g}" for f in fr.peaks(mesh)) or "none"
+        print(f"  {mesh}: max |s| {max(abs(h)) * 1e6:.3g} µm per {fr.input_unit}; peaks at {peaks} Hz")
+    print("  natural frequencies: " + ", ".join(f"{f:.4g}" for f in fr.modes_hz) + " Hz")
+    if args.plot:
+        print(f"  figure written to {args.plot}")
+    return 0
+
+
+def frf_main(argv=None) -> int:
+    ap = build_frf_parser()
+    return run_command("gearrattle frf", lambda: cmd_frf(ap.parse_args(argv)))
+
+
+
+# ----------------------------------------------------------------------------------------------
+# runup
+
+def build_runup_parser() -> ArgumentParser:
+    ap = ArgumentParser(
+        prog="gearrattle runup",
+        description="Run-up: the engine speed ramped linearly (the source's own law with its ramp parameter; the "
+                    "orders follow the speed), simulated with progress; writes DIR/runup.csv (per window: speed, "
+                    "each mesh's G.I., impact rate and order amplitudes of its relative acceleration), "
+                    "DIR/waterfall_<mesh>.png, DIR/order_cuts.png and DIR/rattle_vs_speed.png.",
+        epilog="example: gearrattle runup paper_idle --from 700 --to 3000 --duration 20 --out runup")
+    _add_model_options(ap)
+    ap.add_argument("--from", dest="n_from", type=float, default=700.0, help="start speed [rev/min] (default 700)")
+    ap.add_argument("--to", dest="n_to", type=float, default=3000.0, help="end speed [rev/min] (default 3000)")
+    ap.add_argument("--duration", type=float, default=20.0, help="time of the ramp [s] (default 20)")
+    ap.add_argument("--out", required=True, metavar="DIR", help="folder for runup.csv and the figures (made if missing)")
+    ap.add_argument("--window", type=float, default=0.2, help="analysis window [s] (default 0.2, half overlapping)")
+    ap.add_argument("--orders", type=_orders, default=(2, 4, 6), help="engine orders tracked (default 2,4,6)")
+    ap.add_argument("--sample-rate", type=float, default=None, help="samples per second (default: the model's)")
+    ap.add_argument("--fmax", type=float, default=None, help="top of the waterfalls [Hz] (default 1.5 x the highest order)")
+    ap.add_argument("--method", default="auto", help="solver method (default auto)")
+    ap.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance (default 1e-6)")
+    return ap
+
+
+def _runup_folder(path: str):
+    from pathlib import Path
+    from .components.errors import UserError
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {path}: exists and is not a folder")
+    check_output(out / "runup.csv" if out.is_dir() else out, "--out")
+    out.mkdir(exist_ok=True)
+    return out
+
+
+def write_table_csv(path, columns, values) -> None:
+    """``values`` (rows x columns) as CSV with a header, through a temporary file (never half written)."""
+    import os
+    import numpy as np
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        np.savetxt(tmp, values, delimiter=",", header=",".join(columns), comments="", fmt="%.9g")
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def cmd_runup(args) -> int:
+    from .analysis import plots
+    from .components.errors import UserError
+    from .runs.runup import analyse_meshes, mesh_signals, runup_setup, simulate_runup
+    out = _runup_folder(args.out)
+    sim = _configured_simulation(args)
+    system = sim.system
+    setup = runup_setup(system, sim.model, sim.p, args.n_from, args.n_to, args.duration)
+    fs = args.sample_rate or system.info.get("experiment", {}).get("sample_rate", 1e4)
+    if not (0 < fs <= 1e6) or not (0 < args.window < args.duration):
+        raise UserError(f"--sample-rate {fs:g} --window {args.window:g}: need 0 < sample rate <= 1e6 Hz and "
+                        f"0 < window < duration")
+    record = simulate_runup(system, setup, args.duration, mesh_signals(system), sample_rate=fs, method=args.method,
+                            rtol=args.rtol)
+    try:
+        rows = analyse_meshes(system, setup.p, record, window=args.window, orders=args.orders)
+    except ValueError as e:
+        raise UserError(f"--window {args.window:g}: {e}") from None
+    write_table_csv(out / "runup.csv", *rows.table())
+    for mesh in rows.waterfall:
+        plots.plot_waterfall(rows, mesh, out / f"waterfall_{mesh}.png", fmax=args.fmax,
+                             title=f"{system.name}, {mesh}: s'' over the run-up (orders dashed)")
+    plots.plot_order_cuts(rows, out / "order_cuts.png", title=f"{system.name}: order cuts of s''")
+    plots.plot_rattle_vs_speed(rows, out / "rattle_vs_speed.png", title=f"{system.name}: rattle over the run-up")
+    print(f"{system.name}: run-up of {setup.source} from {args.n_from:g} to {args.n_to:g} rev/min in "
+          f"{args.duration:g} s, {len(rows.t_mid)} windows of {args.window:g} s")
+    for mesh in rows.waterfall:
+        gi = rows.gear_index.get(mesh)
+        peak = {k: rows.speed_rpm[int(a.argmax())] for k, a in rows.orders[mesh].items()}
+        print(f"  {mesh}: G.I. {gi.min():.3g} to {gi.max():.3g}; " if gi is not None else f"  {mesh}: ", end="")
+        print("largest order amplitude at " + ", ".join(f"order {k:g} {n:.0f}" for k, n in peak.items()) + " rev/min")
+    print(f"  written to {out}: runup.csv, waterfall_<mesh>.png, order_cuts.png, rattle_vs_speed.png")
+    return 0
+
+
+def runup_main(argv=None) -> int:
+    ap = build_runup_parser()
+    return run_command("gearrattle runup", lambda: cmd_runup(ap.parse_args(argv)))
