@@ -5,6 +5,8 @@
   frequency gives the mean-square value (a sine of amplitude A gives A^2/2).
 * :func:`impacts` -- contact entries on each flank of a backlash gap, approach speeds, counts,
   rates, impact energies and the rattle power.
+* :func:`stuck_fraction` -- the share of samples in which a friction element sticks (slip speed
+  below 1e-3 rad/s), a measure that does not depend on how the element's modes are represented.
 * :func:`ensemble_stats` -- mean, standard deviation and standard error of a set of runs (the
   motion is chaotic: compare ensemble means, not single runs).
 
@@ -31,7 +33,13 @@ __all__ = [
     "impacts",
     "EnsembleStats",
     "ensemble_stats",
+    "STUCK_SPEED",
+    "stuck_fraction",
 ]
+
+#: slip speed below which a friction element counts as stuck [rad/s] (a stick/slip mode holds it at
+#: 0; the smoothed law within ~1/sigma = 1e-6 rad/s): far below the slip of a slipping clutch
+STUCK_SPEED = 1e-3
 
 
 def psd(x, fs: float, *, nperseg: int | None = None, window: str = "hann",
@@ -164,6 +172,14 @@ class EnsembleStats(NamedTuple):
     std: float
     sem: float
     n: int
+
+
+def stuck_fraction(slip_speed, threshold: float = STUCK_SPEED) -> float:
+    """Share of the samples of a slip speed [rad/s] whose magnitude is below ``threshold``."""
+    v = _as_1d(slip_speed, "slip_speed")
+    if not (math.isfinite(threshold) and threshold > 0):
+        raise ValueError(f"threshold = {threshold!r}: must be a positive speed [rad/s]")
+    return float(np.mean(np.abs(v) < threshold))
 
 
 def ensemble_stats(values) -> EnsembleStats:

@@ -103,7 +103,8 @@ def _export_command(args) -> int:
     if cut is not None:
         print(cut.describe())
         if args.pairing:
-            Path(args.pairing).write_text(json.dumps(cut.pairing_dicts(), indent=2) + "\n")
+            from .fmu_export.pairing import cut_file_text
+            Path(args.pairing).write_text(cut_file_text(cut.pairing, cut.analysis_roles()))
             print(f"pairing table written to {args.pairing}")
     return 0
 
@@ -122,8 +123,8 @@ def build_cosim_parser() -> argparse.ArgumentParser:
     _add_model_options(ap, "model file (TOML) or shipped model name (exports the two FMUs)", optional=True,
                        cut_default="clutch", cut_help="component or connection to cut at (default clutch)",
                        keep_help="which side keeps the cut component: a = its flange_a side (default: the engine "
-                                 "keeps the clutch), b = its flange_b side (the gearbox keeps the clutch and receives "
-                                 "the flywheel's motion; slow with hysteresis)")
+                                 "keeps the clutch, smoothed), b = its flange_b side (the gearbox keeps the clutch "
+                                 "with exact stick phases and receives the flywheel's motion)")
     ap.add_argument("--fmus", nargs=2, metavar=("ENGINE_FMU", "GEARBOX_FMU"), help="use these FMUs instead of a model")
     ap.add_argument("--pairing", default=None, help="with --fmus: the pairing JSON written by export-fmu --pairing")
     ap.add_argument("--t-end", type=float, default=None, help="simulated time [s] (default: the model's, or 3 s)")
@@ -147,6 +148,10 @@ def build_cosim_parser() -> argparse.ArgumentParser:
     ap.add_argument("--ssp", default=None, metavar="FILE.ssp", help="also write an SSP 1.0 package of the system")
     ap.add_argument("--out", default=None, help="write the sampled signals (first run) to this .npz")
     ap.add_argument("--max-wall", type=float, default=0.0, help="wall-time budget per run [s] (0 = none)")
+    ap.add_argument("--json", action="store_true",
+                    help="print one JSON line on stdout (gear_index, stuck_fraction: share of the window's samples "
+                         "with |slip speed| < 1e-3 rad/s at the cut, their standard errors, each run's; with --compare "
+                         "the same under \"monolithic\"); the other lines go to stderr")
     return ap
 
 
@@ -170,19 +175,23 @@ def _check_cosim_arguments(args) -> None:
 def _cosim_command(args) -> int:
     _check_cosim_arguments(args)
     check_output(args.out, "--out")
-    from .fmu_export.cosim import cosim_fmus, cosim_info, load_pairing
-    from .fmu_export.pairing import plain_pairing
+    from .fmu_export.cosim import cosim_fmus, cosim_info, stuck_fraction_of
+    from .fmu_export.pairing import load_cut_file, plain_pairing
+    say = (lambda *a: print(*a, file=sys.stderr)) if args.json else print     # --json: stdout is the JSON line
     tmp = None
     try:
         params = set_values(args.model, args.set) if args.model is not None else {}
         plain = args.plain_interface or args.no_input_derivatives
         if args.fmus:
             fmus = {"engine": args.fmus[0], "gearbox": args.fmus[1]}
-            pairing = load_pairing(args.pairing)
+            pairing, info = load_cut_file(args.pairing)
+            if not info:
+                say(f"note: {args.pairing} declares no analysis roles (a pairing file from an older export-fmu): "
+                    f"no gear index or stuck fraction")
             if plain:
                 pairing = plain_pairing(pairing)
             t_end = 3.0 if args.t_end is None else args.t_end
-            starts, info, sim = [None], {}, None
+            starts, sim, cut = [None], None, None
         else:
             from .fmu_export.export import export_cut_fmus
             d = Path(args.fmu_dir) if args.fmu_dir else Path(tempfile.mkdtemp(prefix="gr_cosim_"))
@@ -195,45 +204,106 @@ def _cosim_command(args) -> int:
             t_end = float(exp.get("t_end", 3.0)) if args.t_end is None else args.t_end
             info = cosim_info(cut)
             starts = [cut.start_values(x, linearized=not plain) for x in sim.perturbed_starts(args.ensemble, seed=1)]
-            print(cut.describe())
+            say(cut.describe())
         if args.ssp:
             from .fmu_export.ssp import write_ssp
             write_ssp(args.ssp, fmus, pairing, stop_time=t_end, step_size=args.step)
-            print(f"SSP written to {args.ssp}")
-        gis = []
-        first = None
+            say(f"SSP written to {args.ssp}")
+        runs, first = [], None
         for i, sv in enumerate(starts):
             res = cosim_fmus(fmus, pairing, t_end, args.step, start_values=sv, tolerance=args.tolerance,
                              input_derivatives=not args.no_input_derivatives, scheme=args.scheme,
                              iterations=args.iterations, progress=True, info=info, max_wall=args.max_wall,
                              refine=args.refine)
             first = first or res
-            g = res.gear_indices()
-            gis.append(g)
+            runs.append({"gear_index": res.gear_indices(), "stuck_fraction": stuck_fraction_of(res)})
             wall, refined = res.stats["wall"], res.stats["refined_steps"]
-            print(f"run {i}: {t_end:g} s in {wall:.2f} s ({wall / t_end:.2f} s per simulated s"
-                  + (f", {refined} steps refined" if refined else "") + "): "
-                  + ", ".join(f"G.I. {m} {v:.3f}" for m, v in g.items()))
-        from .analysis.rattle import ensemble_stats
-        if len(gis) > 1:
-            for m in gis[0]:
-                s = ensemble_stats([g[m] for g in gis])
-                print(f"  co-simulation G.I. {m}: {s.mean:.3f} ± {s.sem:.3f} (mean ± s.e., n = {s.n})")
+            say(f"run {i}: {t_end:g} s in {wall:.2f} s ({wall / t_end:.2f} s per simulated s"
+                + (f", {refined} steps refined" if refined else "") + "): " + _run_line(runs[-1]))
+        cosim_summary = _summary(runs)
+        if len(runs) > 1:
+            say(_summary_lines("co-simulation", cosim_summary))
+        report = {"t_end": t_end, "step": args.step, **cosim_summary}
         if args.compare:
-            from .simulation import Simulation
-            mono = Simulation(args.model, preset=args.preset, parameters=params)
-            stats, _ = mono.ensemble(max(2, args.ensemble), t_end=t_end)
-            for m, s in stats.items():
-                c = ensemble_stats([g[m] for g in gis]) if len(gis) > 1 else None
-                line = f"  monolithic G.I. {m}: {s.mean:.3f} ± {s.sem:.3f} (n = {s.n})"
-                if c is not None:
-                    z = (c.mean - s.mean) / math.hypot(c.sem, s.sem)
-                    line += f"; difference {c.mean - s.mean:+.3f} = {z:+.2f} combined s.e."
-                print(line)
+            mono = _monolithic(args, params, t_end, max(2, args.ensemble), cut)
+            report["monolithic"] = mono
+            say(_summary_lines("monolithic", mono, cosim_summary if len(runs) > 1 else None))
         if args.out:
             first.to_npz(args.out)
-            print(f"signals written to {args.out}")
+            say(f"signals written to {args.out}")
+        if args.json:
+            print(json.dumps(report, allow_nan=False, default=_json_number))
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
     return 0
+
+
+def _json_number(x):
+    return float(x)
+
+
+def _run_line(run: dict) -> str:
+    parts = [f"G.I. {m} {v:.3f}" for m, v in run["gear_index"].items()]
+    if run["stuck_fraction"] is not None:
+        parts.append(f"stuck {100 * run['stuck_fraction']:.2f} % of the samples")
+    return ", ".join(parts) or "(no analysis roles)"
+
+
+def _finite(x):
+    """A statistic for JSON: NaN (a standard error of one run) becomes null."""
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _summary(runs: list[dict]) -> dict:
+    """Ensemble mean and standard error of the gear indices and of the stuck fraction, and every run's."""
+    from .analysis.rattle import ensemble_stats
+    gi = {m: ensemble_stats([r["gear_index"][m] for r in runs]) for m in runs[0]["gear_index"]}
+    fractions = [r["stuck_fraction"] for r in runs if r["stuck_fraction"] is not None]
+    sf = ensemble_stats(fractions) if fractions else None
+    return {"n": len(runs), "gear_index": {m: s.mean for m, s in gi.items()},
+            "gear_index_sem": {m: _finite(s.sem) for m, s in gi.items()},
+            "stuck_fraction": None if sf is None else sf.mean,
+            "stuck_fraction_sem": None if sf is None else _finite(sf.sem), "runs": runs}
+
+
+def _summary_lines(label: str, s: dict, other: dict | None = None) -> str:
+    lines = []
+    for m, v in s["gear_index"].items():
+        line = f"  {label} G.I. {m}: {v:.3f} ± {_fmt(s['gear_index_sem'][m])} (mean ± s.e., n = {s['n']})"
+        if other is not None:
+            line += _difference(other["gear_index"][m], other["gear_index_sem"][m], v, s["gear_index_sem"][m])
+        lines.append(line)
+    if s["stuck_fraction"] is not None:
+        line = (f"  {label} stuck fraction: {100 * s['stuck_fraction']:.2f} ± "
+                f"{_fmt(s['stuck_fraction_sem'], 100)} % (|slip speed| < 1e-3 rad/s)")
+        if other is not None and other["stuck_fraction"] is not None:
+            line += _difference(other["stuck_fraction"], other["stuck_fraction_sem"], s["stuck_fraction"],
+                                s["stuck_fraction_sem"])
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def _fmt(sem, scale: float = 1.0) -> str:
+    return "nan" if sem is None else f"{scale * sem:.3f}"
+
+
+def _difference(a, sa, b, sb) -> str:
+    """The co-simulation's mean a minus the monolithic b, in combined standard errors."""
+    if sa is None or sb is None or math.hypot(sa, sb) == 0:
+        return f"; difference {a - b:+.4g}"
+    return f"; difference {a - b:+.4g} = {(a - b) / math.hypot(sa, sb):+.2f} combined s.e."
+
+
+def _monolithic(args, params, t_end: float, n: int, cut) -> dict:
+    """The monolithic model's ensemble (in-process, starts perturbed as the co-simulation's): the same
+    summary, the stuck fraction from the slip speed of the element at the cut."""
+    from .analysis.rattle import stuck_fraction
+    from .runs.runner import run_ensemble
+    from .simulation import Simulation
+    mono = Simulation(args.model, preset=args.preset, parameters=params)
+    slip = f"{cut.element}.w_rel" if cut.analysis_roles().get("friction") else None
+    _, rows = run_ensemble(mono.system, mono.p, n, keep="none", t_end=t_end, histories=[slip] if slip else [])
+    runs = [{"gear_index": r["gi"],
+             "stuck_fraction": stuck_fraction(r["histories"][slip]) if slip else None} for r in rows]
+    return _summary(runs)

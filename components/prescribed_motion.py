@@ -44,23 +44,40 @@ class PrescribedSpeed(PartialRigid):
 
 
 class MotionInput(PartialRigid):
-    DOC = ("Imposed motion from inputs <name>.phi and <name>.w (the causal side of a cut). The assembler "
-           "keeps it a boundary: elements attached to it see its angle and speed, no state needs its acceleration. "
+    DOC = ("Imposed motion from inputs <name>.phi and <name>.w (the causal side of a cut); with "
+           "acceleration='input' also <name>.a. Without it the assembler keeps it a boundary: elements attached "
+           "to it see its angle and speed, no state needs its acceleration. With it the boundary roots the "
+           "state tree like a prescribed speed: an element attached to it gets relative states, so a stick/slip "
+           "friction there keeps exact stick phases (its body then follows the input). "
            "Outputs: <name>.tau (torque on the boundary) and its linearization <name>.stiffness, .damping "
-           "(minus its derivatives by the inputs) and .tau_rate (its slope with the inputs frozen).")
+           "(minus its derivatives by the inputs) and .tau_rate (its slope with the inputs frozen); "
+           "<name>.power with acceleration='input'.")
     PORTS = ("flange",)
-    PARAMS = {}
-    OUTPUTS = {"tau": "N*m", "stiffness": "N*m/rad", "damping": "N*m*s/rad", "tau_rate": "N*m/s"}
+    PARAMS = {
+        "acceleration": ParamSpec("", "none", "none (angle and speed inputs) or input (also the acceleration, "
+                                  "input <name>.a: exact stick/slip next to the boundary)", structural=True,
+                                  choices=("none", "input"), kind=str),
+    }
+    OUTPUTS = {"tau": "N*m", "stiffness": "N*m/rad", "damping": "N*m*s/rad", "tau_rate": "N*m/s", "power": "W"}
     CAPABILITIES = frozenset({"cut"})
-    exact_acceleration = False
+
+    @property
+    def exact_acceleration(self) -> bool:
+        return self.values["acceleration"] == "input"
 
     def motion_inputs(self):
         return f"{self.name}.phi", f"{self.name}.w"
 
+    def acceleration_input(self) -> str | None:
+        """The name of the acceleration input, if it has one."""
+        return f"{self.name}.a" if self.exact_acceleration else None
+
     def inputs(self):
         phi, w = self.motion_inputs()
-        return [(phi, "rad", 0.0), (w, "rad/s", 0.0)]
+        a = self.acceleration_input()
+        return [(phi, "rad", 0.0), (w, "rad/s", 0.0)] + ([(a, "rad/s^2", 0.0)] if a else [])
 
     def kinematics(self, t, p, u):
         phi, w = self.motion_inputs()
-        return u[phi], u[w], sp.nan
+        a = self.acceleration_input()
+        return u[phi], u[w], (u[a] if a else sp.nan)

@@ -63,12 +63,19 @@ derivatives must not use the linearization (the torque's rate is part of it):
 
 Hysteresis.  The derivatives hold the smoothed switches xi of the clutch law fixed (their slope,
 ~sigma, is valid only within 1/sigma = 1e-6 rad/s of a switch): the friction enters the interface
-as a torque only.  The gear index agrees at 1e-4 s, but the clutch hardly sticks across the cut
-(|slip speed| < 1e-3 rad/s in 0.06 % of the samples vs 10-12 % monolithic): sticking needs the slip
-speed held within 1e-6 rad/s across the boundary.  Keeping the clutch in the gearbox FMU
-(``cut_model(..., keep="b")``, ``--keep b``: the gearbox receives the flywheel's angle and speed)
-puts the clutch next to the smooth flywheel motion, but its slip speed is no state there and its
-RODAS4 crawls with hysteresis (~100 s per simulated s).
+as a torque only.  With the engine keeping the clutch (``keep="a"``) the clutch is smoothed (a stuck
+clutch there would make the flywheel follow the 7000x lighter pinion: fmu_export/cut.py); the gear
+index agrees at 1e-4 s, but the clutch hardly sticks across the cut (|slip speed| < 1e-3 rad/s in
+0.06 % of the samples vs 10-12 % monolithic).  With the gearbox keeping it (``keep="b"``, ``--keep
+b``) the clutch keeps its stick/slip modes next to the flywheel's motion (angle, speed and
+acceleration handed over), and the gearbox FMU re-evaluates the modes when the master sets its
+inputs (a communication point is an event: fmi2_wrapper.c).  Measured (H = (0.2, 1) N*m, 1e-4 s,
+8 + 8 runs of 3 s, window [2, 3] s; ``gearrattle cosim paper_idle --keep b --preset starved
+--set clutch.H_1=0.2 --set clutch.H_2=1 --ensemble 8 --compare --json``): starved stuck 11.3 +- 0.4 %
+vs 11.0 +- 0.5 % monolithic, G.I. mesh1 5.99 +- 0.12 vs 5.79 +- 0.11 (+1.2 s.e.), mesh2 10.54 +- 0.30
+vs 10.15 +- 0.21 (+1.1 s.e.); full (``--preset full``) stuck 9.3 +- 0.4 % vs 8.9 +- 0.3 %, G.I. mesh1
+3.17 +- 0.08 vs 3.35 +- 0.08 (-1.5 s.e.), mesh2 6.01 +- 0.18 vs 6.37 +- 0.23 (-1.2 s.e.).  ~5 s of wall
+time per simulated s (both FMUs DOPRI5; the smoothed clutch of keep="a" needs RODAS4).
 
 ``scheme="jacobi", input_derivatives=False, iterations=0`` is what fmpy's SSP runner does
 (fmu_export/ssp.py): outputs read after each step are handed over at the next point as they are
@@ -98,7 +105,7 @@ from .errors import CosimError, CosimUserError
 from .pairing import load_pairing
 from .slave import Batch, Slave
 
-__all__ = ["cosim", "cosim_fmus", "CosimError", "CosimUserError", "cosim_info", "load_pairing"]
+__all__ = ["cosim", "cosim_fmus", "CosimError", "CosimUserError", "cosim_info", "load_pairing", "stuck_fraction_of"]
 
 
 #: most communication steps of one run (~3.6 h at the default 1e-4 s step): checked before anything
@@ -426,21 +433,30 @@ def _result(slaves, rec_t, rec, info, settings, stats) -> Result:
 
 
 def _layout_info(info: dict, parts: list[str], names: list[str], settings: dict, fmus: dict) -> dict:
-    """The Result's model info: the parts, the analysis (reference inertia, meshes), the transient and
-    the master's settings.  Without ``info["meshes"]`` the meshes are the recorded ``*.a_rel``
-    outputs of elements named ``mesh*`` (the FMUs carry no analysis metadata)."""
-    meshes = info.get("meshes") or sorted({k.split(".")[1] for k in names if k.endswith(".a_rel") and ".mesh" in k})
-    out = {"parts": parts, "analysis": {"reference": info.get("reference", "flywheel"), "meshes": list(meshes)},
-           "cosim": {**settings, "fmus": fmus}}
+    """The Result's model info: the parts, the analysis roles (reference inertia, meshes, the friction
+    element at the cut: :func:`cosim_info`, or the analysis table of the pairing file), the
+    transient and the master's settings.  Without roles the result has no gear index: the FMUs
+    carry no analysis metadata, and which outputs are meshes is never guessed from their names."""
+    analysis = {"reference": info.get("reference"), "meshes": list(info.get("meshes") or [])}
+    if info.get("friction"):
+        analysis["friction"] = dict(info["friction"])
+    out = {"parts": parts, "analysis": analysis, "cosim": {**settings, "fmus": fmus}}
     if "transient" in info:
         out["experiment"] = {"transient": float(info["transient"])}
     return out
 
 
 def cosim_info(cut) -> dict:
-    """Analysis metadata of a cut (transient, reference inertia, meshes): cosim_fmus's ``info``."""
-    exp = cut.mono.info.get("experiment", {})
-    ana = cut.mono.info.get("analysis", {})
-    return {"transient": float(exp.get("transient", 0.0)), "reference": ana.get("reference", "flywheel"),
-            "meshes": list(ana.get("meshes", []))}
+    """Analysis roles of a cut (transient, reference inertia, meshes, friction element at the cut):
+    cosim_fmus's ``info``; :meth:`~gearrattle.fmu_export.cut.Cut.analysis_roles`."""
+    return cut.analysis_roles()
 
+
+def stuck_fraction_of(res: Result) -> float | None:
+    """Share of the samples in the analysis window in which the friction element at the cut sticks
+    (|slip speed| < STUCK_SPEED; analysis.rattle.stuck_fraction); None without a friction role."""
+    from ..analysis.rattle import stuck_fraction
+    role = res.info.get("analysis", {}).get("friction")
+    if not role:
+        return None
+    return stuck_fraction(res[f"{role['part']}.{role['slip_speed']}"][res.window()])

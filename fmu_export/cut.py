@@ -47,13 +47,19 @@ called ``engine``, the other ``gearbox`` (for a model without a reference: the s
 cut element's flange_a is ``engine``).
 
 What the cut changes, and why
-    * Stick/slip friction next to the cut.  The element at the cut connects a free body to an
-      input-driven boundary, so it is not an edge of the state tree (the boundary's acceleration is
-      not known, see the assembler) and its relative speed is not a state: a stick/slip mode
-      would need a constraint torque that depends on the boundary's acceleration.  A clutch at the
-      cut therefore gets the smooth (paper, xi-smoothed) formulation in its part (the part model is
-      a copy with that one structural value changed; ``Cut.notes`` says so).  That part's FMU then
-      needs a stiff integrator (RODAS4); see fmu_export/export.py.
+    * Stick/slip friction next to the cut.  A friction element with stick/slip modes at the cut
+      keeps them when the body it moves on its own side is lighter than the body across the cut
+      (the follower lighter than the leader): its MotionInput then also takes the leader's
+      acceleration (input ``<motion input>.a``, paired with ``<leader>.a``), so the boundary roots
+      the part's state tree like a prescribed speed, the element gets relative states, and its
+      stick phases are exact: stuck, the follower moves with the input kinematically and the
+      constraint torque (which holds the follower's inertia times the input's acceleration) is the
+      output ``<motion input>.tau``.  The other way round (a stuck element making the heavier body
+      follow the lighter one) that torque couples the parts explicitly through the heavier
+      inertia, unstable at any step (added-mass ratio above 1): there the element gets the smooth
+      (paper, xi-smoothed) formulation in its part, next to a boundary without acceleration, and
+      ``Cut.notes`` says so; that part's FMU then needs a stiff integrator (RODAS4, see
+      fmu_export/export.py), and it hardly sticks across the cut.
     * Reference speed and start state.  Each part is a new system whose free root may be another
       body (in the gearbox the largest inertia, wheel1).  Its reference speed ``w0`` is set to the
       speed that body has in the monolithic model at the reference rotation (so the states stay
@@ -69,9 +75,12 @@ What the cut changes, and why
 
 Which side should keep the clutch?  ``keep="a"`` (the default, the interface of the issue) gives
 the gearbox a torque input on its smallest inertia; the clutch's stiffness acts across the FMU
-boundary, which the linearized interface makes converge at 1e-4 s.  ``keep="b"`` (the gearbox
-keeps the clutch and receives the flywheel's angle and speed) needs no linearization for H = 0
-but is slow with hysteresis -- see fmu_export/cosim.py and benchmarks/bench_fmu.py.
+boundary, which the linearized interface makes converge at 1e-4 s, but the clutch is smoothed
+(the flywheel is the heavier body) and, with hysteresis, hardly sticks.  ``keep="b"`` (the gearbox
+keeps the clutch with its stick/slip modes and receives the flywheel's angle, speed and
+acceleration; the engine receives the clutch torque) keeps the stick phases exact: with
+H = (0.2, 1) N*m the share of stuck samples and the gear index agree with the monolithic model
+at 1e-4 s (fmu_export/cosim.py, Hysteresis).
 
 The input model is never changed: the parts are new :class:`~gearrattle.assembly.Model` objects
 built from copies of the components.
@@ -225,7 +234,7 @@ class Cut:
         info = self._port_paths
         # the removed port's angle and speed in the monolithic model (the motion at the cut)
         motion = {q: info["motion_factor_mono"] * y[mono.index("output", f"{info['motion_inertia_mono']}.{q}")]
-                  for q in ("phi", "w")}
+                  for q in ("phi", "w", "a")}
         element_y = []                  # the element part's outputs at its start, computed once if needed
         for k, n in enumerate(s.input_names):
             comp, _, q = n.rpartition(".")
@@ -291,6 +300,21 @@ class Cut:
     def pairing_dicts(self) -> list[dict]:
         return [c.to_dict() for c in self.pairing]
 
+    def analysis_roles(self) -> dict:
+        """What the analysis of the parts' co-simulation needs, from the model's declared roles (its
+        [analysis] table and the cut element's capabilities, never from names): the transient, the
+        reference inertia, the meshes and, for a friction element at the cut, the FMU variable of its
+        slip speed and the part that has it.  Written beside the pairing (``export-fmu --pairing``)."""
+        from .export import fmu_output_name
+        exp, ana = self.mono.info.get("experiment", {}), self.mono.info.get("analysis", {})
+        roles = {"transient": float(exp.get("transient", 0.0)), "reference": ana.get("reference"),
+                 "meshes": list(ana.get("meshes", []))}
+        if "friction" in type(self.model.components[self.element]).CAPABILITIES:
+            part = self.system(self.element_part)
+            roles["friction"] = {"element": self.element, "part": self.element_part,
+                                 "slip_speed": fmu_output_name(part, f"{self.element}.w_rel")}
+        return roles
+
 
 def resolve_cut(model: Model, at, keep: str = "a"):
     """(element, port) of a cut specification; raises CutError naming the problem (cheap: no assembly)."""
@@ -329,6 +353,32 @@ def resolve_cut(model: Model, at, keep: str = "a"):
     if not any(port.path in (x.path, y.path) for x, y in conns):
         raise CutError(f"{model.name}: {port.path} is not connected; nothing to cut")
     return elem, port
+
+
+def _body_inertia(body, system, p) -> float:
+    """The moment of inertia of a merged body [kg*m^2] with the parameter values p (inf: imposed motion)."""
+    if body.kinematic is not None:
+        return math.inf
+    return sum(float(p[system.index("param", f"{c.name}.{c.INERTIA[0]}")]) * f * f for c, f in body.inertias)
+
+
+def _stick_across_the_cut(elem, port, others, where, system, p) -> tuple[bool, str]:
+    """Whether the stick/slip element at the cut keeps its modes, and why not.
+
+    Stuck, the element makes its own body (the follower, at its other flange) move with the motion
+    input, and returns the constraint torque, which holds the follower's inertia times the input's
+    acceleration.  The other part sees that torque only at the communication points: an explicit
+    coupling through an inertia, stable only if the follower is lighter than the body that
+    drives the input (the leader; added-mass ratio below 1).  Otherwise the element is smoothed, as
+    an element next to a boundary without acceleration must be."""
+    own = elem.flange_a if port is elem.flange_b else elem.flange_b
+    follower = _body_inertia(where[own.path][0], system, p)
+    leader = _body_inertia(where[others[0].path][0], system, p)
+    if follower < leader:
+        return True, ""
+    return False, (f"stuck, it would move its own body ({follower:.3g} kg*m^2) with the motion across the cut "
+                   f"({leader:.3g} kg*m^2): an explicit coupling through the heavier inertia is unstable; "
+                   f"cut with the other side keeping {elem.name} for exact stick phases")
 
 
 def cut_model(model: Model, at, *, keep: str = "a", system=None, p=None, parameters: dict | None = None,
@@ -386,8 +436,18 @@ def cut_model(model: Model, at, *, keep: str = "a", system=None, p=None, paramet
         system = assemble(model)
     p_mono = system.parameter_vector(parameters) if p is None else np.asarray(p, dtype=float)
 
-    # --- build the parts --------------------------------------------------------------------------
+    # --- stick/slip at the cut ----------------------------------------------------------------------
     notes = []
+    _, where_m = merge_bodies(model)
+    stick_slip = at_clutch and not elem.smoothed()
+    exact_friction, why = (_stick_across_the_cut(elem, port, others, where_m, system, p_mono) if stick_slip
+                           else (False, ""))
+    if stick_slip and not exact_friction:
+        if "smoothing" not in type(elem).CAPABILITIES:
+            raise CutError(f"{model.name}: cannot cut at {elem.name}: {why}")
+        notes.append(f"{names['e']}: {elem.name} uses formulation='smooth' ({why})")
+
+    # --- build the parts --------------------------------------------------------------------------
     parts, overrides = {}, {}
     for key, members in (("e", side_e), ("t", side_t)):
         part = names[key]
@@ -398,11 +458,12 @@ def cut_model(model: Model, at, *, keep: str = "a", system=None, p=None, paramet
         ov = {}
         for cname in sorted(members, key=list(comps).index):
             c = copy.deepcopy(comps[cname])
-            if cname == elem.name and c.values.get("formulation") == "stickslip":
+            if cname == elem.name and stick_slip and not exact_friction:
                 c.values["formulation"] = "smooth"
-                notes.append(f"{part}: {cname} uses formulation='smooth' (stick/slip friction on an edge to the "
-                             f"input-driven boundary {motion_input} cannot be a mode: its constraint torque would "
-                             f"need the boundary's acceleration)")
+            if cname == elem.name and exact_friction:
+                notes.append(f"{part}: {cname} keeps its stick/slip modes: {motion_input} also takes the "
+                             f"acceleration of the body across the cut (input {motion_input}.a), so {cname} "
+                             f"has relative states; stuck, its flange follows the input")
             if c.balanced():   # capability 'balance': built again with a plain mean (its value goes in ov)
                 c = type(c)(cname, **dict(c.values, mean=0.0))
                 ov[f"{cname}.mean"] = float(p_mono[system.index("param", f"{cname}.mean")])
@@ -426,7 +487,7 @@ def cut_model(model: Model, at, *, keep: str = "a", system=None, p=None, paramet
         parts[part] = m
         overrides[part] = ov
     pe, pt = parts[names["e"]], parts[names["t"]]
-    pe.add(MotionInput(motion_input))
+    pe.add(MotionInput(motion_input, acceleration="input" if exact_friction else "none"))
     pe.connect(f"{motion_input}.flange", port.path)
     pt.add(TorqueInput(torque_input, coupling="linearized"))
     for o in others:
@@ -451,7 +512,6 @@ def cut_model(model: Model, at, *, keep: str = "a", system=None, p=None, paramet
                        f"its angle cannot be an output of part {names['t']}")
     c_t, f_c = body_t.inertias[0]
     motion_factor = f_t / f_c
-    bodies_m, where_m = merge_bodies(model)
     body_m, f_pm = where_m[others[0].path]
     if not body_m.inertias:
         raise CutError(f"{model.name}: the body at {others[0].path} has no inertia")
@@ -462,6 +522,7 @@ def cut_model(model: Model, at, *, keep: str = "a", system=None, p=None, paramet
         Interface(E, f"{mi}.tau", T, f"{ti}.tau", elem_unit, f"{mi}.tau_rate"),
         Interface(T, f"{c_t.name}.phi", E, f"{mi}.phi", "rad", f"{c_t.name}.w", motion_factor),
         Interface(T, f"{c_t.name}.w", E, f"{mi}.w", "rad/s", f"{c_t.name}.a", motion_factor),
+        *([Interface(T, f"{c_t.name}.a", E, f"{mi}.a", "rad/s^2", None, motion_factor)] if exact_friction else []),
         # the engine side's linearization at the cut, about the motion it was evaluated at
         Interface(E, f"{mi}.stiffness", T, f"{ti}.stiffness", "N*m/rad", linearization=True),
         Interface(E, f"{mi}.damping", T, f"{ti}.damping", "N*m*s/rad", linearization=True),

@@ -1,6 +1,11 @@
 """The pairing table of a cut driveline: which output of one FMU feeds which input of another
 (:class:`Interface` rows, written by ``gearrattle export-fmu --cut ... --pairing FILE.json``).
 
+The file is ``{"pairing": [rows], "analysis": {roles}}``: the rows, and the analysis roles of the
+cut model (``Cut.analysis_roles``: transient, reference inertia, meshes, the friction element at
+the cut and its slip-speed variable) so that ``gearrattle cosim --fmus`` rates the run from
+declared roles, not from variable names.  A plain list of rows (older files) has no roles.
+
 A light module (no model code): the co-simulation of given FMUs and the SSP writer need only this."""
 from __future__ import annotations
 
@@ -11,7 +16,7 @@ from pathlib import Path
 
 from .errors import CosimUserError
 
-__all__ = ["Interface", "plain_pairing", "load_pairing"]
+__all__ = ["Interface", "plain_pairing", "load_pairing", "load_cut_file", "cut_file_text"]
 
 
 @dataclass(frozen=True)
@@ -68,16 +73,53 @@ def plain_pairing(pairing) -> list[Interface]:
     return out
 
 
+def cut_file_text(pairing, analysis: dict) -> str:
+    """The JSON of a pairing file (module docstring)."""
+    return json.dumps({"pairing": [c.to_dict() for c in pairing], "analysis": analysis}, indent=2) + "\n"
+
+
+def _read_json(path):
+    try:
+        return json.loads(Path(path).read_text())
+    except OSError as e:
+        raise CosimUserError(f"{path}: cannot read the pairing file ({e.strerror or e})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise CosimUserError(f"{path}: not a JSON pairing table ({e})") from None
+
+
+def _check_roles(path, roles) -> None:
+    """One line naming the file and the role that is not what Cut.analysis_roles writes."""
+    def bad(what):
+        raise CosimUserError(f"{path}: analysis.{what}")
+    if not isinstance(roles, dict):
+        bad(f" must be a table of roles, got {type(roles).__name__}")
+    if not isinstance(roles.get("transient", 0.0), (int, float)) or isinstance(roles.get("transient"), bool):
+        bad("transient must be a time in s")
+    if not isinstance(roles.get("reference") or "", str):
+        bad("reference must be the name of an inertia")
+    meshes = roles.get("meshes", [])
+    if not (isinstance(meshes, list) and all(isinstance(m, str) for m in meshes)):
+        bad("meshes must be a list of component names")
+    fr = roles.get("friction")
+    if fr is not None and not (isinstance(fr, dict) and all(isinstance(fr.get(k), str)
+                                                             for k in ("element", "part", "slip_speed"))):
+        bad("friction must be {element, part, slip_speed} (names)")
+
+
+def load_cut_file(path) -> tuple[list[Interface], dict]:
+    """(pairing, analysis roles) of a pairing file; the roles are {} in a file without them."""
+    data = _read_json(path)
+    if isinstance(data, dict):
+        analysis = data.get("analysis", {})
+        _check_roles(path, analysis)
+        return load_pairing(data.get("pairing")), analysis
+    return load_pairing(data), {}
+
+
 def load_pairing(pairing) -> list[Interface]:
     """A list of :class:`Interface` from Interfaces, dicts, (source, output, target, input) tuples or a JSON file."""
     if isinstance(pairing, (str, Path)):
-        try:
-            data = json.loads(Path(pairing).read_text())
-        except OSError as e:
-            raise CosimUserError(f"{pairing}: cannot read the pairing file ({e.strerror or e})") from None
-        except json.JSONDecodeError as e:
-            raise CosimUserError(f"{pairing}: not a JSON pairing table ({e})") from None
-        pairing = data
+        return load_cut_file(pairing)[0]
     out = []
     if not isinstance(pairing, (list, tuple)) or not pairing:
         raise CosimUserError("pairing: must be a non-empty list of connections")

@@ -109,6 +109,7 @@ typedef struct fmu_core {
     int first_event;           /* ME: in the event mode right after initialization */
     int event_pending;         /* ME: update_modes not yet called in this event mode */
     int modes_valid;           /* modes consistent with x/p/u (initialization) */
+    int inputs_set;            /* CS: inputs or parameters set since the last doStep */
     int last_step_status;      /* CS: fmi2Status of the last doStep */
     double last_successful_time;
     double x[NX_];
@@ -670,6 +671,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
         else in->c.p[r - FMU_VR_P] = value[k];
     }
     if (in->c.state & (ST_INSTANTIATED | ST_INIT)) in->c.modes_valid = 0;
+    in->c.inputs_set = 1;
     return fmi2OK;
 }
 
@@ -1092,6 +1094,25 @@ static void step_completed(fmu_instance *in, double t_end, double h)
     in->c.last_successful_time = t_end;
 }
 
+/* CS: inputs (or parameters) set at a communication point are an event there: a stuck friction
+ * element whose constraint torque the new inputs put beyond its limit starts slipping now (the
+ * integrator only sees indicators change sign within a step).  update_modes changes nothing
+ * where the modes still hold.  Returns 0 (and the error state) if it produced non-finite states. */
+static int step_start_event(fmu_instance *in)
+{
+    double x_old[NX_];
+    int set = in->c.inputs_set;
+    in->c.inputs_set = 0;
+    if (!set || FMU_NM == 0 || !GR_MODEL.update_modes) return 1;
+    memcpy(x_old, in->c.x, sizeof x_old);
+    GR_MODEL.update_modes(in->c.t, in->c.x, in->c.p, u_ptr(in), in->c.mode);
+    if (finite_all(in->c.x, FMU_NX)) return 1;
+    memcpy(in->c.x, x_old, sizeof x_old);
+    flog(in, fmi2Error, "fmi2DoStep: update_modes produced non-finite states at t=%g", in->c.t);
+    in->c.state = ST_ERROR;
+    return 0;
+}
+
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
@@ -1134,6 +1155,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     for (k = 0; k < FMU_NU; k++)
         if (in->c.du[k] != 0.0) any_du = 1;
     ensure_modes(in);
+    if (!step_start_event(in)) return fmi2Error;
     rc = gr_integrator_reset(in->it, tc, in->c.x, in->c.p, u_ptr(in), FMU_NM > 0 ? in->c.mode : NULL);
     if (rc == GR_OK)
         rc = gr_integrator_advance(in->it, t_end, in->c.p, u_ptr(in), any_du ? in->c.du : NULL);

@@ -1,0 +1,78 @@
+"""Stick/slip across the clutch cut (fmu_export/cut.py, Stick/slip friction next to the cut).
+
+With ``keep="b"`` the gearbox keeps the clutch with its stick/slip modes and receives the
+flywheel's angle, speed and acceleration; stuck, the pinion follows the flywheel and the
+constraint torque goes to the engine.  The co-simulation then sticks as often as the monolithic
+model (before: |slip speed| < 1e-3 rad/s in 0.06 % of the samples against 10-12 %).  With
+``keep="a"`` the stuck clutch would make the flywheel follow the pinion (an explicit coupling
+through the heavier inertia): there the clutch stays smoothed, as the cut says in its notes.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import chaos_stats  # tests/: the Welch-t agreement sized for P(chance failure)
+
+ROOT = Path(__file__).resolve().parent.parent
+MODEL = str(ROOT / "models" / "paper_idle.toml")
+HYSTERESIS = {"clutch.H_1": 0.2, "clutch.H_2": 1.0}
+
+
+def _cut(keep, parameters=None):
+    from gearrattle.fmu_export.cut import cut_model
+    from gearrattle.fmu_export.export import load_for_export
+    sim = load_for_export(MODEL, preset="starved", parameters={**HYSTERESIS, **(parameters or {})})
+    return cut_model(sim.model, "clutch", keep=keep, system=sim.system, p=sim.p)
+
+
+def test_the_side_with_the_lighter_follower_keeps_the_stick_slip_modes():
+    b = _cut("b")
+    gearbox = b.system("gearbox")
+    assert gearbox.mode_names == ["clutch"] and "clutch.w_rel" in gearbox.state_names
+    assert "input_shaft.a" in gearbox.input_names
+    row = [c for c in b.pairing if c.input == "input_shaft.a"]
+    assert [(c.source, c.output, c.target) for c in row] == [("engine", "flywheel.a", "gearbox")]
+    assert b.analysis_roles()["friction"] == {"element": "clutch", "part": "gearbox", "slip_speed": "clutch.w_rel_out"}
+    # the engine keeps it: the stuck flywheel would follow the 7000x lighter pinion -> smoothed, said
+    a = _cut("a")
+    engine = a.system("engine")
+    assert engine.mode_names == [] and engine.info["smooth_friction"]
+    assert "input_shaft.a" not in engine.input_names
+    assert any("formulation='smooth'" in n and "unstable" in n for n in a.notes)
+    # the same side with the inertias the other way round (a flywheel lighter than the pinion) keeps them
+    light = _cut("a", {"flywheel.J": 1e-6})
+    assert light.system("engine").mode_names == ["clutch"]
+
+
+def test_stuck_fraction_and_gear_index_across_the_cut_match_the_monolithic_ensemble(tmp_path):
+    """6 co-simulation runs (keep b, starved, H = (0.2, 1) N*m, 1e-4 s, 1.6 s, window [0.8, 1.6] s)
+    against 6 monolithic ones, through ``gearrattle cosim --json --compare``.  Each share of stuck
+    samples (|slip speed| < 1e-3 rad/s) must agree with the monolithic one to 20 %, each G.I. to
+    5 %, up to the sampling error: Welch-t bounds of P = 1e-3 / 6 both tails (three checks), so the
+    test fails by chance with probability below 1e-3 for true differences within those margins.
+    Measured at 3 s (8 + 8 runs): stuck 11.3 +- 0.4 % vs 11.0 +- 0.5 %; the smoothed clutch
+    across the cut gave 0.06 %, which fails here by > 10 standard errors."""
+    cmd = [sys.executable, "-m", "gearrattle.cli", "cosim", MODEL, "--keep", "b", "--preset", "starved",
+           *[a for k, v in HYSTERESIS.items() for a in ("--set", f"{k}={v}")],
+           "--t-end", "1.6", "--step", "1e-4", "--ensemble", "6", "--compare", "--json", "--fmu-dir", str(tmp_path)]
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=1800)
+    assert r.returncode == 0, r.stderr[-3000:]
+    lines = r.stdout.strip().splitlines()
+    assert len(lines) == 1, r.stdout[-2000:]
+    report = json.loads(lines[0])
+    co, mono = report["runs"], report["monolithic"]["runs"]
+    assert len(co) == len(mono) == 6
+    checks = [("stuck fraction", [x["stuck_fraction"] for x in co], [x["stuck_fraction"] for x in mono], 0.2)]
+    checks += [(f"G.I. {m}", [x["gear_index"][m] for x in co], [x["gear_index"][m] for x in mono], 0.05)
+               for m in ("mesh1", "mesh2")]
+    bad = []
+    for what, a, b, rel in checks:
+        stat, bound, text = chaos_stats.agreement(a, b, p_fail=1e-3, comparisons=len(checks), rel=rel)
+        chaos_stats.record(f"{what} across the cut: (|d| - {rel:g}) / se", stat, bound)
+        if stat > bound:
+            bad.append(f"{what}: {text}")
+    assert not bad, "co-simulation vs monolithic: " + "; ".join(bad)
+    assert abs(report["stuck_fraction"] - sum(x["stuck_fraction"] for x in co) / 6) < 1e-12
