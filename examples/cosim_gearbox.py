@@ -11,8 +11,8 @@ What it does, step by step:
 1. Cuts the paper's driveline at the clutch (gearrattle.fmu_export.cut) and exports the two parts
    as standalone FMI 2.0 FMUs (Model Exchange + Co-Simulation; the physics is the same generated
    C as the in-process solver):
-     engine  : engine torque, flywheel, clutch (smooth law: friction next to an input-driven
-               boundary cannot be a stick/slip mode), inputs input_shaft.phi / input_shaft.w,
+     engine  : engine torque, flywheel, clutch (smooth law: stuck, it would make the flywheel
+               follow the far lighter pinion; --keep b keeps its stick phases), inputs input_shaft.phi / input_shaft.w,
                outputs clutch.tau (= input_shaft.tau) and its linearization input_shaft.stiffness / .damping /
                .tau_rate; RODAS4 inside
      gearbox : pinions, shaft, meshes with oil squeeze, wheels, bearing drags, input
