@@ -19,8 +19,10 @@ import importlib.util
 import json
 import platform
 import shutil
+import struct
 import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -30,7 +32,7 @@ from .errors import ExportError, FmuBuildError
 from .metadata import FmuLayout, FmuMetadata
 
 __all__ = ["Toolchain", "host_toolchain", "copy_sources", "probe_model", "check_sizes", "write_layout_header",
-           "build_library", "source_files", "model_source", "toolchains", "CS_METHODS", "CROSS_TARGETS", "PROBE_TIMEOUT",
+           "build_library", "source_files", "model_source", "toolchains", "cross_toolchain", "universal_macho", "CS_METHODS", "CROSS_TARGETS", "PROBE_TIMEOUT",
            "UNITS"]
 
 #: Co-Simulation integrators of fmi2_wrapper.c
@@ -41,25 +43,43 @@ PROBE_TIMEOUT = 60.0
 BASE_CFLAGS = ("-O2", "-fPIC", "-fvisibility=hidden")
 #: the FMU's translation units (fmu_export/csrc): integrators + wrapper, and the model
 UNITS = ("gr_fmu.c", "gr_fmu_model.c")
-#: FMI 2.0 platform folder -> (target, library suffix) of the cross-compiler: the clang of the
-#: ``ziglang`` package (pip install ziglang), for every platform but the host's
-CROSS_TARGETS = {"linux64": ("x86_64-linux-gnu", ".so"), "win64": ("x86_64-windows-gnu", ".dll"),
-                 "darwin64": ("x86_64-macos", ".dylib")}
+#: FMI 2.0 platform folder -> (targets, library suffix) of the cross-compiler: the clang of the
+#: ``ziglang`` package (pip install ziglang), for every platform but the host's.  darwin64 is one
+#: universal binary of an x86-64 and an arm64 slice: FMI 2.0 has one folder for 64-bit macOS, and
+#: importers on Apple silicon load darwin64 too (FMI 2.0 names no folder for aarch64 Linux)
+CROSS_TARGETS = {"linux64": (("x86_64-linux-gnu",), ".so"), "win64": (("x86_64-windows-gnu",), ".dll"),
+                 "darwin64": (("x86_64-macos", "aarch64-macos"), ".dylib")}
+#: Mach-O: the universal ("fat") header's magic and each slice's alignment (log2; as Apple's lipo)
+FAT_MAGIC = 0xCAFEBABE
+MACHO_CPU_ARM64 = 0x0100000C
+FAT_ALIGN = {MACHO_CPU_ARM64: 14}
+FAT_ALIGN_DEFAULT = 12
 
 
 @dataclass(frozen=True)
 class Toolchain:
-    """A C compiler command and what it builds: the FMI platform folder and the library suffix."""
+    """C compiler commands and what they build: the FMI platform folder and the library suffix.
+    More than one command: one slice each of a universal binary (darwin64)."""
 
-    cmd: tuple[str, ...]
+    cmds: tuple[tuple[str, ...], ...]
     platform: str
     suffix: str
+
+    @property
+    def cmd(self) -> tuple[str, ...]:
+        return self.cmds[0]
 
 
 def host_toolchain(cc: str | None = None) -> Toolchain:
     """The checked compiler (solver/build.py) for this machine's FMI platform (linux64, darwin64)."""
     plat, suffix = _host_platform()
-    return Toolchain(tuple(check_compiler(cc)), plat, suffix)
+    return Toolchain((tuple(check_compiler(cc)),), plat, suffix)
+
+
+def cross_toolchain(plat: str) -> Toolchain:
+    """ziglang's clang for an FMI platform folder of :data:`CROSS_TARGETS` (the package must be installed)."""
+    targets, suffix = CROSS_TARGETS[plat]
+    return Toolchain(tuple((sys.executable, "-m", "ziglang", "cc", "-target", t) for t in targets), plat, suffix)
 
 
 def toolchains(platforms: Sequence[str] | None, cc: str | None = None) -> tuple[Toolchain, list[Toolchain]]:
@@ -74,10 +94,7 @@ def toolchains(platforms: Sequence[str] | None, cc: str | None = None) -> tuple[
     cross = [p for p in wanted if p != host.platform]
     if cross and importlib.util.find_spec("ziglang") is None:
         raise ExportError(f"platform {cross[0]}: needs the cross-compiler of the ziglang package (pip install ziglang)")
-    return host, [host if p == host.platform else
-                  Toolchain((sys.executable, "-m", "ziglang", "cc", "-target", CROSS_TARGETS[p][0]), p,
-                            CROSS_TARGETS[p][1])
-                  for p in wanted]
+    return host, [host if p == host.platform else cross_toolchain(p) for p in wanted]
 
 
 def _host_platform() -> tuple[str, str]:
@@ -291,9 +308,41 @@ def write_layout_header(path: Path, meta: FmuMetadata, lay: FmuLayout, *, model_
 
 
 def build_library(tc: Toolchain, extra_cflags: Sequence[str], src: Path, lib: Path) -> None:
-    """The FMU's shared library from its translation units, compiled in ``src`` (sources/)."""
+    """The FMU's shared library from its translation units, compiled in ``src`` (sources/); with
+    several commands (darwin64) a universal binary of their slices."""
     flags = [f for f in cflags(extra_cflags) if not (tc.suffix == ".dll" and f == "-fPIC")]   # PE has no PIC flag
     libm = ["-s"] if tc.suffix == ".dll" else ["-lm"]     # -s: no PDB reference (a build path, a random id)
     if tc.suffix == ".dylib":       # no build path in the binary: a fixed install name, no debug map
         libm += [f"-Wl,-install_name,@rpath/{lib.name}", "-Wl,-S"]
-    _run([*tc.cmd, *flags, "-shared", *UNITS, "-o", str(lib), *libm], src, f"building the {tc.platform} binary")
+    if len(tc.cmds) == 1:
+        _run([*tc.cmd, *flags, "-shared", *UNITS, "-o", str(lib), *libm], src, f"building the {tc.platform} binary")
+        return
+    with tempfile.TemporaryDirectory(prefix="gr_slices_") as tmp:
+        slices = []
+        for k, cmd in enumerate(tc.cmds):
+            part = Path(tmp) / str(k) / lib.name          # same name: the same install name in each slice
+            part.parent.mkdir()
+            _run([*cmd, *flags, "-shared", *UNITS, "-o", str(part), *libm], src,
+                 f"building the {tc.platform} binary ({cmd[-1]})")
+            slices.append(part.read_bytes())
+    lib.write_bytes(universal_macho(slices))
+
+
+def universal_macho(slices: Sequence[bytes]) -> bytes:
+    """A universal (fat) Mach-O file of 64-bit Mach-O slices, ordered by CPU type, each aligned as
+    Apple's lipo aligns it (what macOS's loader reads: the slice of its own CPU)."""
+    heads = []
+    for data in slices:
+        if int.from_bytes(data[:4], "little") != 0xFEEDFACF:
+            raise FmuBuildError("universal_macho: a slice is not a 64-bit Mach-O file")
+        heads.append((int.from_bytes(data[4:8], "little"), int.from_bytes(data[8:12], "little") & 0x00FFFFFF, data))
+    heads.sort(key=lambda h: h[0])
+    table, body = [], b""
+    offset = 8 + 20 * len(heads)
+    for cpu, sub, data in heads:
+        align = FAT_ALIGN.get(cpu, FAT_ALIGN_DEFAULT)
+        start = -(-offset // (1 << align)) * (1 << align)
+        body += b"\0" * (start - offset) + data
+        table.append(struct.pack(">iiIII", cpu, sub, start, len(data), align))
+        offset = start + len(data)
+    return struct.pack(">II", FAT_MAGIC, len(heads)) + b"".join(table) + body

@@ -305,6 +305,29 @@ def macho_exports(data: bytes) -> tuple[int, set[str]]:
     return cputype, names
 
 
+def macho_commands(data: bytes) -> list[int]:
+    """The load command types of a 64-bit Mach-O file."""
+    u32 = lambda o: int.from_bytes(data[o:o + 4], "little")
+    o, cmds = 32, []
+    for _ in range(u32(16)):
+        cmds.append(u32(o))
+        o += u32(o + 4)
+    return cmds
+
+
+def fat_slices(data: bytes) -> dict[int, bytes]:
+    """{cputype: slice} of a universal (fat) Mach-O file, read from its big-endian header."""
+    u32 = lambda o: int.from_bytes(data[o:o + 4], "big")
+    assert u32(0) == 0xCAFEBABE
+    out = {}
+    for k in range(u32(4)):
+        e = 8 + 20 * k
+        cpu, offset, size, align = u32(e), u32(e + 8), u32(e + 12), u32(e + 16)
+        assert offset % (1 << align) == 0
+        out[cpu] = data[offset:offset + size]
+    return out
+
+
 def test_export_fmu_builds_win64_and_darwin64_binaries_that_export_only_fmi2(paper_fmu, tmp_path):
     pytest.importorskip("ziglang")
     out = tmp_path / "all.fmu"
@@ -319,14 +342,23 @@ def test_export_fmu_builds_win64_and_darwin64_binaries_that_export_only_fmi2(pap
                             "binaries/win64/paper_idle.dll"]
     assert bins["binaries/linux64/paper_idle.so"] == default_so     # the host's build, as without --platforms
     machine, win = pe_exports(bins["binaries/win64/paper_idle.dll"])
-    cpu, mac = macho_exports(bins["binaries/darwin64/paper_idle.dylib"])
-    mac -= {"_mh_dylib_header", "__dso_handle"}         # the linker's own, in every dylib
-    assert machine == 0x8664 and cpu == 0x01000007                  # x86-64 both
+    assert machine == 0x8664                                        # x86-64
+    # darwin64: one universal binary, an x86-64 and an arm64 (Apple silicon) slice
+    slices = fat_slices(bins["binaries/darwin64/paper_idle.dylib"])
+    assert sorted(slices) == [0x01000007, 0x0100000C]
+    macs = []
+    for cputype, data in slices.items():
+        cpu, mac = macho_exports(data)
+        assert cpu == cputype
+        if cpu == 0x0100000C:           # macOS on arm64 loads signed code only: zig signs it ad hoc
+            assert 0x1D in macho_commands(data)                     # LC_CODE_SIGNATURE
+        macs.append(mac - {"_mh_dylib_header", "__dso_handle"})      # the linker's own, in every dylib
     if shutil.which("nm"):
         linux = exported(unzip(paper_fmu, tmp_path / "u") / "binaries" / "linux64" / "paper_idle.so")
     else:
         linux = win
-    assert "fmi2DoStep" in win and win == mac == linux, (sorted(win ^ linux), sorted(mac ^ linux))
+    assert "fmi2DoStep" in win and win == linux and all(m == linux for m in macs), \
+        (sorted(win ^ linux), [sorted(m ^ linux) for m in macs])
     again = tmp_path / "again" / "all.fmu"          # reproducible on every platform
     r = subprocess.run([sys.executable, "-m", "gearrattle.cli", "export-fmu", str(MODELS / "paper_idle.toml"),
                         "--platforms", "darwin64,win64,linux64", "--out", str(again)],
