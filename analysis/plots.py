@@ -496,6 +496,11 @@ def _glyph(ax, symbol: str, cx: float, cy: float, vertical: bool, disc_height: f
         _zigzag(ax, a, b, cy)
     elif symbol == "damper":
         _dashpot(ax, a, b, cy)
+    elif symbol == "friction":                 # two plates and the lining between them
+        for x in (cx - 0.06, cx + 0.06):
+            ax.plot([x, x], [cy - 0.2, cy + 0.2], color=SCHEMATIC_INK, lw=2.2)
+        ax.plot([a, cx - 0.06], [cy, cy], color=SCHEMATIC_INK, lw=1.0)
+        ax.plot([cx + 0.06, b], [cy, cy], color=SCHEMATIC_INK, lw=1.0)
     elif symbol in ("spring_damper", "clutch"):
         for x in (a + 0.08, b - 0.08):
             ax.plot([x, x], [cy - 0.14, cy + 0.14], color=SCHEMATIC_INK, lw=1.0)
@@ -527,6 +532,10 @@ def _glyph(ax, symbol: str, cx: float, cy: float, vertical: bool, disc_height: f
         ax.add_patch(FancyArrowPatch((cx + 0.2, cy - 0.18), (cx + 0.2, cy + 0.18), connectionstyle="arc3,rad=-1.2",
                                      arrowstyle="-|>", mutation_scale=9, color=SCHEMATIC_INK, lw=1.0))
         ax.text(cx - 0.12, cy, "T(t)", ha="center", va="center", fontsize=7)
+    elif symbol == "signal":
+        ax.add_patch(Rectangle((cx - 0.22, cy - 0.13), 0.44, 0.26, facecolor="white", edgecolor=SCHEMATIC_INK, lw=0.8,
+                               ls="--"))
+        ax.text(cx, cy, "y(t)", ha="center", va="center", fontsize=6.5)
     elif symbol == "motion":
         ax.add_patch(Circle((cx, cy), 0.18, facecolor="white", edgecolor=SCHEMATIC_INK, lw=1.0))
         ax.text(cx, cy, "ω(t)", ha="center", va="center", fontsize=7)
@@ -567,11 +576,16 @@ def plot_schematic(schematic, path, *, disc_heights: Mapping[str, float] | None 
     ax.set_axis_off()
     ax.set_aspect("equal")
     for (ca, pa), (cb, pb) in schematic.connections:
-        xa, ya = _anchor(placed[ca], pa, centre[cb], centre[ca], heights[ca])
-        xb, yb = _anchor(placed[cb], pb, centre[ca], centre[cb], heights[cb])
-        ax.plot([xa, xb, xb] if abs(ya - yb) > 1e-9 and abs(xa - xb) > 1e-9 else [xa, xb],
-                [ya, ya, yb] if abs(ya - yb) > 1e-9 and abs(xa - xb) > 1e-9 else [ya, yb],
-                color=SCHEMATIC_INK, lw=1.0)
+        signal = (ca, pa) in schematic.signal_ports or (cb, pb) in schematic.signal_ports
+        if signal:           # from the source's lower edge to the top of what it drives
+            xa, ya, xb, yb = centre[ca][0], centre[ca][1], centre[cb][0], centre[cb][1]
+            ya, yb = (ya - 0.13, yb + 0.2) if ya > yb else (ya + 0.2, yb - 0.13)
+        else:
+            xa, ya = _anchor(placed[ca], pa, centre[cb], centre[ca], heights[ca])
+            xb, yb = _anchor(placed[cb], pb, centre[ca], centre[cb], heights[cb])
+        elbow = abs(ya - yb) > 1e-9 and abs(xa - xb) > 1e-9
+        ax.plot([xa, xb, xb] if elbow else [xa, xb], [ya, ya, yb] if elbow else [ya, yb], color=SCHEMATIC_INK,
+                lw=0.8 if signal else 1.0, ls="--" if signal else "-")
     for name, p in placed.items():
         cx, cy = centre[name]
         lines = schematic.labels.get(name, [name])
@@ -580,9 +594,12 @@ def plot_schematic(schematic, path, *, disc_heights: Mapping[str, float] | None 
             x_text, ha, y_name, y_rest = cx + 0.2, "left", cy + 0.3, cy + 0.22
         elif p.symbol == "disc":                       # off the centre line, where a mesh may hang
             x_text, ha, y_name, y_rest = cx + 0.1, "left", cy + heights[name] / 2 + 0.04, cy - heights[name] / 2 - 0.04
-        else:
-            x_text, ha, y_name, y_rest = cx, "center", cy + 0.28, cy - 0.27
-        ax.text(x_text, y_name, lines[0], ha=ha, va="bottom", fontsize=7, fontweight="bold")
+        elif p.symbol == "signal":                     # its line leaves downwards
+            x_text, ha, y_name, y_rest = cx + 0.26, "left", cy + 0.17, cy + 0.1
+        else:                                          # all below: a signal may come in from above
+            x_text, ha, y_name, y_rest = cx, "center", cy - 0.25, cy - 0.42
+        ax.text(x_text, y_name, lines[0], ha=ha, va="top" if y_rest < y_name - 0.1 else "bottom", fontsize=7,
+                fontweight="bold")
         ax.text(x_text, y_rest, "\n".join(lines[1:]), ha=ha, va="top", fontsize=5.5, color="#333333",
                 linespacing=1.15)
     xs = [c[0] for c in centre.values()]

@@ -19,11 +19,13 @@ __all__ = ["SYMBOLS", "Placed", "Schematic", "disc_heights", "label_lines", "lay
 SYMBOLS = {
     "disc": "a rigid body (inertia) as a disc seen edge-on",
     "spring": "a torsional spring", "damper": "a torsional damper", "spring_damper": "spring and damper in parallel",
-    "clutch": "a spring with a friction element (hysteresis, stick/slip)",
+    "clutch": "a spring with a friction element (a clutch damper: hysteresis, stick/slip)",
+    "friction": "a friction element alone (a clutch or brake: Coulomb friction, stick/slip)",
     "mesh": "a gear pair with backlash between two shafts",
     "gear": "an ideal (rigid) gear between two shafts",
     "drag": "a drag (damper) to ground", "ground": "the ground (fixed flange)",
     "torque": "a torque source", "motion": "an imposed motion (speed source)",
+    "signal": "a signal source (Modelica.Blocks.Sources), drawn above what it drives",
     "box": "any other element, a labelled box",
 }
 #: symbols that lead to a parallel shaft one row down
@@ -49,6 +51,8 @@ class Schematic:
     title: str
     placed: dict[str, Placed] = field(default_factory=dict)
     connections: list[tuple[tuple[str, str], tuple[str, str]]] = field(default_factory=list)
+    #: (component, port) of the signal ports (PORT_KINDS "signal"): their connections are drawn dashed
+    signal_ports: set[tuple[str, str]] = field(default_factory=set)
     labels: dict[str, list[str]] = field(default_factory=dict)
 
     @property
@@ -62,6 +66,10 @@ class Schematic:
 def _symbol(comp) -> str:
     sym = getattr(type(comp), "SYMBOL", "box")
     return sym if sym in SYMBOLS else "box"
+
+
+def _is_signal(comp, port: str) -> bool:
+    return getattr(comp, "PORT_KINDS", {}).get(port) == "signal"
 
 
 def _neighbours(model) -> dict[str, dict[str, list[tuple[str, str]]]]:
@@ -120,13 +128,9 @@ def layout(model) -> Schematic:
     sch = Schematic(title=model.name)
     taken: set[tuple[int, int]] = set()
 
-    def free_row(x: int, y: int) -> int:
-        while (x, y) in taken:
-            y += 1
-        return y
-
-    def place(name: str, x: int, y: int, vertical: bool = False) -> Placed:
-        y = free_row(x, y)
+    def place(name: str, x: int, y: int, vertical: bool = False, step: int = 1) -> Placed:
+        while (x, y) in taken:                  # the next free row below (above for step -1)
+            y += step
         p = Placed(name, _symbol(comps[name]), x, y, vertical)
         sch.placed[name] = p
         taken.add((x, y))
@@ -138,10 +142,13 @@ def layout(model) -> Schematic:
         for port in comps[name].PORTS:
             if port == entry:
                 continue
+            signal = _is_signal(comps[name], port)
             for other, _ in nbrs[name][port]:
                 if other in sch.placed:
                     continue
-                if _symbol(comps[other]) in _DOWN:
+                if signal:                          # a signal source sits above what it drives
+                    place(other, here.x, here.y - 1, step=-1)
+                elif _symbol(comps[other]) in _DOWN:
                     # a mesh hangs below the body it meshes with, its other side a row further down
                     place(other, here.x, here.y + 1, vertical=True)
                 elif here.vertical:
@@ -163,10 +170,11 @@ def layout(model) -> Schematic:
     for start in [_root(model, nbrs)] + list(comps):
         if start in sch.placed:
             continue
-        row = 0 if not taken else max(y for _, y in taken) + 2
+        row = 0 if not taken else max(y for _, y in taken) + 2    # a chain of its own, below
         place(start, 0, row)
         walk(start, None)
     sch.connections = [((pa.component.name, pa.name), (pb.component.name, pb.name))
                        for pa, pb in model.port_connections()]
     sch.labels = {name: label_lines(comp) for name, comp in comps.items()}
+    sch.signal_ports = {(name, port) for name, comp in comps.items() for port in comp.PORTS if _is_signal(comp, port)}
     return sch

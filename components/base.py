@@ -439,6 +439,7 @@ class PartialSignalSource(Component):
     the signal's value in the law's parameter mapping under the port's name."""
     PORTS = ("y",)
     OPTIONAL_PORTS = ("y",)
+    SYMBOL = "signal"
     PORT_KINDS = {"y": "signal"}
 
     def signal(self, t, p) -> Signal:

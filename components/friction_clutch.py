@@ -19,6 +19,7 @@ from .base import NONNEG, FrictionSpec, Law, ParameterError, ParamSpec, PartialC
 class FrictionClutch(PartialCompliant):
     DOC = ("Coulomb friction clutch (Modelica's Clutch): normal force fn = fn_max*f_normalized (signal port), "
            "slipping torque cgeo*fn*mu_pos(|w_rel|), stuck up to peak*cgeo*fn*mu_pos(0); free for fn <= 0.")
+    SYMBOL = "friction"
     PORTS = ("flange_a", "flange_b", "f_normalized")
     PORT_KINDS = {"f_normalized": "signal"}
     PARAMS = {

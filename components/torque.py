@@ -5,6 +5,7 @@ from .base import Law, PartialOneFlange
 
 class Torque(PartialOneFlange):
     DOC = "Torque source: the body at the flange is driven by the signal tau [N*m] (signal port)."
+    SYMBOL = "torque"
     PORTS = ("flange", "tau")
     PORT_KINDS = {"tau": "signal"}
     OUTPUTS = {"torque": "N*m", "power": "W"}

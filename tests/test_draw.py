@@ -32,8 +32,9 @@ def test_the_layout_places_every_component_once_and_hangs_each_mesh_between_its_
     assert set(sch.placed) == set(model.components)
     cells = [(p.x, p.y) for p in sch.placed.values()]
     assert len(set(cells)) == len(cells)                               # no two on one spot
-    root = min(sch.placed.values(), key=lambda p: (p.y, p.x))
-    assert (root.x, root.y) == (0, 0) and root.symbol in ("torque", "motion")   # the driver on the left
+    (root,) = [p for p in sch.placed.values() if (p.x, p.y) == (0, 0)]
+    assert root.symbol in ("torque", "motion")                         # the driver on the left
+    assert all(p.x >= 0 for p in sch.placed.values())
     meshes = [n for n, c in model.components.items() if "mesh" in c.CAPABILITIES]
     assert meshes
     for m in meshes:
@@ -58,6 +59,43 @@ def test_the_layout_does_not_depend_on_the_names():
     ours, theirs = layout(model), layout(other)
     assert {renamed[n]: (p.x, p.y, p.symbol) for n, p in ours.placed.items()} == \
         {n: (p.x, p.y, p.symbol) for n, p in theirs.placed.items()}
+
+
+SIGNALS = """
+[model]
+name = "braked"
+connections = [["drive.flange", "J1.flange_a"], ["J1.flange_b", "clutch.flange_a"], ["clutch.flange_b", "J2.flange_a"],
+               ["force.y", "clutch.f_normalized"], ["torque_signal.y", "drive.tau"]]
+[experiment]
+speed = "0 rad/s"
+[components.J1]
+type = "Inertia"
+J = 1.0
+[components.J2]
+type = "Inertia"
+J = 2.0
+[components.clutch]
+type = "FrictionClutch"
+fn_max = 20.0
+[components.force]
+type = "Step"
+startTime = 0.1
+[components.drive]
+type = "Torque"
+[components.torque_signal]
+type = "Constant"
+k = 1.0
+"""
+
+
+def test_a_signal_source_sits_above_what_it_drives_and_its_line_is_a_signal():
+    model, _ = parse_model(SIGNALS, "braked.toml")
+    sch = layout(model)
+    for source, consumer in (("force", "clutch"), ("torque_signal", "drive")):
+        s, c = sch.placed[source], sch.placed[consumer]
+        assert s.symbol == "signal" and (s.x, s.y) == (c.x, c.y - 1)
+    assert sch.signal_ports == {("clutch", "f_normalized"), ("drive", "tau"), ("force", "y"), ("torque_signal", "y")}
+    assert [sch.placed[n].x for n in ("drive", "J1", "clutch", "J2")] == [0, 1, 2, 3]
 
 
 def test_every_registered_component_declares_a_known_symbol():
