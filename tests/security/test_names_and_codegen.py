@@ -245,7 +245,7 @@ def test_with_the_reservation_bypassed_a_clutch_named_energy_keeps_the_structure
     s = clutch_pair("energy", energy)
     assert s.n_dof == ref.n_dof == 2 and s.nx == ref.nx
     assert [k for _, k in s.state_roles] == [k for _, k in ref.state_roles]
-    assert [k for _, k in s.state_roles].count("quadrature") == (2 if energy else 0)
+    assert ([k for _, k in s.state_roles].count("quadrature") >= 2) == energy   # the energy totals (and per component)
     assert "#define GR_NDOF 2" in s.c_source
 
 
