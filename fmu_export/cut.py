@@ -370,7 +370,10 @@ def _stick_across_the_cut(elem, port, others, where, system, p) -> tuple[bool, s
     acceleration.  The other part sees that torque only at the communication points: an explicit
     coupling through an inertia, stable only if the follower is lighter than the body that
     drives the input (the leader; added-mass ratio below 1).  Otherwise the element is smoothed, as
-    an element next to a boundary without acceleration must be."""
+    an element next to a boundary without acceleration must be.  (Tried for the flywheel following
+    the pinion: a torque input that also carries the follower's inertia keeps the stuck phase
+    stable, but the element's stick test then sees the light leader's rattling acceleration
+    instead of the joined bodies' and never sticks again: 0 % stuck samples.)"""
     own = elem.flange_a if port is elem.flange_b else elem.flange_b
     follower = _body_inertia(where[own.path][0], system, p)
     leader = _body_inertia(where[others[0].path][0], system, p)
