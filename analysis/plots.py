@@ -22,6 +22,8 @@ Energy
 Run-up (``RunupRows`` of gearrattle.analysis.runup)
     :func:`plot_waterfall` (speed x frequency, the orders drawn), :func:`plot_order_cuts`,
     :func:`plot_rattle_vs_speed` (G.I. and impact rate against speed).
+The driveline drawn (a ``Schematic`` of gearrattle.analysis.schematic)
+    :func:`plot_driveline` (discs, springs, dampers, clutch, meshes, the engine on the left).
 
 matplotlib is imported on first use, so importing this module costs nothing.
 """
@@ -29,6 +31,7 @@ from __future__ import annotations
 
 import itertools
 import os
+from collections import Counter
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -42,7 +45,7 @@ __all__ = [
     "plot_mesh_histories", "plot_mesh_psds", "plot_impact_speed_histograms",
     "plot_gi_vs_h1", "plot_heatmaps", "plot_engine_torque", "plot_harmonics", "plot_result", "default_signals",
     "backlash_of", "check_figure_path", "plot_campbell", "plot_frf",
-    "plot_energy_budget", "plot_waterfall", "plot_order_cuts", "plot_rattle_vs_speed",
+    "plot_energy_budget", "plot_waterfall", "plot_order_cuts", "plot_rattle_vs_speed", "plot_driveline",
 ]
 
 # --------------------------------------------------------------------------------------------
@@ -703,4 +706,131 @@ def plot_rattle_vs_speed(rows, path, *, title: str = ""):
         ax.grid(True, alpha=GRID_ALPHA)
         legend_right(ax)
     fig.suptitle(title or "rattle against engine speed", fontsize=10)
+    return save_figure(fig, path)
+
+
+# --------------------------------------------------------------------------------------------
+# The driveline drawn (gearrattle draw)
+# --------------------------------------------------------------------------------------------
+#: grid spacing of the schematic (drawing units per column and per row), disc width, symbol offsets
+COLUMN, ROW, DISC_WIDTH, PARALLEL = 3.2, 2.6, 0.32, 0.16
+SCHEMATIC_FONT = 6.5
+INK = "0.15"
+
+
+def _frame(p, q):
+    """Unit vectors along p -> q and across it, and the length."""
+    d = np.subtract(q, p, dtype=float)
+    length = float(np.hypot(*d)) or 1.0
+    u = d / length
+    return u, np.array([-u[1], u[0]]), length
+
+
+def _zigzag(ax, p, q, offset, gid, turns: int = 6):
+    u, v, length = _frame(p, q)
+    s = np.linspace(0.2, 0.8, 2 * turns + 1) * length
+    w = np.where(np.arange(s.size) % 2 == 1, 0.1, -0.1)
+    w[0] = w[-1] = 0.0
+    pts = [np.asarray(p) + offset * v + u * t for t in (0.0,)] + \
+          [np.asarray(p) + (offset + wi) * v + u * si for si, wi in zip(s, w)] + [np.asarray(q) + offset * v]
+    xs, ys = zip(*pts)
+    ax.plot(xs, ys, color=INK, lw=0.9, gid=gid)
+
+
+def _dashpot(ax, p, q, offset, gid):
+    u, v, length = _frame(p, q)
+    a, b = np.asarray(p) + offset * v, np.asarray(q) + offset * v
+    m1, m2 = a + u * 0.45 * length, a + u * 0.55 * length
+    ax.plot(*zip(a, m2), color=INK, lw=0.9, gid=gid)
+    ax.plot(*zip(m1 + 0.08 * v, m1 - 0.08 * v, b - u * 0.42 * length - 0.08 * v, b - u * 0.42 * length + 0.08 * v,
+                 m1 + 0.08 * v), color=INK, lw=0.9)
+    ax.plot(*zip(b - u * 0.42 * length, b), color=INK, lw=0.9)
+
+
+def _friction(ax, p, q, offset, gid):
+    u, v, length = _frame(p, q)
+    a, b = np.asarray(p) + offset * v, np.asarray(q) + offset * v
+    m = a + u * 0.5 * length
+    ax.plot(*zip(a, m - 0.04 * u), color=INK, lw=0.9, gid=gid)
+    ax.plot(*zip(m + 0.04 * u, b), color=INK, lw=0.9)
+    for side in (-0.04, 0.04):
+        ax.plot(*zip(m + side * u + 0.12 * v, m + side * u - 0.12 * v), color=INK, lw=2.2)
+
+
+def _mesh_symbol(ax, p, q, gid):
+    """Two pitch circles, touching across the backlash, on the segment from pinion p to wheel q."""
+    from matplotlib.patches import Circle
+    u, _, length = _frame(p, q)
+    ax.plot(*zip(p, q), color=INK, lw=0.6, ls=":", gid=gid)
+    r1, r2 = 0.12 * ROW, 0.2 * ROW
+    centre = np.asarray(p) + u * 0.5 * length
+    for c, r in ((centre - u * (r1 + 0.02), r1), (centre + u * (r2 + 0.02), r2)):
+        ax.add_patch(Circle(c, r, fill=False, ec=INK, lw=1.0, ls="--"))
+
+
+def plot_driveline(schematic, path, *, title: str = ""):
+    """The driveline of ``schematic`` (gearrattle.analysis.schematic.Schematic): each rigid body a disc
+    seen from the side (height growing with log J; hatched: held or imposed), shafts and springs as
+    zigzags with a dashpot beside, a clutch as a spring beside friction plates, a gear mesh as two pitch
+    circles from pinion to wheel, the engine torque as an arrow into its body from the left and any
+    other one-flange element (drag, input) as a dashpot to ground; every symbol labelled with its
+    component's name and first parameters.  Artists carry the component name as their gid."""
+    from matplotlib.patches import Rectangle
+
+    from .schematic import disc_height
+    bodies = schematic.bodies
+    pos = {n: (b.x * COLUMN, b.y * ROW) for n, b in bodies.items()}
+    inertias = [b.inertia for b in bodies.values() if b.inertia]
+    lo, hi = (min(inertias), max(inertias)) if inertias else (1.0, 1.0)
+    half = {n: 0.5 * disc_height(b.inertia, lo, hi) * ROW for n, b in bodies.items()}
+    xs, ys = [p[0] for p in pos.values()], [p[1] for p in pos.values()]
+    width, height = max(xs) - min(xs) + 2 * COLUMN, max(ys) - min(ys) + 2 * ROW
+    fig = new_figure((min(max(1.6 * width / COLUMN + 2, 6.0), 22.0), min(max(1.6 * height / ROW + 1, 3.5), 16.0)))
+    ax = fig.subplots()
+    # a body with a mesh hanging below it has its label above it
+    above = {link.a if pos[link.a][1] > pos[link.b][1] else link.b for link in schematic.links if link.kind == "mesh"}
+    for n, b in bodies.items():
+        x, y = pos[n]
+        ax.add_patch(Rectangle((x - DISC_WIDTH / 2, y - half[n]), DISC_WIDTH, 2 * half[n], fc="0.82", ec=INK,
+                               lw=1.0, hatch=None if b.kind == "inertia" else "////", gid=n))
+        if n in above:                              # over the labels of the links beside it
+            ax.text(x, y + max(half[n], 0.35) + 0.85, b.label, ha="center", va="bottom", fontsize=SCHEMATIC_FONT)
+            ax.plot([x, x], [y + half[n], y + max(half[n], 0.35) + 0.8], color=INK, lw=0.4, ls=":")
+        else:
+            ax.text(x, y - half[n] - 0.08, b.label, ha="center", va="top", fontsize=SCHEMATIC_FONT)
+    for link in schematic.links:
+        (xa, ya), (xb, yb) = pos[link.a], pos[link.b]
+        u, _, _ = _frame((xa, ya), (xb, yb))
+        p = np.array([xa, ya]) + u * (DISC_WIDTH / 2 if abs(u[0]) > abs(u[1]) else half[link.a])
+        q = np.array([xb, yb]) - u * (DISC_WIDTH / 2 if abs(u[0]) > abs(u[1]) else half[link.b])
+        if link.kind == "mesh":
+            _mesh_symbol(ax, p, q, link.name)
+        else:
+            _zigzag(ax, p, q, PARALLEL, link.name)
+            (_friction if link.kind == "clutch" else _dashpot)(ax, p, q, -PARALLEL, link.name + ".parallel")
+        mid = (p + q) / 2
+        side = dict(ha="left", va="center") if link.kind == "mesh" else dict(ha="center", va="bottom")
+        ax.text(mid[0] + (0.55 if link.kind == "mesh" else 0.0), mid[1] + (0.0 if link.kind == "mesh" else 0.32),
+                link.label, fontsize=SCHEMATIC_FONT, **side)
+    loads = Counter()
+    for att in schematic.attachments:
+        x, y = pos[att.body]
+        if att.kind == "engine":
+            ax.annotate("", xy=(x - DISC_WIDTH / 2, y), xytext=(x - 1.3, y),
+                        arrowprops=dict(arrowstyle="-|>", color=MARK_COLOUR, lw=1.6), gid=att.name)
+            ax.text(x - 1.35, y, att.label + "\nT(t)", ha="right", va="center", fontsize=SCHEMATIC_FONT,
+                    color=MARK_COLOUR)
+            continue
+        k = loads[att.body]                         # to ground at the disc's right, one above the other
+        loads[att.body] += 1
+        start = np.array([x + DISC_WIDTH / 2, y - half[att.body] * (0.5 - 0.5 * k)])
+        end = start + np.array([1.0, 0.0])
+        _dashpot(ax, start, end, 0.0, att.name)
+        ax.plot([end[0], end[0]], [end[1] - 0.15, end[1] + 0.15], color=INK, lw=1.4)
+        ax.text(end[0] + 0.08, end[1], att.label, ha="left", va="center", fontsize=SCHEMATIC_FONT)
+    ax.set_xlim(min(xs) - 2.6, max(xs) + 2.4)
+    ax.set_ylim(min(ys) - 1.5, max(ys) + 2.4)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    ax.set_title(title or f"{schematic.model}: driveline (discs: rigid bodies, height ~ log J)", fontsize=10)
     return save_figure(fig, path)

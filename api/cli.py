@@ -452,6 +452,7 @@ PASSTHROUGH = {
     "campbell": ("cli_nvh", "campbell_main", "Campbell diagram: natural frequencies against engine speed, orders"),
     "frf": ("cli_nvh", "frf_main", "frequency response from the engine torque to each mesh's relative motion"),
     "runup": ("cli_nvh", "runup_main", "run-up: engine speed ramp, waterfall, order cuts, G.I. against speed"),
+    "draw": ("cli_nvh", "draw_main", "draw the driveline (the model graph as a schematic) to .svg/.png/.pdf"),
 }
 
 

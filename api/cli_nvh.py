@@ -8,7 +8,7 @@ from .cli import ArgumentParser, _configured_simulation, check_output, run_comma
 
 __all__ = ["build_modes_parser", "modes_main", "build_plot_parser", "plot_main", "plot_signals",
            "build_campbell_parser", "campbell_main", "check_plot_options", "build_frf_parser", "frf_main",
-           "energy_lines", "build_runup_parser", "runup_main"]
+           "energy_lines", "build_runup_parser", "runup_main", "build_draw_parser", "draw_main"]
 
 SET_HELP = "override a runtime parameter: a number in SI, or a number and a unit (\"clutch.k_c1=0.1 N*m/deg\")"
 
@@ -362,3 +362,36 @@ def cmd_runup(args) -> int:
 def runup_main(argv=None) -> int:
     ap = build_runup_parser()
     return run_command("gearrattle runup", lambda: cmd_runup(ap.parse_args(argv)))
+
+
+
+# ----------------------------------------------------------------------------------------------
+# draw
+
+def build_draw_parser() -> ArgumentParser:
+    ap = ArgumentParser(
+        prog="gearrattle draw",
+        description="The driveline drawn from the model graph: rigid bodies as discs, shafts and springs with their "
+                    "dampers, the clutch, gear meshes, the engine torque on the left, drags and inputs to ground; "
+                    "each labelled with its name and first parameters.",
+        epilog="example: gearrattle draw paper_idle --out paper_idle.svg")
+    ap.add_argument("model", help="model file (TOML), or the name of a shipped model, e.g. paper_idle")
+    ap.add_argument("--out", required=True, help="the figure to write (.svg, .png or .pdf)")
+    return ap
+
+
+def cmd_draw(args) -> int:
+    from .analysis.plots import plot_driveline
+    from .analysis.schematic import driveline_schematic
+    from .cli import _load_model
+    check_plot_options(args.out, None, option="--out")
+    schematic = driveline_schematic(_load_model(args.model))
+    plot_driveline(schematic, args.out)
+    print(f"{schematic.model}: {len(schematic.bodies)} bodies, {len(schematic.links)} compliant elements, "
+          f"{len(schematic.attachments)} one-flange elements drawn to {args.out}")
+    return 0
+
+
+def draw_main(argv=None) -> int:
+    ap = build_draw_parser()
+    return run_command("gearrattle draw", lambda: cmd_draw(ap.parse_args(argv)))

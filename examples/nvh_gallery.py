@@ -6,6 +6,7 @@
 
 Figures (each a function below, each the Python side of a command line):
 
+- ``driveline.png``: the model drawn from its graph (``gearrattle draw``);
 - ``campbell.png``: natural frequencies against engine speed, orders 2, 4, 6 and their crossings
   (``gearrattle campbell``);
 - ``frf.png``: each mesh's response to the engine torque, the modes marked (``gearrattle frf``);
@@ -28,11 +29,18 @@ from gearrattle.analysis import plots
 from gearrattle.analysis.energy import energy_budget
 from gearrattle.analysis.frf import frequency_response
 from gearrattle.analysis.modes import campbell
+from gearrattle.analysis.schematic import driveline_schematic
 from gearrattle.runs.runup import analyse_meshes, mesh_signals, runup_setup, simulate_runup
 
 MODEL = "paper_idle"
 HERE = Path(__file__).resolve().parent
 DEFAULT_OUT = HERE.parent / "docs" / "images" / "nvh"
+
+
+def driveline_figure(out: Path, quick: bool) -> list[Path]:
+    path = out / "driveline.png"
+    plots.plot_driveline(driveline_schematic(Simulation(MODEL).model), path)
+    return [path]
 
 
 def campbell_figure(out: Path, quick: bool) -> list[Path]:
@@ -80,7 +88,7 @@ def runup_figures(out: Path, quick: bool) -> list[Path]:
     return paths
 
 
-FIGURES = {"campbell": campbell_figure, "frf": frf_figure, "time_history": time_history_figure,
+FIGURES = {"driveline": driveline_figure, "campbell": campbell_figure, "frf": frf_figure, "time_history": time_history_figure,
            "energy": energy_figure, "runup": runup_figures}
 
 
