@@ -68,7 +68,8 @@ def component_label(c) -> str:
     """The component's name and its first :data:`LABEL_PARAMS` numeric parameters with units."""
     shown = []
     for key, spec in type(c).PARAMS.items():
-        text = _value_text(c.values.get(key), spec.unit)
+        # a balancing source's mean is set from the losses (System.resolve_parameters), not its stored 0
+        text = "balance" if key == "mean" and c.balanced() else _value_text(c.values.get(key), spec.unit)
         if text:
             shown.append(f"{key} = {text}")
         if len(shown) == LABEL_PARAMS:
