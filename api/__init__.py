@@ -14,7 +14,7 @@ _NAMES = {
     "Model": "gearrattle.assembly", "ModelError": "gearrattle.assembly", "assemble": "gearrattle.assembly",
     "ModelFileError": "gearrattle.assembly.model_file", "load_model": "gearrattle.assembly.model_file",
     "ParameterError": "gearrattle.components.base", "Simulation": "gearrattle.simulation",
-    "Result": "gearrattle.results", "SolveError": "gearrattle.solver", "solve": "gearrattle.solver",
+    "Result": "gearrattle.simulation", "SolveError": "gearrattle.solver", "solve": "gearrattle.solver",
 }
 __all__ = sorted(_NAMES)
 

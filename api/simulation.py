@@ -6,9 +6,21 @@
 """
 from __future__ import annotations
 
-from .results import Result
+from .results import Result as StoredResult
 from .runs.assembled import AssembledModel, find_model_file  # also gearrattle.simulation.find_model_file
 from .components.errors import UserError
+
+
+class Result(StoredResult):
+    """A run's signals by name (:class:`gearrattle.results.Result`: saving, loading) that also draws
+    itself; ``gearrattle.Result``.  The results layer draws nothing (analysis sits above it), so the
+    method lives here, at the top."""
+
+    def plot(self, signals=None, path=None):
+        """One panel per signal over time, units on the axes, each mesh's flanks at ±b
+        (:func:`gearrattle.analysis.plots.plot_result`); written to ``path`` when given; the figure."""
+        from .analysis.plots import plot_result
+        return plot_result(self, signals, path)
 
 
 class Simulation(AssembledModel):

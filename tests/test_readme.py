@@ -32,10 +32,14 @@ def blocks(path: Path):
 
 
 def _workdir(doc: str, tmp_path: Path) -> Path:
-    """Where a document's code runs: the README from the repository root, the tutorial in an empty
-    directory holding the files it asks the reader to save."""
+    """Where a document's code runs: the README as from the repository root (a directory with a link
+    to each of its folders, so that what the lines write lands there, not in the checkout), the
+    tutorial in an empty directory holding the files it asks the reader to save."""
     if doc == "README.md":
-        return ROOT
+        for entry in ROOT.iterdir():
+            if entry.is_dir() and not entry.name.startswith("."):
+                (tmp_path / entry.name).symlink_to(entry, target_is_directory=True)
+        return tmp_path
     for lang, fname, code in blocks(DOCS[doc]):
         if lang == "toml" and fname:
             (tmp_path / fname).write_text(code)
