@@ -261,6 +261,9 @@ class Component:
     #: port name -> kind for the ports that are not rotational flanges ("signal": a real-valued
     #: signal, Modelica's RealInput/RealOutput; see PartialSignalSource)
     PORT_KINDS: ClassVar[dict[str, str]] = {}
+    #: the signal ports that are outputs (the other signal ports are inputs; the assembler passes
+    #: their values to the law, or to PartialSignalSource.signal, in ``p`` under the port name)
+    SIGNAL_OUTPUTS: ClassVar[tuple[str, ...]] = ()
     DOC: ClassVar[str] = ""
     #: output name (the signal is "<component>.<name>") -> SI unit, for the outputs this class adds
     OUTPUTS: ClassVar[dict[str, str]] = {}
@@ -438,6 +441,7 @@ class PartialSignalSource(Component):
     PORTS = ("y",)
     OPTIONAL_PORTS = ("y",)
     PORT_KINDS = {"y": "signal"}
+    SIGNAL_OUTPUTS = ("y",)
 
     def signal(self, t, p) -> Signal:
         raise NotImplementedError

@@ -1,8 +1,11 @@
-"""Signal sources (Modelica.Blocks.Sources, same names, parameters and laws): y as a function of time.
+"""Signal sources (Modelica.Blocks.Sources, same names, parameters and laws): y as a function of time;
+and the block Product (Modelica.Blocks.Math.Product), a source computed from two signals.
 
 Connect ``<source>.y`` to a component's signal port (FrictionClutch.f_normalized, Torque.tau).
 Every discontinuity (a step, the corners of a ramp or table) is an event, so the integrator
-restarts there instead of stepping across it.
+restarts there instead of stepping across it.  At the instant itself a source gives its value
+from before (Modelica: after the event iteration): the integrator's event is the first instant
+past the switch, and a step that ends on the switch must integrate the old value to its end.
 """
 import sympy as sp
 
@@ -10,12 +13,12 @@ from .base import POSITIVE, ParamSpec, PartialSignalSource, Signal, check_table,
 
 
 def _after(t, start, value):
-    """0 before ``start``, ``value`` from it on (Modelica: if time < startTime then 0 else ...)."""
-    return sp.Piecewise((0, t < start), (value, True))
+    """0 up to ``start``, ``value`` after it (Modelica: if time < startTime then 0 else ...)."""
+    return sp.Piecewise((0, t <= start), (value, True))
 
 
 _OFFSET = ParamSpec("1", 0.0, "offset of the output")
-_START = ParamSpec("s", 0.0, "output = offset for time < startTime")
+_START = ParamSpec("s", 0.0, "output = offset up to startTime")
 
 
 class Constant(PartialSignalSource):
@@ -27,7 +30,7 @@ class Constant(PartialSignalSource):
 
 
 class Step(PartialSignalSource):
-    DOC = "Step signal: y = offset + (0 if time < startTime else height)."
+    DOC = "Step signal: y = offset + (0 if time <= startTime else height)."
     PARAMS = {"height": ParamSpec("1", 1.0, "height of the step"), "offset": _OFFSET, "startTime": _START}
 
     def signal(self, t, p):
@@ -35,7 +38,7 @@ class Step(PartialSignalSource):
 
 
 class Sine(PartialSignalSource):
-    DOC = "Sine signal: y = offset + (0 if time < startTime else amplitude*sin(2*pi*f*(time - startTime) + phase))."
+    DOC = "Sine signal: y = offset + (0 if time <= startTime else amplitude*sin(2*pi*f*(time - startTime) + phase))."
     PARAMS = {"amplitude": ParamSpec("1", 1.0, "amplitude of the sine wave"),
               "f": ParamSpec("Hz", doc="frequency of the sine wave", **POSITIVE),
               "phase": ParamSpec("rad", 0.0, "phase of the sine wave"), "offset": _OFFSET, "startTime": _START}
@@ -54,7 +57,7 @@ class Ramp(PartialSignalSource):
 
     def signal(self, t, p):
         t0, T, h = p["startTime"], p["duration"], p["height"]
-        ramp = sp.Piecewise((0, t < t0), ((t - t0) * h / T, t < t0 + T), (h, True))
+        ramp = sp.Piecewise((0, t <= t0), ((t - t0) * h / T, t <= t0 + T), (h, True))
         return Signal(p["offset"] + ramp, {"start": t - t0, "end": t - t0 - T})
 
 
@@ -72,3 +75,13 @@ class TimeTable(PartialSignalSource):
         events = {"start": t - p["startTime"]}
         events.update({f"row{i}": t - row[0] for i, row in enumerate(self.rows)})
         return Signal(p["offset"] + _after(t, p["startTime"], interpolate(t, self.rows)), events)
+
+
+class Product(PartialSignalSource):
+    DOC = "Product of two signals: y = u1*u2 (Modelica.Blocks.Math.Product)."
+    PORTS = ("u1", "u2", "y")
+    OPTIONAL_PORTS = ("y",)
+    PORT_KINDS = {"u1": "signal", "u2": "signal", "y": "signal"}
+
+    def signal(self, t, p):
+        return Signal(p["u1"] * p["u2"])

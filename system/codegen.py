@@ -166,9 +166,13 @@ static void stick_jump(double t, double *x, const double *p, const double *u, co
     for (int i = 0; i < n; ++i) x[friction_vel[stuck[i]]] = 0.0;
 }
 
+/* init_modes and update_modes choose the modes for the motion that follows t: a signal switching
+ * at t (a step at its start time, an event located exactly on it) has its new value just after t
+ * (components/signals.py) */
 static void init_modes(double t, const double *x, const double *p, const double *u, int *mode)
 {
     int is_open[GR_NM];
+    t = nextafter(t, HUGE_VAL);
     for (int k = 0; k < GR_NM; ++k) {
         const double v = x[friction_vel[k]];
         is_open[k] = fabs(v) <= GR_STICK_SPEED;
@@ -180,6 +184,7 @@ static void init_modes(double t, const double *x, const double *p, const double 
 static int update_modes(double t, double *x, const double *p, const double *u, int *mode)
 {
     int is_open[GR_NM], nw[GR_NM], changed = 0, new_stick = 0;
+    t = nextafter(t, HUGE_VAL);
     /* open: the stuck elements and the slipping ones whose slip speed reached zero */
     for (int k = 0; k < GR_NM; ++k) {
         is_open[k] = mode[k] == 0 || mode[k] * x[friction_vel[k]] <= GR_STICK_SPEED;

@@ -173,13 +173,18 @@ class System(SystemBase):
 
     # --- stick/slip modes (the same logic is generated in C by codegen) ------------------------
     def init_modes(self, t, x, p=None, u=None) -> list[int]:
+        """The modes for the motion that follows t (as update_modes: a signal switching at t has its
+        new value just after it)."""
+        t = math.nextafter(float(t), math.inf)
         speeds = [x[f.vel_index] for f in self.frictions]
         mode = [0 if abs(v) <= STICK_SPEED else (1 if v > 0 else -1) for v in speeds]
         return self._choose_modes(t, x, p, u, mode, [k for k, v in enumerate(speeds) if abs(v) <= STICK_SPEED])
 
     def update_modes(self, t, x, p=None, u=None, mode=None):
         """At an event: new modes and (for a new stick) the momentum-conserving velocity jump.
-        Returns (changed, x, mode)."""
+        Returns (changed, x, mode).  The modes are those of the motion that follows t: a signal
+        switching at t (an event located exactly on a step) has its new value just after it."""
+        t = math.nextafter(float(t), math.inf)
         x = np.array(x, dtype=float)
         mode = list(mode if mode is not None else [0] * self.nm)
         # open: the stuck elements and the slipping ones whose slip speed reached zero (located to ~1e-12)

@@ -31,16 +31,17 @@ def test_constant():
     assert list(y) == [2.5, 2.5] and ev == {}
 
 
-def test_step_is_offset_before_and_offset_plus_height_from_the_start_time():
-    y, ev = evaluate(Step, [0.0, 0.4 - 1e-12, 0.4, 1.0], height=2.0, offset=-1.0, startTime=0.4)
+def test_step_is_offset_up_to_and_offset_plus_height_after_the_start_time():
+    """At the instant itself the value from before: the event is the first instant past it."""
+    y, ev = evaluate(Step, [0.0, 0.4, 0.4 + 1e-12, 1.0], height=2.0, offset=-1.0, startTime=0.4)
     assert list(y) == [-1.0, -1.0, 1.0, 1.0]
-    assert np.sign(ev["step"]).tolist() == [-1, -1, 0, 1]          # the event indicator crosses at 0.4
+    assert np.sign(ev["step"]).tolist() == [-1, 0, 1, 1]           # the event indicator crosses at 0.4
 
 
 def test_sine_follows_modelica_and_is_offset_before_its_start():
     times = [0.1, 0.5, 0.73, 1.9]
     y, _ = evaluate(Sine, times, amplitude=2.0, f=0.7, phase=0.3, offset=0.5, startTime=0.5)
-    expect = [0.5] + [0.5 + 2.0 * math.sin(2 * math.pi * 0.7 * (x - 0.5) + 0.3) for x in times[1:]]
+    expect = [0.5, 0.5] + [0.5 + 2.0 * math.sin(2 * math.pi * 0.7 * (x - 0.5) + 0.3) for x in times[2:]]
     np.testing.assert_allclose(y, expect, rtol=1e-14)
 
 
@@ -105,3 +106,23 @@ def test_an_unconnected_signal_input_is_named():
     m.connect(tq.flange, J.flange_a)
     with pytest.raises(ModelError, match=r"torque\.tau must be connected"):
         assemble(m)
+
+
+def test_a_product_of_signals_drives_a_torque_and_a_signal_loop_is_rejected():
+    """Product reads two sources: tau = 3 * (1 before 0.5 s, 0 after), so J = 2 from 1 rad/s
+    reaches 1 + 3 * 0.5 / 2 = 1.75 rad/s and stays there."""
+    from gearrattle.components import Product
+    m = _driven(Product("product"))
+    m.add(Constant("c", k=3.0), Step("s", height=-1.0, offset=1.0, startTime=0.5))
+    m.connect("c.y", "product.u1")
+    m.connect("s.y", "product.u2")
+    s = assemble(m)
+    t = np.linspace(0, 1, 11)
+    sol = solve(s, t_out=t, x0=s.x0, method="dopri5", rtol=1e-10)
+    np.testing.assert_allclose(sol["J.w"], 1 + 1.5 * np.minimum(t, 0.5), atol=1e-9)
+    loop = Model("loop")
+    loop.add(Product("p"), Constant("c", k=1.0))
+    loop.connect("p.y", "p.u1")
+    loop.connect("c.y", "p.u2")
+    with pytest.raises(ModelError, match=r"signals form a loop through p"):
+        assemble(loop)

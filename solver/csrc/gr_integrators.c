@@ -22,10 +22,10 @@
  * where the indicator has strictly changed sign; the state is set to the interpolated state there,
  * update_modes() is called and the method restarts (f re-evaluated, no FSAL reuse, new Jacobian)
  * whether or not update_modes() changed anything.  Reference signs after a restart are the signs
- * there, so the same root is not found again (a step that ends exactly on a root, an indicator
- * exactly 0 there, is an event at its end if update_modes changes the modes there, else the
- * strict crossing that follows is); an indicator that is exactly 0 at the restart point
- * (e.g. a slip speed set to 0 by update_modes) takes its sign at t* + dlook (dlook = 10*ttol) from
+ * there, so the same root is not found again; an indicator that is exactly 0 at the restart point
+ * takes the sign it has at t* - dlook at the same state if it has one (a time event on the restart
+ * point, e.g. a step signal at a communication point), else (a slip speed set to 0 by update_modes)
+ * the sign it has at t* + dlook (dlook = 10*ttol) from
  * the next step's dense output and is left out of the root search until then.  GR_ZENO_MAX events
  * in a row, each closer than 100*dlook to the previous one, stop the run with GR_ERR_ZENO.
  *
@@ -562,10 +562,17 @@ static void dense_eval(gr_integrator *it, double t, double *out)
  * sign, the root just located is never found again. */
 static void restart_signs(gr_integrator *it, const double *g, double t, double h)
 {
-    int i;
+    int i, zero = 0;
     it->look = 0;
+    for (i = 0; i < it->ng; i++) zero |= g[i] == 0.0;
+    /* an indicator exactly 0 that depends on time (a step signal switching here: a restart on
+     * its root, as at a communication point) takes the sign it has just before t, at the same
+     * state, so the crossing that follows is an event; a state indicator set to 0 (a slip speed
+     * by update_modes) is 0 there too and stays pending */
+    if (zero) g_eval(it, t - fmax(dlook_at(t, h), 1e-300), it->x, it->glook);   /* dlook is 0 at t = h = 0 */
     for (i = 0; i < it->ng; i++) {
-        it->sgn[i] = (signed char)(g[i] > 0.0 ? 1 : (g[i] < 0.0 ? -1 : 0));
+        const double gi = g[i] != 0.0 ? g[i] : it->glook[i];
+        it->sgn[i] = (signed char)(gi > 0.0 ? 1 : (gi < 0.0 ? -1 : 0));
         it->pend[i] = (signed char)(it->sgn[i] == 0);
         if (it->pend[i]) it->look = 1;
     }
@@ -662,18 +669,17 @@ static double locate_root(gr_integrator *it, double tl, const double *gl, double
 }
 
 /* The event at tev (indicator values ghi there, state it->xi) ends the step: log it, move the
- * state there, call update_modes and restart.  x_after: the state update_modes already produced
- * (it changed the modes), or NULL. */
-static int apply_event(gr_integrator *it, double tev, const double *ghi, const double *x_after)
+ * state there, call update_modes and restart. */
+static int apply_event(gr_integrator *it, double tev, const double *ghi)
 {
     const int ng = it->ng, n = it->nx;
     int i, ret = 0;
     /* log the indicators that changed sign, with the state before update_modes */
     for (i = 0; i < ng; i++)
-        if (it->sgn[i] != 0 && (it->sgn[i] * ghi[i] < 0.0 || (x_after && ghi[i] == 0.0)))
+        if (it->sgn[i] != 0 && it->sgn[i] * ghi[i] < 0.0)
             log_event(it, tev, i, -it->sgn[i], it->xi);
     it->t = tev;
-    memcpy(it->x, x_after ? x_after : it->xi, sizeof(double) * (size_t)n);
+    memcpy(it->x, it->xi, sizeof(double) * (size_t)n);
     it->st.events++;
     {
         const double dl = dlook_at(tev, it->h_step);
@@ -685,8 +691,7 @@ static int apply_event(gr_integrator *it, double tev, const double *ghi, const d
                         "Zeno: %.0f events in a row without progress in time (t=%.17g)",
                         (double)GR_ZENO_MAX);
     }
-    if (x_after) ret = 1;
-    else if (it->m->update_modes)
+    if (it->m->update_modes)
         ret = it->m->update_modes(tev, it->x, it->p, u_at(it, tev), it->mode);
     if (ret) it->st.mode_switches++;
     i = first_nonfinite(it->x, n);
@@ -706,17 +711,6 @@ static int any_crossing(const gr_integrator *it)
     int i;
     for (i = 0; i < it->ng; i++)
         if (it->sgn[i] != 0 && it->sgn[i] * it->g1[i] < 0.0) return 1;
-    return 0;
-}
-
-/* An indicator with a sign that is exactly 0 at the step end: the step landed on its root (a time
- * event on the output grid, a step signal switching at a communication point).  That is an event
- * there, or the sign it takes after the restart would hide it. */
-static int lands_on_root(const gr_integrator *it)
-{
-    int i;
-    for (i = 0; i < it->ng; i++)
-        if (it->sgn[i] != 0 && it->g1[i] == 0.0 && !(it->look && it->pend[i])) return 1;
     return 0;
 }
 
@@ -799,17 +793,7 @@ static int finish_step(gr_integrator *it, double tn)
     if (it->ng == 0) { commit(it, tn); return GR_OK; }
     g_eval(it, tn, it->xn, it->g1);
     if (it->look && tn > it->t_look) resolve_pending(it);
-    if (!any_crossing(it)) {
-        /* landed exactly on a root: an event there if the modes change (a step signal switching
-         * at an output time), else the crossing that follows is the event, as without landing */
-        if (lands_on_root(it) && it->m->update_modes) {
-            memcpy(it->xi, it->xn, sizeof(double) * (size_t)it->nx);
-            if (it->m->update_modes(tn, it->xn, it->p, u_at(it, tn), it->mode))
-                return apply_event(it, tn, it->g1, it->xn);
-        }
-        commit(it, tn);
-        return GR_OK;
-    }
+    if (!any_crossing(it)) { commit(it, tn); return GR_OK; }
 
     t0 = locate_root(it, it->t, it->g0, tn, &ghi);
     if (t0 < tn) {
@@ -827,7 +811,7 @@ static int finish_step(gr_integrator *it, double tn)
     }
     if (t0 == tn) memcpy(it->xi, it->xn, sizeof(double) * (size_t)it->nx);
     else dense_eval(it, t0, it->xi);
-    return apply_event(it, t0, ghi, NULL);
+    return apply_event(it, t0, ghi);
 }
 
 static int ensure_f0(gr_integrator *it)

@@ -1,0 +1,62 @@
+"""models/msl/first.toml and friction.toml (Modelica.Mechanics.Rotational.Examples.First, .Friction):
+First against an independent integration of its hand-written equations; Friction by its energy
+balance (kinetic + potential + dissipated = start + input work, the coupled friction torques in
+every term) and exact stick phases of its clutch and brake."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import gearrattle
+
+MSL = Path(__file__).resolve().parent.parent / "models" / "msl"
+
+
+def test_first_follows_its_two_degree_of_freedom_equations():
+    """inertia1 + gear (ratio 10) + inertia2 is one body: J = 2 + 0.1 * 10^2 at inertia2, driven by
+    10 * 10 sin(2 pi 5 t), the bearing damper -10 w2 and the spring 1e4 (phi3 - phi2) to inertia3 (J = 2)."""
+    res = gearrattle.Simulation(MSL / "first.toml").solve(t_end=1.0)
+
+    def rhs(t, y):
+        p2, w2, p3, w3 = y
+        spring = 1e4 * (p3 - p2)
+        return [w2, (10 * 10 * np.sin(2 * np.pi * 5 * t) - 10 * w2 + spring) / 12.0, w3, -spring / 2.0]
+    ref = solve_ivp(rhs, (0.0, 1.0), [0.0] * 4, t_eval=res.t, method="DOP853", rtol=1e-11, atol=1e-12)
+    scale = np.abs(ref.y[3]).max()                      # 0.51 rad/s
+    np.testing.assert_allclose(res["inertia2.w"], ref.y[1], atol=1e-6 * scale)
+    np.testing.assert_allclose(res["inertia3.w"], ref.y[3], atol=1e-6 * scale)
+    np.testing.assert_allclose(res["inertia1.w"], 10 * ref.y[1], atol=1e-5 * scale)
+
+
+@pytest.fixture(scope="module")
+def friction():
+    sim = gearrattle.Simulation(MSL / "friction.toml", energy=True)
+    return sim, sim.solve(t_end=3.0)
+
+
+def test_friction_conserves_energy_with_its_coupled_losses(friction):
+    _, res = friction
+    total = (res["total.kinetic_energy"] + res["total.potential_energy"] + res["energy.dissipated"]
+             - res["energy.input_work"])
+    assert abs(total - total[0]).max() < 1e-8 * total[0]          # observed 2.5e-12 of the 9252 J
+    assert res["energy.dissipated"][-1] > 0.99 * total[0]          # nearly all of it is lost by the end
+
+
+def test_friction_brake_stops_the_shaft_and_both_stick_exactly(friction):
+    sim, res = friction
+    assert [f.name for f in sim.system.frictions] == ["clutch", "brake"]
+    assert len({f.group for f in sim.system.frictions}) == 2      # the spring-damper decouples them
+    t = res.t
+    before = t < 0.5
+    assert np.all(res.mode[before, 1] != 0)                       # the brake is free until its step
+    for k, name in enumerate(("clutch", "brake")):
+        stuck = res.mode[:, k] == 0
+        assert stuck[-1], name                                    # both stuck at the end
+        assert np.all(res[f"{name}.w_rel"][stuck] == 0.0), name
+        limit = res[f"{name}.fn"] * 0.5                           # peak 1, mu_pos 0.5
+        assert np.all(np.abs(res[f"{name}.friction_torque"][stuck]) <= limit[stuck] * (1 + 1e-12)), name
+    held = res.mode[:, 1] == 0
+    assert np.all(res["inertia1.w"][held & (t > 0.5)] == 0.0)
