@@ -33,7 +33,8 @@ from ..system.cache import announce
 from ..system.numeric import NumericSystem, code_version, parameter_table
 from ..system.system import System
 from .friction import resolve_frictions
-from .signals import signal_inputs, start_speeds
+from .signals import signal_inputs
+from .starts import declared_starts
 from .model import Model, ModelError
 
 
@@ -385,7 +386,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     starts = [float(e.subs(numeric)) for e in start_exprs] + [0.0] * len(states)
     for i, r in enumerate(sel.roots):
         starts[len(states) + i] = _periodic_start_speed(r, sel, bodies, where, comps, psyms, W, w0_val, vel)
-    start_speeds(sel, W, vel, starts, len(states), {**numeric, w0_sym: w0_val, t: 0})
+    declared_starts(sel, Phi, W, pos, vel, start_exprs, starts, {**numeric, w0_sym: w0_val, t: 0})
     atols = [s[4] for s in states] + [s[5] for s in states]
     units = ["rad"] * len(states) + ["rad/s"] * len(states)
     if energy:

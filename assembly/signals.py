@@ -2,8 +2,6 @@
 value of the signal source connected to it, passed to its law under the port's name."""
 from __future__ import annotations
 
-import sympy as sp
-
 from ..components.base import PartialSignalSource
 from .model import Model, ModelError
 
@@ -45,26 +43,3 @@ def signal_inputs(model: Model, t, psyms) -> tuple[dict, list]:
 
 def _is_output(port) -> bool:
     return port.name in port.component.SIGNAL_OUTPUTS
-
-
-def start_speeds(sel, W, vel, starts: list, n_states: int, known: dict) -> None:
-    """Speed starts from the inertias that declare one (Inertia.w_start, Modelica's w(start=...)),
-    in place: the speed state of each such body (a root's deviation from w0, or the relative speed
-    of the tree edge to its parent) solves W_body = w_start.  A body without a declared start keeps
-    its default (it turns rigidly with its parent).  ``W``: body index -> speed expression in the
-    ``vel`` symbols; ``known``: numbers for the parameters, w0 and t (= 0)."""
-    declared = {b.index: w / f for b in sel.order for c, f in b.inertias if (w := c.start_speed()) is not None}
-    if not declared:
-        return
-    own = {r.index: i for i, r in enumerate(sel.roots)}
-    own.update({child.index: len(sel.roots) + k for k, (_, _, child) in enumerate(sel.tree_edges)})
-    known = dict(known)
-    for b in sel.order:
-        if b.index not in own:                  # imposed motion
-            continue
-        i = own[b.index]
-        if b.index in declared:                 # W is linear in the body's own speed state
-            e = sp.sympify(W[b.index]).subs(known)
-            slope, at_zero = float(sp.diff(e, vel[i])), float(e.subs(vel[i], 0))
-            starts[n_states + i] = (declared[b.index] - at_zero) / slope
-        known[vel[i]] = starts[n_states + i]

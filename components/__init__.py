@@ -11,12 +11,12 @@ _MODULES = {
     "MotionInput": "prescribed_motion", "PrescribedSpeed": "prescribed_motion", "Damper": "spring_damper",
     "Spring": "spring_damper", "SpringDamper": "spring_damper", "TorqueInput": "torque_input",
     "FrictionClutch": "friction_clutch", "Brake": "brake", "Torque": "torque", "Constant": "signals",
-    "Step": "signals", "Sine": "signals", "Ramp": "signals", "TimeTable": "signals", "Product": "signals",
+    "Step": "signals", "Sine": "signals", "Ramp": "signals", "TimeTable": "signals", "Product": "signals", "ElastoBacklash": "elasto_backlash",
 }
 #: the registered types, in the order of the reference documentation
 _TYPES = ("Inertia", "Fixed", "IdealGear", "Spring", "Damper", "SpringDamper", "Clutch", "GearMesh", "BearingDrag",
           "HarmonicTorque", "TorqueInput", "PrescribedSpeed", "MotionInput", "FrictionClutch", "Brake", "Torque",
-          "Constant", "Step", "Sine", "Ramp", "TimeTable", "Product")
+          "Constant", "Step", "Sine", "Ramp", "TimeTable", "Product", "ElastoBacklash")
 
 __all__ = ["Component", "FrictionSpec", "Law", "ParameterError", "ParamSpec", "Port", "COMPONENT_TYPES", *_TYPES]
 

@@ -421,6 +421,10 @@ class PartialRigid(Component):
         """A body's declared start speed [rad/s] at its INERTIA flange, or None (the assembler's)."""
         return None
 
+    def start_angle(self) -> float | None:
+        """A body's declared start angle [rad] at its INERTIA flange, or None (the assembler's)."""
+        return None
+
     def rigid_links(self) -> list[tuple[Port, Port, float, str]]:
         """(port a, port b, c, description): the constraints phi_a = c * phi_b it imposes."""
         return []

@@ -60,3 +60,32 @@ def test_friction_brake_stops_the_shaft_and_both_stick_exactly(friction):
         assert np.all(np.abs(res[f"{name}.friction_torque"][stuck]) <= limit[stuck] * (1 + 1e-12)), name
     held = res.mode[:, 1] == 0
     assert np.all(res["inertia1.w"][held & (t > 0.5)] == 0.0)
+
+
+def _elasto_backlash_torque(diff, w, c=20e3, d=50.0, half=np.pi / 8):
+    """Modelica's ElastoBacklash, written out independently (the torque on flange_b)."""
+    if diff > half:
+        return max(c * (diff - half) + d * w, 0.0)
+    if diff < -half:
+        return min(c * (diff + half) + d * w, 0.0)
+    return 0.0
+
+
+def test_backlash_oscillators_follow_their_equations():
+    """inertia1 (J = 5) on the spring-damper from 90 deg at rest: the damped oscillator
+    phi = A e^(-z w t) (cos w_d t + z w / w_d sin w_d t); inertia2 on the elasto-backlash: an
+    independent integration of J phi'' = -tau(phi, phi') with its law; the damper never pulls."""
+    res = gearrattle.Simulation(MSL / "backlash.toml").solve(t_end=1.0, rtol=1e-8)
+    t = res.t
+    w_n, zeta = np.sqrt(20e3 / 5), 50 / (2 * np.sqrt(20e3 * 5))
+    w_d = w_n * np.sqrt(1 - zeta ** 2)
+    phi1 = np.pi / 2 * np.exp(-zeta * w_n * t) * (np.cos(w_d * t) + zeta * w_n / w_d * np.sin(w_d * t))
+    np.testing.assert_allclose(res["inertia1.phi"], phi1, atol=1e-6)
+    ref = solve_ivp(lambda _, y: [y[1], -_elasto_backlash_torque(y[0], y[1]) / 5.0], (0.0, 1.0), [np.pi / 2, 0.0],
+                    t_eval=t, method="DOP853", rtol=1e-11, atol=1e-12, max_step=2e-5)
+    # 5e-5 rad: at contact entry the law's torque jumps by d*w_rel, and the step that locates the
+    # entry integrates the jump in its last stages (the integrator assumes kinks, not jumps): an
+    # O(h * jump) error, observed 1.5e-5 rad at rtol 1e-8 and 1e-10 alike (gear meshes have no jump)
+    np.testing.assert_allclose(res["inertia2.phi"], ref.y[0], atol=5e-5)
+    pushing = -res["elastoBacklash.tau"] * np.sign(res["elastoBacklash.phi_diff"])   # tau on flange_b vs. the side
+    assert pushing.min() >= 0.0 and pushing.max() > 1e3
