@@ -261,6 +261,9 @@ class Component:
     #: port name -> kind for the ports that are not rotational flanges ("signal": a real-valued
     #: signal, Modelica's RealInput/RealOutput; see PartialSignalSource)
     PORT_KINDS: ClassVar[dict[str, str]] = {}
+    #: the signal ports that are outputs (the other signal ports are inputs; the assembler passes
+    #: their values to the law, or to PartialSignalSource.signal, in ``p`` under the port name)
+    SIGNAL_OUTPUTS: ClassVar[tuple[str, ...]] = ()
     DOC: ClassVar[str] = ""
     #: output name (the signal is "<component>.<name>") -> SI unit, for the outputs this class adds
     OUTPUTS: ClassVar[dict[str, str]] = {}
@@ -420,6 +423,10 @@ class PartialRigid(Component):
         """A body's declared start speed [rad/s] at its INERTIA flange, or None (the assembler's)."""
         return None
 
+    def start_angle(self) -> float | None:
+        """A body's declared start angle [rad] at its INERTIA flange, or None (the assembler's)."""
+        return None
+
     def rigid_links(self) -> list[tuple[Port, Port, float, str]]:
         """(port a, port b, c, description): the constraints phi_a = c * phi_b it imposes."""
         return []
@@ -441,6 +448,7 @@ class PartialSignalSource(Component):
     OPTIONAL_PORTS = ("y",)
     SYMBOL = "signal"
     PORT_KINDS = {"y": "signal"}
+    SIGNAL_OUTPUTS = ("y",)
 
     def signal(self, t, p) -> Signal:
         raise NotImplementedError

@@ -23,7 +23,9 @@
  * update_modes() is called and the method restarts (f re-evaluated, no FSAL reuse, new Jacobian)
  * whether or not update_modes() changed anything.  Reference signs after a restart are the signs
  * there, so the same root is not found again; an indicator that is exactly 0 at the restart point
- * (e.g. a slip speed set to 0 by update_modes) takes its sign at t* + dlook (dlook = 10*ttol) from
+ * takes the sign it has at t* - dlook at the same state if it has one (a time event on the restart
+ * point, e.g. a step signal at a communication point), else (a slip speed set to 0 by update_modes)
+ * the sign it has at t* + dlook (dlook = 10*ttol) from
  * the next step's dense output and is left out of the root search until then.  GR_ZENO_MAX events
  * in a row, each closer than 100*dlook to the previous one, stop the run with GR_ERR_ZENO.
  *
@@ -560,10 +562,17 @@ static void dense_eval(gr_integrator *it, double t, double *out)
  * sign, the root just located is never found again. */
 static void restart_signs(gr_integrator *it, const double *g, double t, double h)
 {
-    int i;
+    int i, zero = 0;
     it->look = 0;
+    for (i = 0; i < it->ng; i++) zero |= g[i] == 0.0;
+    /* an indicator exactly 0 that depends on time (a step signal switching here: a restart on
+     * its root, as at a communication point) takes the sign it has just before t, at the same
+     * state, so the crossing that follows is an event; a state indicator set to 0 (a slip speed
+     * by update_modes) is 0 there too and stays pending */
+    if (zero) g_eval(it, t - fmax(dlook_at(t, h), 1e-300), it->x, it->glook);   /* dlook is 0 at t = h = 0 */
     for (i = 0; i < it->ng; i++) {
-        it->sgn[i] = (signed char)(g[i] > 0.0 ? 1 : (g[i] < 0.0 ? -1 : 0));
+        const double gi = g[i] != 0.0 ? g[i] : it->glook[i];
+        it->sgn[i] = (signed char)(gi > 0.0 ? 1 : (gi < 0.0 ? -1 : 0));
         it->pend[i] = (signed char)(it->sgn[i] == 0);
         if (it->pend[i]) it->look = 1;
     }
