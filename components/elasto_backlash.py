@@ -17,6 +17,7 @@ from .base import NONNEG, POSITIVE, Law, ParamSpec, PartialCompliant
 class ElastoBacklash(PartialCompliant):
     DOC = ("Backlash b (total gap) in series with a spring c and damper d (Modelica's ElastoBacklash): no torque "
            "in the gap, c*(phi_diff -+ b/2) + d*w_rel beyond it, never pulling; phi_diff = phi_rel - phi_rel0.")
+    SYMBOL = "spring_damper"
     PARAMS = {
         "c": ParamSpec("N*m/rad", doc="spring constant", **POSITIVE),
         "d": ParamSpec("N*m*s/rad", 0.0, "damping constant", **NONNEG),

@@ -14,6 +14,7 @@ from gearrattle.assembly.model_file import load_model, parse_model
 from gearrattle.cli import main
 
 MODELS = sorted((Path(__file__).resolve().parent.parent / "models").glob("*.toml"))
+MSL = sorted((Path(__file__).resolve().parent.parent / "models" / "msl").glob("*.toml"))
 
 
 def neighbours(model, name: str, port: str) -> list[str]:
@@ -113,7 +114,7 @@ def test_discs_grow_with_their_inertia():
     assert h[order[0]] == pytest.approx(0.3) and h[order[-1]] == pytest.approx(0.9)
 
 
-@pytest.mark.parametrize("path", MODELS, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", MODELS + MSL, ids=lambda p: p.stem)
 def test_gearrattle_draw_writes_every_component_as_searchable_text(path, tmp_path):
     out = tmp_path / f"{path.stem}.svg"
     assert main(["draw", str(path), "--out", str(out)]) == 0
