@@ -19,11 +19,14 @@ from itertools import combinations
 
 import sympy as sp
 
+from ..system.cache import announce
 from ..system.system import FrictionElement
 from .model import ModelError
 
 #: largest group of coupled stick/slip elements: the mode logic enumerates 3**n combinations
 MAX_COUPLED = 6
+#: coupled groups at least this large take long to assemble (k = 4: ~11 s, 5: ~80 s, 6: ~8 min): announced
+SLOW_GROUP = 4
 
 
 def coupling_groups(A: sp.Matrix) -> list[int]:
@@ -79,6 +82,9 @@ def resolve_frictions(model_name: str, frictions: list, dvel: list, vel: list, n
     stuck_branches = {j: [] for j in range(k)}       # j -> [(F_j when stuck, condition on the modes)]
     for g in sorted(set(group)):
         members = [j for j in range(k) if group[j] == g]
+        if len(members) >= SLOW_GROUP:                  # minutes at 5 and 6 elements: say what takes the time
+            announce(f"solving the stuck torques of {len(members)} coupled friction elements "
+                     f"({2 ** len(members) - 1} stuck sets; slow beyond {SLOW_GROUP - 1})")
         for size in range(1, len(members) + 1):
             for S in combinations(members, size):
                 cond = sp.And(*[sp.Eq(modes[j], 0) for j in S],

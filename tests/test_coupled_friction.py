@@ -187,3 +187,22 @@ def test_momentum_is_conserved_by_the_stick_jump():
 def test_too_many_coupled_elements_is_one_clear_error():
     with pytest.raises(ModelError, match=r"7 stick/slip friction elements are dynamically coupled .*at most 6"):
         assemble(chain([1.0] * 7), w0=0.0)
+
+
+def test_a_large_coupled_group_says_what_takes_the_time_on_a_terminal(monkeypatch):
+    """Four and more coupled elements take long to assemble (enumerating the stuck sets): announced
+    on an interactive stderr, silent for three."""
+    import io
+    import sys
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    said = {}
+    for n in (3, 4):
+        monkeypatch.setattr(sys, "stderr", Terminal())
+        assemble(chain([1.0] * n), w0=0.0)
+        said[n] = sys.stderr.getvalue()
+    assert "coupled friction elements" not in said[3]
+    assert "solving the stuck torques of 4 coupled friction elements (15 stuck sets" in said[4]
