@@ -89,15 +89,17 @@ def new_figure(figsize: tuple[float, float]):
     return fig
 
 
-def save_figure(fig, path, *, dpi: float = DPI, legend_below: bool = False):
+def save_figure(fig, path, *, dpi: float = DPI, legend_below: bool = False, tight: bool = True):
     """Lay out and write ``fig`` to ``path`` (format from the suffix, PNG without one), through a
     temporary file beside it so that an interrupted save leaves no half-written figure.
-    ``legend_below``: keep the strip of :func:`legend_below` free."""
+    ``legend_below``: keep the strip of :func:`legend_below` free; ``tight``: False keeps the axes
+    where the figure put them."""
     path = Path(path)
     fmt = path.suffix[1:].lower() or "png"
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     bottom = LEGEND_ROOM_IN / fig.get_figheight() if legend_below else 0.0
-    fig.tight_layout(rect=(0.0, bottom, 1.0, 1.0))
+    if tight:
+        fig.tight_layout(rect=(0.0, bottom, 1.0, 1.0))
     try:
         fig.savefig(tmp, dpi=dpi, format=fmt)
         os.replace(tmp, path)
@@ -607,25 +609,9 @@ def plot_schematic(schematic, path, *, disc_heights: Mapping[str, float] | None 
     ax.set_xlim(min(xs) - 0.75, max(xs) + 0.95)
     ax.set_ylim(min(ys) - 0.95, max(ys) + 0.55)
     fig.suptitle(schematic.title, fontsize=9)
-    path = Path(path)
-    if path.suffix.lower() == ".svg":
-        import matplotlib
-        with matplotlib.rc_context({"svg.fonttype": "none"}):      # labels stay searchable text
-            return _save_untight(fig, path)
-    return _save_untight(fig, path)
-
-
-def _save_untight(fig, path):
-    """save_figure without tight_layout (the axes fill the figure on purpose)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        fig.savefig(tmp, dpi=DPI * 1.5, format=path.suffix[1:].lower() or "png")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return fig
+    import matplotlib
+    with matplotlib.rc_context({"svg.fonttype": "none"}):          # SVG labels stay searchable text
+        return save_figure(fig, path, dpi=DPI * 1.5, tight=False)   # the axes fill the figure on purpose
 
 
 # --------------------------------------------------------------------------------------------
