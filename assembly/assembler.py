@@ -32,7 +32,7 @@ from ..components.base import (LAW_OUTPUT_UNITS, ParameterError, PartialComplian
 from ..system.cache import announce
 from ..system.numeric import NumericSystem, code_version, parameter_table
 from ..system.system import System
-from .friction import resolve_frictions
+from .friction import RUNTIME_GROUP, resolve_frictions
 from .signals import signal_inputs
 from .starts import declared_starts
 from .model import Model, ModelError
@@ -208,7 +208,8 @@ def select_states(model: Model, bodies, where) -> StateSelection:
 
 
 # --- 4. equations ---------------------------------------------------------------------------------
-def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> System:
+def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
+             friction_runtime: int | None = None) -> System:
     """Compile a declared model into a :class:`~gearrattle.system.System`.
 
     ``w0`` is the start (and reference) speed of every free root body [rad/s]; default the
@@ -217,6 +218,8 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     depends on its angle or time (a mesh), its potential as the output ``energy.potential.<name>`` and
     the quadratures ``energy.elastic.<name>`` and ``energy.parametric.<name>`` (:func:`potential_rates`);
     then the dissipated energy and the input work (``energy.dissipated``, ``energy.input_work``, the last two).
+    ``friction_runtime``: coupled stick/slip groups of at least this many elements are solved at run
+    time (default :data:`~gearrattle.assembly.friction.RUNTIME_GROUP`; assembly/friction.py).
     """
     check_names(model)
     check_ports(model)
@@ -362,7 +365,14 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     dvel = [accel[r.index] for r in sel.roots] + [rel_acc(c.name) for c, _, _ in sel.tree_edges]
 
     # stick/slip friction: the coupled constraint torques, resolved by mode (assembly/friction.py)
-    friction_elems, modes, dvel, friction_events = resolve_frictions(model.name, frictions, dvel, vel, len(pos))
+    runtime_from = RUNTIME_GROUP if friction_runtime is None else int(friction_runtime)
+    friction_elems, modes, dvel, friction_events, friction_groups = resolve_frictions(
+        model.name, frictions, dvel, vel, len(pos), runtime_from)
+    for fg in friction_groups:          # the run-time solve (and its Jacobian) takes A as constant in x
+        if any(e.has(*pos, *vel) for row in fg.A for e in row):
+            raise ModelError(f"{model.name}: the coupling of the stick/slip elements "
+                             f"{', '.join(friction_elems[j].name for j in fg.members)} depends on the state; "
+                             f"use formulation='smooth' for some")
     events += friction_events
     subs_F = {fe.F: fe.F_expr for fe in friction_elems}
 
@@ -427,14 +437,14 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
              *(x for f in friction_elems for x in (f.Fstar, f.limit, f.sliding, f.F_expr, *f.impulse))]
     used = {sym.name for e in exprs for sym in sp.sympify(e).free_symbols}
     return System(
-        structure_key=structure_key(model, energy),
+        structure_key=structure_key(model, energy, runtime_from),
         name=model.name, t=t, n_dof=len(pos), state_roles=roles, states=xs, state_names=names, state_units=units,
         x0=starts, atol=atols,
         start_exprs=start_exprs,
         params=params, param_symbols=p_syms,
         inputs=inputs, input_symbols=[usyms[n] for n, _, _ in inputs],
         rhs=rhs, outputs=[(n, final(e), u) for n, e, u in outputs], events=[(n, final(e)) for n, e in events],
-        frictions=friction_elems, balance={n: bal_speed[n] for n in balance},
+        frictions=friction_elems, friction_groups=friction_groups, balance={n: bal_speed[n] for n in balance},
         parameter_table=parameter_table(comps.values(), used),
         info=dict(smooth_friction=any(c.smoothed() for c in comps.values()),
                   bodies=[b.name for b in bodies], roots=[r.name for r in sel.roots],
@@ -553,7 +563,7 @@ def _stable_repr(value) -> str:
     return "" if " at 0x" in text else text          # an object's address differs by process
 
 
-def structure_key(model: Model, energy: bool) -> str | None:
+def structure_key(model: Model, energy: bool, friction_runtime: int = RUNTIME_GROUP) -> str | None:
     """Identifies the generated C: the model name, component types, names and construction values,
     connections, options, the source of every component class and the code version (runtime
     parameter changes keep the key).  None when a component class has no source to hash (its C
@@ -571,6 +581,8 @@ def structure_key(model: Model, energy: bool) -> str | None:
                        sorted((k, repr(v)) for k, v in c.values.items()), c.balanced())).encode())
     h.update(repr(model.connections()).encode())
     h.update(repr(("energy", energy)).encode())
+    if friction_runtime != RUNTIME_GROUP:          # the default leaves the key as it was
+        h.update(repr(("friction_runtime", friction_runtime)).encode())
     return h.hexdigest()
 
 

@@ -12,6 +12,13 @@ a Piecewise over the stuck subsets of the group that contain j, closed form per 
 here, so the rhs, its Jacobian and the events stay plain expressions).  Which modes are consistent
 at an event is decided at run time by the mode logic (System.update_modes and its C twin in
 system/codegen.py), by enumeration over the group's free elements.
+
+A group of ``RUNTIME_GROUP`` or more elements (the closed form costs 2**n - 1 symbolic solves, minutes
+at 5) is solved at run time instead: its elements keep their torque symbols F_j in every equation, and
+the group's c0 (state-dependent) and A (inertias and ratios) are handed to the System as a
+:class:`FrictionGroup`; System and the generated C solve ``A_SS F_S = -(c0_S + A_SN m_N sliding_N)``
+before each evaluation (a dense solve with partial pivoting), and their mode logic finds the stuck
+set by an active-set iteration instead of enumerating 3**n combinations (System._active_set).
 """
 from __future__ import annotations
 
@@ -20,12 +27,16 @@ from itertools import combinations
 import sympy as sp
 
 from ..system.cache import announce
-from ..system.system import FrictionElement
+from ..system.system import FrictionElement, FrictionGroup
 from .model import ModelError
 
-#: largest group of coupled stick/slip elements: the mode logic enumerates 3**n combinations
-MAX_COUPLED = 6
-#: coupled groups at least this large take long to assemble (k = 4: ~11 s, 5: ~80 s, 6: ~8 min): announced
+#: coupled groups of at least this many elements have their stuck torques solved at run time (and
+#: their modes found by an active-set iteration); smaller ones keep the closed form per stuck set
+RUNTIME_GROUP = 4
+#: largest group of coupled stick/slip elements (the run-time solve is dense: n**2 per evaluation)
+MAX_COUPLED = 64
+#: closed-form groups at least this large take long to assemble (k = 4: ~11 s, 5: ~80 s, 6: ~8 min):
+#: announced (reached only with a raised ``runtime_from``)
 SLOW_GROUP = 4
 
 
@@ -56,14 +67,17 @@ def _stuck_torques(A, c0, slip, S, modes):
     return list(A.extract(list(S), list(S)).LUsolve(b))
 
 
-def resolve_frictions(model_name: str, frictions: list, dvel: list, vel: list, n_pos: int):
+def resolve_frictions(model_name: str, frictions: list, dvel: list, vel: list, n_pos: int,
+                      runtime_from: int = RUNTIME_GROUP):
     """The friction torques by mode, substituted into the velocity derivatives ``dvel``.
 
-    ``frictions``: [(component, F symbol, FrictionSpec, index of its relative speed in ``vel``)].
-    Returns (FrictionElement list, mode symbols, new dvel, event indicators [(name, expr)])."""
+    ``frictions``: [(component, F symbol, FrictionSpec, index of its relative speed in ``vel``)];
+    groups of ``runtime_from`` or more coupled elements are solved at run time (their F symbols stay).
+    Returns (FrictionElement list, mode symbols, new dvel, event indicators [(name, expr)],
+    FrictionGroup list of the run-time groups)."""
     k = len(frictions)
     if k == 0:
-        return [], [], dvel, []
+        return [], [], dvel, [], []
     modes = [sp.Symbol(f"__mode_{j}", integer=True) for j in range(k)]
     Fs = [F for _, F, _, _ in frictions]
     idx = [i for *_, i in frictions]
@@ -80,8 +94,13 @@ def resolve_frictions(model_name: str, frictions: list, dvel: list, vel: list, n
                              f"({', '.join(members)}); at most {MAX_COUPLED} are supported, use formulation='smooth' "
                              f"for some")
     stuck_branches = {j: [] for j in range(k)}       # j -> [(F_j when stuck, condition on the modes)]
+    runtime_groups = []
     for g in sorted(set(group)):
         members = [j for j in range(k) if group[j] == g]
+        if len(members) >= runtime_from:                # solved at run time: c0 and A as expressions
+            runtime_groups.append(FrictionGroup(g, members, [c0[i] for i in members],
+                                                [[A[i, j] for j in members] for i in members]))
+            continue
         if len(members) >= SLOW_GROUP:                  # minutes at 5 and 6 elements: say what takes the time
             announce(f"solving the stuck torques of {len(members)} coupled friction elements "
                      f"({2 ** len(members) - 1} stuck sets; slow beyond {SLOW_GROUP - 1})")
@@ -93,17 +112,21 @@ def resolve_frictions(model_name: str, frictions: list, dvel: list, vel: list, n
                     stuck_branches[j].append((Fj, cond))
     impulses = [[sp.diff(e, F) for e in dvel] for F in Fs]   # dvel/dF_j: the momentum-conserving jump direction
     elems, events, subs = [], [], {}
+    runtime = {j for fg in runtime_groups for j in fg.members}
     for j, (c, F, spec, i) in enumerate(frictions):
         branches = stuck_branches[j]
-        Fstar = branches[0][0] if len(branches) == 1 else sp.Piecewise(*branches, (0, True))
-        F_expr = sp.Piecewise(*branches, (modes[j] * slip[j], True))
-        subs[F] = F_expr
+        if j in runtime:                                 # F stays: its value comes from the run-time solve
+            Fstar = F_expr = F
+        else:
+            Fstar = branches[0][0] if len(branches) == 1 else sp.Piecewise(*branches, (0, True))
+            F_expr = sp.Piecewise(*branches, (modes[j] * slip[j], True))
+            subs[F] = F_expr
         stuck = sp.Eq(modes[j], 0)
         events += [(f"{c.name}.stick_pos", sp.Piecewise((limits[j] - Fstar, stuck), (vel[i], True))),
                    (f"{c.name}.stick_neg", sp.Piecewise((limits[j] + Fstar, stuck), (vel[i], True)))]
         elems.append(FrictionElement(c.name, modes[j], F, Fstar, limits[j], n_pos + i, impulses[j], F_expr,
-                                     group=group[j], sliding=slip[j]))
+                                     group=group[j], sliding=slip[j], runtime=j in runtime))
     dvel = [e.subs(subs) for e in dvel]
     for j, i in enumerate(idx):
         dvel[i] = sp.Piecewise((0, sp.Eq(modes[j], 0)), (dvel[i], True))
-    return elems, modes, dvel, events
+    return elems, modes, dvel, events, runtime_groups
