@@ -121,7 +121,7 @@ class _ScipyMethod(Method):
                 stats["n_rhs"] += solver.nfev
                 stats["n_jac"] += getattr(solver, "njev", 0)
                 stats["n_lu"] += getattr(solver, "nlu", 0)
-                if status or solver.status == "finished":
+                if status or (solver.status == "finished" and not restart):   # an event in the last step restarts
                     break
         except _NonFiniteOutput as e:
             status, msg, t_fail, worst_output = 2, f"non-finite output {e.index}", e.t, e.index

@@ -184,14 +184,21 @@ def test_momentum_is_conserved_by_the_stick_jump():
     assert abs(momentum(x_new) - before) < 1e-14
 
 
-def test_too_many_coupled_elements_is_one_clear_error():
-    with pytest.raises(ModelError, match=r"7 stick/slip friction elements are dynamically coupled .*at most 6"):
+def test_too_many_coupled_elements_is_one_clear_error(monkeypatch):
+    """The bound (MAX_COUPLED, 64: the run-time solve is dense) checked with a lowered one: naming the
+    count, the elements and the bound."""
+    from gearrattle.assembly import friction
+    assert friction.MAX_COUPLED == 64
+    monkeypatch.setattr(friction, "MAX_COUPLED", 6)
+    with pytest.raises(ModelError, match=r"7 stick/slip friction elements are dynamically coupled \(c1, c2, .*c7\); "
+                                         r"at most 6"):
         assemble(chain([1.0] * 7), w0=0.0)
 
 
-def test_a_large_coupled_group_says_what_takes_the_time_on_a_terminal(monkeypatch):
-    """Four and more coupled elements take long to assemble (enumerating the stuck sets): announced
-    on an interactive stderr, silent for three."""
+def test_a_large_closed_form_group_says_what_takes_the_time_on_a_terminal(monkeypatch):
+    """Four and more coupled elements in closed form (``friction_runtime`` raised) take long to
+    assemble (enumerating the stuck sets): announced on an interactive stderr; silent for three,
+    and for four solved at run time (the default)."""
     import io
     import sys
 
@@ -200,9 +207,10 @@ def test_a_large_coupled_group_says_what_takes_the_time_on_a_terminal(monkeypatc
             return True
 
     said = {}
-    for n in (3, 4):
+    for n, runtime in ((3, None), (4, None), (4, 99)):
         monkeypatch.setattr(sys, "stderr", Terminal())
-        assemble(chain([1.0] * n), w0=0.0)
-        said[n] = sys.stderr.getvalue()
-    assert "coupled friction elements" not in said[3]
-    assert "solving the stuck torques of 4 coupled friction elements (15 stuck sets" in said[4]
+        assemble(chain([1.0] * n), w0=0.0, friction_runtime=runtime)
+        said[n, runtime] = sys.stderr.getvalue()
+    assert "coupled friction elements" not in said[3, None]
+    assert "coupled friction elements" not in said[4, None]
+    assert "solving the stuck torques of 4 coupled friction elements (15 stuck sets" in said[4, 99]

@@ -1,0 +1,237 @@
+"""Run-time friction groups (assembly/friction.py, System._runtime_forces, System._active_set).
+
+A coupled group of ``friction_runtime`` or more stick/slip elements keeps its torque symbols; each
+evaluation solves ``A_SS F_S = -(c0_S + A_SN F_N)`` numerically and the mode logic is an
+active-set iteration.  The same group assembled in closed form (``friction_runtime=99``: one
+symbolic solve per stuck subset, modes by enumerating 3**n combinations) is the independent
+computation: both must give the same rhs, Jacobian (the run-time one adds dF/dx by implicit
+differentiation), modes, trajectories and lock/breakaway instants.  Hand-derived cases use the
+unit-inertia Coulomb chain of tests/test_coupled_friction.py.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from gearrattle.assembly import assemble
+from gearrattle.assembly.model_file import load_model
+from gearrattle.components import FrictionClutch, Inertia, Step
+from gearrattle.solver import solve
+from test_coupled_friction import chain, check_stuck_exact, run
+
+from pathlib import Path
+
+MSL = Path(__file__).resolve().parent.parent / "models" / "msl" / "coupled_clutches.toml"
+PY = "scipy-Radau"          # the Python evaluation (rhs, analytic jac, mode logic of System)
+
+
+def four_clutches():
+    """models/msl/coupled_clutches.toml with a fourth clutch to a fifth inertia (J = 0.5, starting
+    at 2 rad/s, engaged by a step at 0.6 s): four dynamically coupled FrictionClutches (sliding
+    torque mu0*fn below the breakaway torque 1.1*mu0*fn, normal forces from signals)."""
+    m, _ = load_model(MSL)
+    m.name = "CoupledClutches4"
+    m.add(Inertia("J5", J=0.5, w_start=2.0), FrictionClutch("clutch4", peak=1.1, fn_max=20.0),
+          Step("step3", startTime=0.6))
+    m.connect("J4.flange_b", "clutch4.flange_a")
+    m.connect("clutch4.flange_b", "J5.flange_a")
+    m.connect("step3.y", "clutch4.f_normalized")
+    return m
+
+
+@pytest.fixture(scope="module")
+def msl4():
+    """{friction_runtime: System} of the four-clutch model: run time and closed form."""
+    return {rt: assemble(four_clutches(), w0=0.0, friction_runtime=rt) for rt in (4, 99)}
+
+
+@pytest.fixture(scope="module")
+def msl4_runs(msl4):
+    return {rt: solve(s, t_end=1.5, sample_rate=2000, method=PY, rtol=1e-9) for rt, s in msl4.items()}
+
+
+def lock_changes(t, locked):
+    """The first sample after each change of a boolean 'locked' history."""
+    return t[1:][np.diff(locked.astype(int)) != 0]
+
+
+def random_states(system, rng, n):
+    """States with random speeds; per state a random mode vector, stuck elements at slip speed 0."""
+    for _ in range(n):
+        x = rng.normal(size=system.nx)
+        mode = rng.choice([-1, 0, 1], system.nm)
+        for f, m in zip(system.frictions, mode):
+            if m == 0:
+                x[f.vel_index] = 0.0
+        yield rng.uniform(0.0, 1.5), x, [int(m) for m in mode]
+
+
+# ----------------------------------------------------------------------------------------------
+# (a) run time == closed form
+
+def test_the_four_clutches_are_one_run_time_group(msl4):
+    rt, cf = msl4[4], msl4[99]
+    assert [g.members for g in rt.friction_groups] == [[0, 1, 2, 3]] and not cf.friction_groups
+    assert all(f.runtime and f.F_expr == f.F for f in rt.frictions)
+    assert rt.state_names == cf.state_names and rt.output_names == cf.output_names
+    assert rt.structure_key != cf.structure_key            # different generated C
+
+
+def test_rhs_jacobian_and_events_equal_the_closed_form_in_every_mode(msl4):
+    """81 mode vectors are possible; 40 random (state, modes) pairs.  The run-time Jacobian (partial
+    plus d rhs/dF dF/dx) equals the closed form's symbolic one, and a central difference of the rhs."""
+    rt, cf = msl4[4], msl4[99]
+    p = rt.parameter_vector()
+    for t, x, mode in random_states(rt, np.random.default_rng(3), 40):
+        np.testing.assert_allclose(rt.rhs(t, x, p, mode=mode), cf.rhs(t, x, p, mode=mode), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(rt.events_at(t, x, p, mode=mode), cf.events_at(t, x, p, mode=mode),
+                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(rt.outputs_at(t, x, p, mode=mode), cf.outputs_at(t, x, p, mode=mode),
+                                   rtol=1e-11, atol=1e-11)
+        J = rt.jac(t, x, p, mode=mode)
+        np.testing.assert_allclose(J, cf.jac(t, x, p, mode=mode), rtol=1e-12, atol=1e-12)
+        h = 1e-6
+        fd = np.column_stack([(rt.rhs(t, x + h * e, p, mode=mode) - rt.rhs(t, x - h * e, p, mode=mode)) / (2 * h)
+                              for e in np.eye(rt.nx)])
+        np.testing.assert_allclose(J, fd, atol=1e-6)
+
+
+def test_active_set_chooses_the_enumerations_modes():
+    """Coulomb elements (sliding = limit): the consistent mode set is unique, so the active-set
+    iteration must find the one the 3**4 enumeration finds, at random rest states (all slip speeds
+    0) and random torques; with the momentum-conserving jump identical."""
+    limits = (3.0, 2.0, 1.5, 1.0)
+    rng = np.random.default_rng(11)
+    for T in (0.5, 4.0, -7.0, 12.0):
+        rt = assemble(chain(limits, T=T), w0=0.0, friction_runtime=4)
+        cf = assemble(chain(limits, T=T), w0=0.0, friction_runtime=99)
+        for _ in range(6):
+            x = np.zeros(rt.nx)
+            x[rt.n_dof:] = rng.choice([0.0, 1e-12, -1e-12, 0.7, -0.4], rt.n_dof)
+            assert rt.init_modes(0.1, x) == cf.init_modes(0.1, x)
+            mode = [int(m) for m in rng.choice([-1, 0, 1], rt.nm)]
+            for f, m in zip(rt.frictions, mode):
+                if m == 0:
+                    x[f.vel_index] = 0.0
+            a, b = rt.update_modes(0.1, x, mode=mode), cf.update_modes(0.1, x, mode=mode)
+            assert a[0] == b[0] and a[2] == b[2], (T, x, mode)
+            np.testing.assert_allclose(a[1], b[1], rtol=0, atol=1e-14)
+
+
+def test_trajectories_and_lock_instants_equal_the_closed_form(msl4, msl4_runs):
+    """Same samples, speeds within 1e-8 rad/s (both at rtol 1e-9; the stuck torques differ only by
+    rounding: numpy LU against sympy's closed form), the same mode at every sample, so the same
+    lock-up and breakaway instants; every clutch locks or breaks away at least once."""
+    a, b = msl4_runs[4], msl4_runs[99]
+    assert a.t[-1] == pytest.approx(1.5) and np.array_equal(a.t, b.t)
+    for i in range(1, 6):
+        np.testing.assert_allclose(a[f"J{i}.w"], b[f"J{i}.w"], rtol=0, atol=1e-8)
+    assert np.array_equal(a.mode, b.mode)
+    for k, f in enumerate(msl4[4].frictions):
+        ia = lock_changes(a.t, a.mode[:, k] == 0)
+        assert len(ia[ia > 0.005]) >= 1, f.name
+        np.testing.assert_array_equal(ia, lock_changes(b.t, b.mode[:, k] == 0))
+
+
+def test_locking_is_exact_and_within_the_limits_at_every_sample(msl4, msl4_runs):
+    """(c) stuck: w_rel exactly 0 and |torque| <= peak*mu0*cgeo*fn; slipping: mu0*fn in the slip direction."""
+    sol = msl4_runs[4]
+    for k, f in enumerate(msl4[4].frictions):
+        stuck = sol.mode[:, k] == 0
+        assert stuck.any() and (~stuck).any(), f.name
+        assert np.all(sol[f"{f.name}.w_rel"][stuck] == 0.0), f.name
+        limit = 1.1 * 0.5 * sol[f"{f.name}.fn"]
+        assert np.all(np.abs(sol[f"{f.name}.friction_torque"][stuck]) <= limit[stuck] * (1 + 1e-12)), f.name
+        slip = ~stuck
+        np.testing.assert_allclose(sol[f"{f.name}.friction_torque"][slip],
+                                   0.5 * sol[f"{f.name}.fn"][slip] * sol.mode[slip, k], atol=1e-12)
+
+
+# ----------------------------------------------------------------------------------------------
+# (b) a breakaway forced by a neighbour's lock, by hand
+
+@pytest.mark.parametrize("runtime", [2, 99])
+def test_a_neighbours_lock_forces_a_breakaway(runtime):
+    """J1 = J2 = J3 = 1, T = 10 on J1, A = c1 (J1-J2, limit 6) stuck, B = c2 (J2-J3, limit 4)
+    slipping with J3 faster (w = 0, 0, 5).  B's torque 4 brakes J3 (w3' = -4) and drives J1+J2:
+    (10 + 4)/2 = 7, A carrying J2's share 7 - 4 = 3 <= 6.  B's slip speed 5 - 11 t closes at
+    t* = 5/11 (w = 35/11).  All stuck, A would carry T (J2 + J3)/3 = 20/3 > 6: A breaks away at
+    t* (J1 runs ahead, mode -1: slip torque -6); J1' = 10 - 6 = 4, J2 + J3 share 6 (3 each), B
+    carries 3 <= 4 and holds.  Every other of the 9 combinations is inconsistent (B slipping
+    backwards would need A to carry 7 > 6 or give J2 a slip acceleration against B's slip).
+    (With B's limit 1 as first proposed the breakaway cannot happen: B slipping below J2 never
+    locks, and from above the consistent set at B's lock is A stuck, B reversing, since A slipping
+    would leave B to carry 3 > 1.)  ``runtime=2`` solves the pair at run time, 99 in closed form."""
+    system = assemble(chain((6.0, 4.0), T=10.0), w0=0.0, friction_runtime=runtime)
+    assert bool(system.friction_groups) == (runtime == 2)
+    sol = run(system, (0.0, 0.0, 5.0), 1.0, PY, n=1101)
+    t, ts = sol.t, 5 / 11
+    w_star = 35 / 11
+    np.testing.assert_allclose(sol["J1.w"], np.where(t < ts, 7 * t, w_star + 4 * (t - ts)), atol=1e-7)
+    np.testing.assert_allclose(sol["J2.w"], np.where(t < ts, 7 * t, w_star + 3 * (t - ts)), atol=1e-7)
+    np.testing.assert_allclose(sol["J3.w"], np.where(t < ts, 5 - 4 * t, w_star + 3 * (t - ts)), atol=1e-7)
+    before, after = t < ts - 1e-3, t > ts + 1e-3
+    assert np.all(sol.mode[before] == [0, 1]) and np.all(sol.mode[after] == [-1, 0])
+    np.testing.assert_allclose(sol["c1.friction_torque"][before], -3.0, rtol=1e-12)   # on J2: +3 (tau_b = -F)
+    np.testing.assert_allclose(sol["c2.friction_torque"][after], -3.0, rtol=1e-12)
+    # the instant: the first sample with A slipping is the first sample after t*
+    k = np.flatnonzero(sol.mode[:, 0] != 0)[0]
+    assert t[k - 1] <= ts < t[k]
+    check_stuck_exact(sol, system)
+
+
+@pytest.mark.parametrize("runtime", [2, 3])
+def test_small_run_time_groups_follow_the_hand_solutions(runtime):
+    """Groups of two and three solved at run time (``friction_runtime`` = their size).
+    Two: the series lock-up of tests/test_coupled_friction.py (L = 3, 2; speeds 10, 5, 0): c1 locks
+    at 1.25 s, c2 at 2.5 s at the common speed 5.  Three: L = 3, 3, 2, T = 2 on J1, speeds
+    (15, 10, 5, 0), all slipping backwards: w' = (T - L1, L1 - L2, L2 - L3, L3) = (-1, 0, 1, 2), so
+    every slip speed -5 closes at rate 1, all at 5 s at w = 10; then one body of J = 4 at T/4, the
+    elements holding J2..J4, J3..J4, J4: F = -1.5, -1, -0.5."""
+    if runtime == 2:
+        system = assemble(chain((3.0, 2.0)), w0=0.0, friction_runtime=2)
+        sol = run(system, (10.0, 5.0, 0.0), 3.0, PY)
+        t = sol.t
+        np.testing.assert_allclose(sol["J3.w"], np.where(t < 1.25, 2 * t, np.where(t < 2.5, 2.5 + 2 * (t - 1.25), 5.0)),
+                                   atol=1e-6)
+        np.testing.assert_allclose(sol["J1.w"], np.where(t < 1.25, 10 - 3 * t, np.where(t < 2.5, 6.25 - (t - 1.25), 5.0)),
+                                   atol=1e-6)
+    else:
+        system = assemble(chain((3.0, 3.0, 2.0), T=2.0), w0=0.0, friction_runtime=3)
+        sol = run(system, (15.0, 10.0, 5.0, 0.0), 7.0, PY)
+        t = sol.t
+        after = 10 + (t - 5) / 2
+        for i, (w0, a) in enumerate(((15, -1), (10, 0), (5, 1), (0, 2))):
+            np.testing.assert_allclose(sol[f"J{i + 1}.w"], np.where(t < 5, w0 + a * t, after), atol=1e-6)
+        late = t > 5.01
+        assert np.all(sol.mode[late] == 0) and np.all(sol.mode[t < 4.99] == -1)
+        for k, F in enumerate((-1.5, -1.0, -0.5)):
+            np.testing.assert_allclose(sol[f"c{k + 1}.friction_torque"][late], F, rtol=1e-9)
+    assert system.friction_groups and len(system.friction_groups[0].members) == runtime
+    check_stuck_exact(sol, system)
+
+
+# ----------------------------------------------------------------------------------------------
+# (d) a group the enumeration could not handle
+
+def test_eight_coupled_clutches_assemble_in_seconds_and_lock_to_the_mean_speed():
+    """Nine unit inertias, eight Coulomb elements, no torque: the closed form would need 255
+    symbolic solves and 3**8 = 6561 combinations per event.  Run time: assembled in seconds; the
+    total momentum (sum of the speeds) is conserved at every sample (internal torques only), and
+    the chain ends as one body at the mean start speed, every element stuck."""
+    limits = (3.0, 1.0, 2.5, 0.5, 2.0, 1.5, 4.0, 1.0)
+    speeds = (6.0, -2.0, 4.0, 0.0, 3.0, -1.0, 5.0, 2.0, -3.0)
+    t0 = time.perf_counter()
+    system = assemble(chain(limits), w0=0.0)            # the default: groups of 4 and more at run time
+    assert time.perf_counter() - t0 < 30
+    assert [g.members for g in system.friction_groups] == [list(range(8))]
+    sol = run(system, speeds, 8.0, PY, n=801)
+    w = np.array([sol[f"J{i + 1}.w"] for i in range(9)])
+    np.testing.assert_allclose(w.sum(axis=0), sum(speeds), rtol=0, atol=1e-8)
+    mean = sum(speeds) / 9
+    assert np.all(sol.mode[-1] == 0)
+    np.testing.assert_allclose(w[:, -1], mean, rtol=0, atol=1e-7)
+    assert (sol.mode[0] != 0).sum() >= 6                 # most slip at the start
+    check_stuck_exact(sol, system)
