@@ -54,6 +54,8 @@ def _body(system, exprs, out="out", index=None):
         mapping[s] = sp.Symbol(f"u[{i}]", real=True)
     for i, s in enumerate(system.mode_symbols):
         mapping[s] = sp.Symbol(f"mode[{i}]", integer=True)
+    for i, s in enumerate(getattr(system, "runtime_F", ())):     # solved first (friction_forces)
+        mapping[s] = sp.Symbol(f"F[{i}]", real=True)
     exprs = [sp.sympify(e).xreplace(mapping) for e in exprs]
     subs, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("c"), optimizations=None)
     pr = _Printer()
@@ -67,6 +69,8 @@ def _body(system, exprs, out="out", index=None):
 
 
 _SIG = "(double t, const double *x, const double *p, const double *u, const int *mode, double *out)"
+#: a function of the run-time friction torques F[GR_NF] as well (computed by friction_forces)
+_SIG_F = "(double t, const double *x, const double *p, const double *u, const int *mode, const double *F, double *out)"
 
 _MODE_LOGIC = r"""
 /* friction(t, x, p, u, mode, fr): per element F, limit, slip acceleration (under the given modes),
@@ -78,22 +82,25 @@ _MODE_LOGIC = r"""
 #define FR_A(i, j)      FR_IMP(j, friction_vel[i] - GR_NDOF)
 #define FR_SIZE         (3 * GR_NM + GR_NM * GR_NDOF)
 
-/* how far the trial modes of the open elements are from consistent, as a torque (0: consistent):
- * stuck, |F| beyond the limit; slipping, a slip acceleration against the slip direction */
+/* how far element k's trial mode is from consistent, as a torque (0: consistent; System._element_violation):
+ * stuck, |F| beyond the limit; slipping, a slip acceleration against the slip direction (over |A_kk|) */
+static double element_violation(const double *fr, const int *trial, int k)
+{
+    if (trial[k] == 0) return fmax(0.0, fabs(FR_F(k)) - FR_LIM(k));
+    return fmax(0.0, -trial[k] * FR_ACC(k)) / fabs(FR_A(k, k));
+}
+
+/* the sum over the open elements (System._violation) */
 static double mode_violation(const double *fr, const int *trial, const int *open_, int n_open)
 {
     double total = 0.0;
-    for (int a = 0; a < n_open; ++a) {
-        const int k = open_[a];
-        if (trial[k] == 0) total += fmax(0.0, fabs(FR_F(k)) - FR_LIM(k));
-        else total += fmax(0.0, -trial[k] * FR_ACC(k)) / fabs(FR_A(k, k));
-    }
+    for (int a = 0; a < n_open; ++a) total += element_violation(fr, trial, open_[a]);
     return total;
 }
-
+@ACTIVE_SET@
 /* the consistent modes of the open elements, group by group (System._choose_modes): the least
  * violation of the 3^n combinations, ties to more stuck elements, then to the first in the order
- * (0, +1, -1) per element, the first open element varying slowest */
+ * (0, +1, -1) per element, the first open element varying slowest@RUNTIME_NOTE@ */
 static void choose_modes(double t, const double *x, const double *p, const double *u, int *mode,
                          const int *is_open)
 {
@@ -102,8 +109,9 @@ static void choose_modes(double t, const double *x, const double *p, const doubl
     for (int g = 0; g < GR_NM; ++g) {
         int n_open = 0, combos = 1;
         for (int k = 0; k < GR_NM; ++k)
-            if (is_open[k] && friction_group[k] == g) { open_[n_open++] = k; combos *= 3; }
-        if (n_open == 0) continue;
+            if (is_open[k] && friction_group[k] == g) open_[n_open++] = k;
+        if (n_open == 0) continue;@DISPATCH@
+        for (int a = 0; a < n_open; ++a) combos *= 3;
         double best_v = 0.0;
         int best_stuck = -1;
         for (int c = 0; c < combos; ++c) {
@@ -202,6 +210,199 @@ static int update_modes(double t, double *x, const double *p, const double *u, i
 """
 
 
+_ACTIVE_SET = r"""
+/* the modes of a run-time group's open elements (System._active_set): all stuck to begin with; then,
+ * one element per iteration, the one of largest violation changes: a stuck one beyond its limit slips
+ * in the direction of its constraint torque, a slipping one whose slip acceleration would reverse its
+ * slip sticks.  The first consistent set; after ACTIVE_SET_BOUND iterations without one, the least
+ * violating set met (the Python path warns there; not expected: see System._active_set) */
+#define ACTIVE_SET_BOUND(n) (4 * (n) + 8)
+static void active_set_modes(double t, const double *x, const double *p, const double *u, int *mode,
+                             const int *open_, int n_open)
+{
+    double fr[FR_SIZE], best_v = HUGE_VAL;
+    int trial[GR_NM], best[GR_NM];
+    for (int k = 0; k < GR_NM; ++k) trial[k] = mode[k];
+    for (int a = 0; a < n_open; ++a) trial[open_[a]] = 0;
+    for (int k = 0; k < GR_NM; ++k) best[k] = trial[k];
+    for (int it = 0; it < ACTIVE_SET_BOUND(n_open); ++it) {
+        int worst = -1;
+        double worst_v = 0.0, total = 0.0;
+        friction(t, x, p, u, trial, fr);
+        for (int a = 0; a < n_open; ++a) {
+            const double v = element_violation(fr, trial, open_[a]);
+            total += v;
+            if (v > worst_v) { worst = open_[a]; worst_v = v; }
+        }
+        if (total < best_v) {
+            best_v = total;
+            for (int k = 0; k < GR_NM; ++k) best[k] = trial[k];
+        }
+        if (worst < 0) {
+            for (int k = 0; k < GR_NM; ++k) mode[k] = trial[k];
+            return;
+        }
+        trial[worst] = trial[worst] == 0 ? (FR_F(worst) > 0 ? 1 : -1) : 0;
+    }
+    for (int k = 0; k < GR_NM; ++k) mode[k] = best[k];
+}
+"""
+
+_DISPATCH = """
+        if (friction_runtime[open_[0]]) {          /* a run-time group: the active-set iteration */
+            active_set_modes(t, x, p, u, mode, open_, n_open);
+            continue;
+        }"""
+
+_RUNTIME_SOLVE = r"""
+/* run-time friction groups (System._runtime_forces): friction_data gives per run-time torque its c0,
+ * then each group's A (row-major), then per torque its sliding magnitude; friction_data_dx the
+ * derivatives of c0 and sliding by x (GR_NX each).  Per group: its size, its first torque in F and
+ * the offset of its A in friction_data's output; per torque its friction element. */
+#define FD_C0(i)        fd[i]
+#define FD_SLIDE(i)     fd[FD_SIZE - GR_NF + (i)]
+#define FDX_C0(i, j)    fdx[(i) * GR_NX + (j)]
+#define FDX_SLIDE(i, j) fdx[(GR_NF + (i)) * GR_NX + (j)]
+
+/* a[n*n] row-major := its LU factors, partial pivoting (rows exchanged as recorded in piv) */
+static void lu_factor(int n, double *a, int *piv)
+{
+    for (int c = 0; c < n; ++c) {
+        int m = c;
+        for (int r = c + 1; r < n; ++r) if (fabs(a[r * n + c]) > fabs(a[m * n + c])) m = r;
+        piv[c] = m;
+        if (m != c)
+            for (int j = 0; j < n; ++j) { const double s = a[c * n + j]; a[c * n + j] = a[m * n + j]; a[m * n + j] = s; }
+        for (int r = c + 1; r < n; ++r) {
+            a[r * n + c] /= a[c * n + c];
+            for (int j = c + 1; j < n; ++j) a[r * n + j] -= a[r * n + c] * a[c * n + j];
+        }
+    }
+}
+
+/* b := A^-1 b with the factors of lu_factor */
+static void lu_solve(int n, const double *a, const int *piv, double *b)
+{
+    for (int c = 0; c < n; ++c) {
+        if (piv[c] != c) { const double s = b[c]; b[c] = b[piv[c]]; b[piv[c]] = s; }
+        for (int r = c + 1; r < n; ++r) b[r] -= a[r * n + c] * b[c];
+    }
+    for (int c = n - 1; c >= 0; --c) {
+        for (int j = c + 1; j < n; ++j) b[c] -= a[c * n + j] * b[j];
+        b[c] /= a[c * n + c];
+    }
+}
+
+/* the run-time torques F[GR_NF] under the modes: slipping F_j = m_j sliding_j, stuck
+ * A_SS F_S = -(c0_S + A_SN F_N); with dF (GR_NF x GR_NX, row-major, or null) dF/dx by implicit
+ * differentiation, A constant */
+static void friction_forces(double t, const double *x, const double *p, const double *u, const int *mode,
+                            double *F, double *dF)
+{
+    double fd[FD_SIZE], fdx[2 * GR_NF * GR_NX], a[GR_FG_MAX * GR_FG_MAX], b[GR_FG_MAX];
+    int S[GR_FG_MAX], N[GR_FG_MAX], piv[GR_FG_MAX];
+    friction_data(t, x, p, u, mode, fd);
+    if (dF) friction_data_dx(t, x, p, u, mode, fdx);
+    for (int g = 0; g < GR_NFG; ++g) {
+        const int n = fg_size[g], st = fg_start[g];
+        const double *A = fd + fg_aoff[g];
+        int nS = 0, nN = 0;
+        for (int i = 0; i < n; ++i) {
+            if (mode[fg_elem[st + i]] == 0) S[nS++] = i;
+            else N[nN++] = i;
+        }
+        for (int i = 0; i < nN; ++i) {
+            const int r = st + N[i];
+            const double m = mode[fg_elem[r]];
+            F[r] = m * FD_SLIDE(r);
+            if (dF) for (int j = 0; j < GR_NX; ++j) dF[r * GR_NX + j] = m * FDX_SLIDE(r, j);
+        }
+        if (nS == 0) continue;
+        for (int i = 0; i < nS; ++i) {
+            double acc = 0.0;
+            for (int j = 0; j < nN; ++j) acc += A[S[i] * n + N[j]] * F[st + N[j]];
+            b[i] = -(FD_C0(st + S[i]) + acc);
+            for (int j = 0; j < nS; ++j) a[i * nS + j] = A[S[i] * n + S[j]];
+        }
+        lu_factor(nS, a, piv);
+        lu_solve(nS, a, piv, b);
+        for (int i = 0; i < nS; ++i) F[st + S[i]] = b[i];
+        if (!dF) continue;
+        for (int c = 0; c < GR_NX; ++c) {
+            for (int i = 0; i < nS; ++i) {
+                double acc = 0.0;
+                for (int j = 0; j < nN; ++j) acc += A[S[i] * n + N[j]] * dF[(st + N[j]) * GR_NX + c];
+                b[i] = -(FDX_C0(st + S[i], c) + acc);
+            }
+            lu_solve(nS, a, piv, b);
+            for (int i = 0; i < nS; ++i) dF[(st + S[i]) * GR_NX + c] = b[i];
+        }
+    }
+}
+"""
+
+
+def _with_forces(system, name: str, body: str) -> str:
+    """C function ``name`` of the model contract with the statements ``body`` (see _body): without
+    run-time friction groups one plain function; with them ``name``_F, a function of the torques F
+    too, and ``name`` computing F first (friction_forces)."""
+    if not system.runtime_F:
+        return f"static void {name}{_SIG}\n{{\n    (void)t; (void)p; (void)u; (void)mode;\n{body}\n}}"
+    return (f"static void {name}_F{_SIG_F}\n{{\n    (void)t; (void)x; (void)p; (void)u; (void)mode; (void)F;\n"
+            f"{body}\n}}\n\n"
+            f"static void {name}{_SIG}\n{{\n    double F[GR_NF];\n"
+            f"    friction_forces(t, x, p, u, mode, F, (double *)0);\n"
+            f"    {name}_F(t, x, p, u, mode, F, out);\n}}")
+
+
+def _runtime_parts(system) -> list[str]:
+    """The sizes, tables and functions of the run-time solve (empty without run-time groups)."""
+    groups = system.friction_groups
+    if not groups:
+        return []
+    sizes = [len(g.members) for g in groups]
+    starts = [sum(sizes[:i]) for i in range(len(sizes))]
+    nf = sum(sizes)
+    aoffs = [nf + sum(n * n for n in sizes[:i]) for i in range(len(sizes))]
+    elems = [int(k) for g in groups for k in g.members]
+    if [system.frictions[k].F for k in elems] != list(system.runtime_F):
+        raise ValueError(f"{comment_text(system.name)}: the run-time friction torques are not its groups' members")
+    fd = system.runtime_friction_exprs()
+    head = "    (void)t; (void)x; (void)p; (void)u; (void)mode;\n"
+    return [
+        f"#define GR_NF {nf}", f"#define GR_NFG {len(groups)}", f"#define GR_FG_MAX {max(sizes)}",
+        f"#define FD_SIZE {len(fd)}",
+        f"static const int fg_size[GR_NFG] = {{{', '.join(map(str, sizes))}}};",
+        f"static const int fg_start[GR_NFG] = {{{', '.join(map(str, starts))}}};",
+        f"static const int fg_aoff[GR_NFG] = {{{', '.join(map(str, aoffs))}}};",
+        f"static const int fg_elem[GR_NF] = {{{', '.join(map(str, elems))}}};",
+        f"static void friction_data{_SIG}\n{{\n{head}{_body(system, fd)}\n}}",
+        f"static void friction_data_dx{_SIG}\n{{\n{head}{_body(system, system.runtime_friction_dx_exprs())}\n}}",
+        _RUNTIME_SOLVE,
+    ]
+
+
+def _jacobian(system) -> str:
+    """jac: d rhs/dx, modes fixed; with run-time groups the partial one plus d rhs/dF dF/dx."""
+    if not system.runtime_F:
+        return _with_forces(system, "jac", _body(system, list(system.jacobian_exprs)))
+    head = "    (void)t; (void)x; (void)p; (void)u; (void)mode; (void)F;\n"
+    return "\n\n".join([
+        f"static void jac_x{_SIG_F}\n{{\n{head}{_body(system, list(system.jacobian_exprs))}\n}}",
+        f"static void jac_F{_SIG_F}\n{{\n{head}{_body(system, system.jacobian_F_exprs)}\n}}",
+        f"static void jac{_SIG}\n{{\n"
+        "    double F[GR_NF], dF[GR_NF * GR_NX], JF[GR_NX * GR_NF];\n"
+        "    friction_forces(t, x, p, u, mode, F, dF);\n"
+        "    jac_x(t, x, p, u, mode, F, out);\n"
+        "    jac_F(t, x, p, u, mode, F, JF);\n"
+        "    for (int i = 0; i < GR_NX; ++i)\n"
+        "        for (int j = 0; j < GR_NX; ++j) {\n"
+        "            double acc = 0.0;\n"
+        "            for (int k = 0; k < GR_NF; ++k) acc += JF[i * GR_NF + k] * dF[k * GR_NX + j];\n"
+        "            out[i * GR_NX + j] += acc;\n"
+        "        }\n}"])
+
+
 def generate_c(system) -> str:
     from .system import STICK_SPEED
     nx, npar, nu, ny, ng, nm = system.nx, system.np_, system.nu, system.ny, system.ng, system.nm
@@ -225,16 +426,14 @@ def generate_c(system) -> str:
         "/* states: " + ", ".join(f"x[{i}] {comment_text(n)}" for i, n in enumerate(system.state_names)) + " */",
         "/* parameters: " + ", ".join(f"p[{i}] {comment_text(n)}" for i, n in enumerate(system.param_names)) + " */",
         "",
-        f"static void rhs{_SIG}\n{{\n    (void)t; (void)p; (void)u; (void)mode;\n{_body(system, system.rhs_exprs)}\n}}",
+        *(piece for part in _runtime_parts(system) for piece in (part, "")),
+        _with_forces(system, "rhs", _body(system, system.rhs_exprs)),
         "",
-        f"static void jac{_SIG}\n{{\n    (void)t; (void)p; (void)u; (void)mode;\n"
-        f"{_body(system, list(system.jacobian_exprs))}\n}}",
+        _jacobian(system),
         "",
-        f"static void outputs{_SIG}\n{{\n    (void)t; (void)p; (void)u; (void)mode;\n"
-        f"{_body(system, system.output_exprs)}\n}}",
+        _with_forces(system, "outputs", _body(system, system.output_exprs)),
         "",
-        f"static void events{_SIG}\n{{\n    (void)t; (void)p; (void)u; (void)mode;\n"
-        f"{_body(system, system.event_exprs) if ng else '    (void)x; (void)out;'}\n}}",
+        _with_forces(system, "events", _body(system, system.event_exprs) if ng else "    (void)x; (void)out;"),
         "",
         "/* for the warm start (ctypes, system/numeric.py): the position starts in terms of the parameters",
         " * (System.start_state) and the flange speed of each source balancing the losses (resolve_parameters) */",
@@ -255,9 +454,14 @@ def generate_c(system) -> str:
         groups = ", ".join(str(int(f.group)) for f in system.frictions)
         parts.append(f"static const int friction_vel[GR_NM] = {{{vel_idx}}};")
         parts.append(f"static const int friction_group[GR_NM] = {{{groups}}};")
-        parts.append(f"static void friction{_SIG}\n{{\n    (void)t; (void)p; (void)u; (void)mode;\n"
-                     f"{_body(system, system.friction_exprs())}\n}}")
-        parts.append(_MODE_LOGIC)
+        runtime = {int(k) for g in system.friction_groups for k in g.members}
+        parts.append(_with_forces(system, "friction", _body(system, system.friction_exprs())))
+        if runtime:
+            flags = ", ".join("1" if k in runtime else "0" for k in range(nm))
+            parts.append(f"static const int friction_runtime[GR_NM] = {{{flags}}};")
+        parts.append(_MODE_LOGIC.replace("@ACTIVE_SET@", _ACTIVE_SET if runtime else "")
+                     .replace("@DISPATCH@", _DISPATCH if runtime else "")
+                     .replace("@RUNTIME_NOTE@", "; a run-time group by its active-set iteration" if runtime else ""))
     else:
         parts.append("static void init_modes(double t, const double *x, const double *p, const double *u, int *mode)\n"
                      "{ (void)t; (void)x; (void)p; (void)u; (void)mode; }\n"

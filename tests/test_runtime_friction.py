@@ -235,3 +235,129 @@ def test_eight_coupled_clutches_assemble_in_seconds_and_lock_to_the_mean_speed()
     np.testing.assert_allclose(w[:, -1], mean, rtol=0, atol=1e-7)
     assert (sol.mode[0] != 0).sum() >= 6                 # most slip at the start
     check_stuck_exact(sol, system)
+
+
+# ----------------------------------------------------------------------------------------------
+# the generated C (system/codegen.py): the same run-time solve and active-set mode logic
+
+@pytest.fixture(scope="module")
+def compiled(msl4):
+    from gearrattle.solver.compiled_methods import compiled_model
+    return compiled_model(msl4[4])
+
+
+@pytest.mark.parametrize("runtime", [2, 4])
+def test_compiled_rhs_jacobian_outputs_events_and_modes_equal_pythons(runtime):
+    """Random states in random modes of a four-element chain (one group solved at run time either
+    way; ``runtime=2`` also covers the solve's small case) and of the four-clutch model: the C and
+    the Python path agree to rounding (the same LU with partial pivoting, summation order aside),
+    and choose the same modes (init_modes, update_modes with its jump) from every start."""
+    from gearrattle.solver.compiled_methods import compiled_model
+    systems = [assemble(chain((3.0, 2.0, 1.5, 1.0), T=2.0), w0=0.0, friction_runtime=runtime)]
+    if runtime == 4:
+        systems.append(assemble(four_clutches(), w0=0.0, friction_runtime=4))
+    for s in systems:
+        cm, p = compiled_model(s), s.parameter_vector()
+        seen = set()
+        for t, x, mode in random_states(s, np.random.default_rng(5), 40):
+            seen.add(tuple(mode))
+            np.testing.assert_allclose(cm.rhs(t, x, p, mode=mode), s.rhs(t, x, p, mode=mode), rtol=1e-13, atol=1e-13)
+            np.testing.assert_allclose(cm.jac(t, x, p, mode=mode), s.jac(t, x, p, mode=mode), rtol=1e-13, atol=1e-13)
+            np.testing.assert_allclose(cm.outputs(t, x, p, mode=mode), s.outputs_at(t, x, p, mode=mode),
+                                       rtol=1e-13, atol=1e-13)
+            np.testing.assert_allclose(cm.events(t, x, p, mode=mode), s.events_at(t, x, p, mode=mode),
+                                       rtol=1e-13, atol=1e-13)
+            assert list(cm.init_modes(t, x, p)) == s.init_modes(t, x, p)
+            changed_c, x_c, mode_c = cm.update_modes(t, x, p, None, mode)
+            changed_py, x_py, mode_py = s.update_modes(t, x, p, None, mode)
+            assert list(mode_c) == mode_py and changed_c == changed_py
+            np.testing.assert_allclose(x_c, x_py, rtol=0, atol=1e-14)
+        assert len(seen) >= 30
+
+
+def test_compiled_default_solve_equals_the_python_solve(msl4):
+    """The default method (compiled DOPRI5 here) against the Python evaluation under scipy's Radau,
+    both at rtol 1e-9 with the speeds' atol scaled to 1e-9 rad/s: each is within 4e-8 rad/s of a
+    rtol 1e-12 reference (measured), so they must agree to 1e-7; the mode at every sample, hence
+    every lock and breakaway instant, is the same.  Against the closed form under the same compiled
+    integrator the run-time group differs by rounding only (1e-12)."""
+    rt, cf = msl4[4], msl4[99]
+    kw = dict(t_end=1.5, sample_rate=2000, rtol=1e-9, atol_scale=1e-3)
+    c = solve(rt, **kw)
+    assert c.stats["method"] == "dopri5"
+    py = solve(rt, method=PY, **kw)
+    closed = solve(cf, **kw)
+    assert np.array_equal(c.t, py.t) and c.t[-1] == pytest.approx(1.5)
+    for i in range(1, 6):
+        np.testing.assert_allclose(c[f"J{i}.w"], py[f"J{i}.w"], rtol=0, atol=1e-7)
+        np.testing.assert_allclose(c[f"J{i}.w"], closed[f"J{i}.w"], rtol=0, atol=1e-12)
+    assert np.array_equal(c.mode, py.mode) and np.array_equal(c.mode, closed.mode)
+    for f in rt.frictions:
+        stuck = c.mode[:, rt.frictions.index(f)] == 0
+        assert np.all(c[f"{f.name}.w_rel"][stuck] == 0.0)
+
+
+def test_compiled_eight_clutches_run_and_lock_to_the_mean_speed():
+    """The group of eight (tests above) under every compiled integrator: momentum conserved,
+    everything stuck at the mean speed at the end, exact locking at every sample."""
+    limits = (3.0, 1.0, 2.5, 0.5, 2.0, 1.5, 4.0, 1.0)
+    speeds = (6.0, -2.0, 4.0, 0.0, 3.0, -1.0, 5.0, 2.0, -3.0)
+    system = assemble(chain(limits), w0=0.0)
+    for method in ("dopri5", "rodas4"):
+        sol = run(system, speeds, 8.0, method, n=801)
+        w = np.array([sol[f"J{i + 1}.w"] for i in range(9)])
+        np.testing.assert_allclose(w.sum(axis=0), sum(speeds), rtol=0, atol=1e-9)
+        assert np.all(sol.mode[-1] == 0)
+        np.testing.assert_allclose(w[:, -1], sum(speeds) / 9, rtol=0, atol=1e-9)
+        check_stuck_exact(sol, system)
+
+
+# ----------------------------------------------------------------------------------------------
+# the FMU: strict C99 sources, validated, Co-Simulation follows the in-process compiled solve
+
+def fmu_worker(fmu, names):
+    from fmpy import simulate_fmu
+    from fmpy.validation import validate_fmu
+    problems = validate_fmu(fmu)
+    res = simulate_fmu(fmu, fmi_type="CoSimulation", stop_time=1.5, output_interval=1e-3, output=names)
+    return {"problems": [str(p) for p in problems], "time": res["time"].tolist(), **{n: res[n].tolist() for n in names}}
+
+
+if __name__ == "__main__":
+    import json
+    import sys
+    print("RESULT:" + json.dumps(fmu_worker(*json.loads(sys.argv[1]))))
+    sys.exit(0)
+
+
+def test_an_fmu_of_the_four_clutches_builds_as_strict_c99_and_runs(msl4, tmp_path):
+    import json
+    import shutil
+    import subprocess
+    import sys
+    import zipfile
+    from gearrattle.fmu_export.export import export_fmu
+    system = msl4[4]
+    fmu = export_fmu(system, tmp_path / "CoupledClutches4.fmu")
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(tmp_path / "u")
+    src = tmp_path / "u" / "sources"
+    model_c = (src / "CoupledClutches4_model.c").read_text()
+    assert "friction_forces" in model_c and "active_set_modes" in model_c
+    if shutil.which("gcc"):
+        for f in sorted(src.glob("*.c")):
+            r = subprocess.run(["gcc", "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-fPIC", "-c", f.name,
+                                "-o", str(tmp_path / (f.name + ".o"))], cwd=src, capture_output=True, text=True,
+                               timeout=300)
+            assert r.returncode == 0, f"{f.name}: {r.stderr}"
+    names = [f"J{i}.w" for i in range(1, 6)]
+    r = subprocess.run([sys.executable, str(Path(__file__).resolve()), json.dumps([str(fmu), names])],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT:"))[len("RESULT:"):])
+    assert out["problems"] == []
+    t = np.array(out["time"])
+    assert t[-1] == pytest.approx(1.5)
+    ref = solve(system, t_out=t, rtol=1e-6)
+    for n in names:     # the same generated C and DOPRI5 (tolerance 1e-6), both stepping onto each 1 ms point
+        np.testing.assert_allclose(out[n], ref[n], rtol=0, atol=1e-12, err_msg=n)
