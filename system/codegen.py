@@ -295,11 +295,11 @@ static void lu_solve(int n, const double *a, const int *piv, double *b)
 
 /* the run-time torques F[GR_NF] under the modes: slipping F_j = m_j sliding_j, stuck
  * A_SS F_S = -(c0_S + A_SN F_N); with dF (GR_NF x GR_NX, row-major, or null) dF/dx by implicit
- * differentiation, A constant */
+ * differentiation, A constant (fdx: room for friction_data_dx, 2 GR_NF GR_NX; null when dF is) */
 static void friction_forces(double t, const double *x, const double *p, const double *u, const int *mode,
-                            double *F, double *dF)
+                            double *F, double *dF, double *fdx)
 {
-    double fd[FD_SIZE], fdx[2 * GR_NF * GR_NX], a[GR_FG_MAX * GR_FG_MAX], b[GR_FG_MAX];
+    double fd[FD_SIZE], a[GR_FG_MAX * GR_FG_MAX], b[GR_FG_MAX];
     int S[GR_FG_MAX], N[GR_FG_MAX], piv[GR_FG_MAX];
     friction_data(t, x, p, u, mode, fd);
     if (dF) friction_data_dx(t, x, p, u, mode, fdx);
@@ -351,7 +351,7 @@ def _with_forces(system, name: str, body: str) -> str:
     return (f"static void {name}_F{_SIG_F}\n{{\n    (void)t; (void)x; (void)p; (void)u; (void)mode; (void)F;\n"
             f"{body}\n}}\n\n"
             f"static void {name}{_SIG}\n{{\n    double F[GR_NF];\n"
-            f"    friction_forces(t, x, p, u, mode, F, (double *)0);\n"
+            f"    friction_forces(t, x, p, u, mode, F, (double *)0, (double *)0);\n"
             f"    {name}_F(t, x, p, u, mode, F, out);\n}}")
 
 
@@ -391,8 +391,8 @@ def _jacobian(system) -> str:
         f"static void jac_x{_SIG_F}\n{{\n{head}{_body(system, list(system.jacobian_exprs))}\n}}",
         f"static void jac_F{_SIG_F}\n{{\n{head}{_body(system, system.jacobian_F_exprs)}\n}}",
         f"static void jac{_SIG}\n{{\n"
-        "    double F[GR_NF], dF[GR_NF * GR_NX], JF[GR_NX * GR_NF];\n"
-        "    friction_forces(t, x, p, u, mode, F, dF);\n"
+        "    double F[GR_NF], dF[GR_NF * GR_NX], JF[GR_NX * GR_NF], fdx[2 * GR_NF * GR_NX];\n"
+        "    friction_forces(t, x, p, u, mode, F, dF, fdx);\n"
         "    jac_x(t, x, p, u, mode, F, out);\n"
         "    jac_F(t, x, p, u, mode, F, JF);\n"
         "    for (int i = 0; i < GR_NX; ++i)\n"
