@@ -2,7 +2,10 @@
 
 Generated from the same sympy expressions as the Python evaluation (common subexpressions
 eliminated), so the compiled solver and the FMU cannot disagree with the Python path.
-The stick/slip mode logic below mirrors System.init_modes / System.update_modes.
+The stick/slip mode logic below mirrors System.init_modes / System.update_modes.  A run-time
+friction group (assembly/friction.py) has its torques F solved before every evaluation by
+friction_forces (System._runtime_forces; jac adds d rhs/dF dF/dx) and its modes found by
+active_set_modes (System._active_set).
 """
 from __future__ import annotations
 

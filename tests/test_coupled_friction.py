@@ -57,7 +57,9 @@ def run(system, speeds, t_end, method, n=None):
             k = int(owner[1:])
             x0[i] = w[f"J{k + 1}"] - w[f"J{k}"]
     t_out = np.linspace(0.0, t_end, n or int(round(t_end * 100)) + 1)
-    return solve(system, t_out=t_out, x0=x0, method=method, rtol=1e-8)
+    sol = solve(system, t_out=t_out, x0=x0, method=method, rtol=1e-8)
+    assert np.array_equal(sol.t, t_out)         # every sample: a run must not end early (an event in its last step)
+    return sol
 
 
 def check_stuck_exact(sol, system):

@@ -120,6 +120,19 @@ def test_active_set_chooses_the_enumerations_modes():
             np.testing.assert_allclose(a[1], b[1], rtol=0, atol=1e-14)
 
 
+def test_active_set_and_enumeration_agree_on_the_four_clutches(msl4):
+    """FrictionClutch slides below its breakaway torque (peak 1.1), so a consistent set need not be
+    unique in general; both mode logics start from / prefer stuck elements, and at random rest
+    states and instants of the four-clutch model (normal forces on and off) they choose alike."""
+    rt, cf = msl4[4], msl4[99]
+    rng = np.random.default_rng(2)
+    for _ in range(60):
+        x = np.zeros(rt.nx)
+        x[rt.n_dof:] = rng.choice([0.0, 0.0, 1e-12, 0.5, -0.5], rt.n_dof) * rng.uniform(0.1, 20)
+        t = rng.uniform(0.0, 1.5)
+        assert rt.init_modes(t, x) == cf.init_modes(t, x), (t, x)
+
+
 def test_trajectories_and_lock_instants_equal_the_closed_form(msl4, msl4_runs):
     """Same samples, speeds within 1e-8 rad/s (both at rtol 1e-9; the stuck torques differ only by
     rounding: numpy LU against sympy's closed form), the same mode at every sample, so the same
