@@ -137,41 +137,20 @@ static void choose_modes(double t, const double *x, const double *p, const doubl
     }
 }
 
-/* a[n*n] row-major, b[n]: b := a^-1 b by Gaussian elimination with partial pivoting (n <= GR_NM) */
-static void small_solve(int n, double *a, double *b)
-{
-    for (int c = 0; c < n; ++c) {
-        int piv = c;
-        for (int r = c + 1; r < n; ++r) if (fabs(a[r * n + c]) > fabs(a[piv * n + c])) piv = r;
-        if (piv != c) {
-            for (int j = 0; j < n; ++j) { double s = a[c * n + j]; a[c * n + j] = a[piv * n + j]; a[piv * n + j] = s; }
-            double s = b[c]; b[c] = b[piv]; b[piv] = s;
-        }
-        for (int r = c + 1; r < n; ++r) {
-            const double f = a[r * n + c] / a[c * n + c];
-            for (int j = c; j < n; ++j) a[r * n + j] -= f * a[c * n + j];
-            b[r] -= f * b[c];
-        }
-    }
-    for (int c = n - 1; c >= 0; --c) {
-        for (int j = c + 1; j < n; ++j) b[c] -= a[c * n + j] * b[j];
-        b[c] /= a[c * n + c];
-    }
-}
-
 /* internal impulses through every stuck element, momentum conserving, that bring their slip
  * speeds to exactly 0 (System._stick_jump) */
 static void stick_jump(double t, double *x, const double *p, const double *u, const int *mode)
 {
     double fr[FR_SIZE], a[GR_NM * GR_NM], P[GR_NM];
-    int stuck[GR_NM], n = 0;
+    int stuck[GR_NM], piv[GR_NM], n = 0;
     friction(t, x, p, u, mode, fr);
     for (int k = 0; k < GR_NM; ++k) if (mode[k] == 0) stuck[n++] = k;
     for (int i = 0; i < n; ++i) {
         P[i] = -x[friction_vel[stuck[i]]];
         for (int j = 0; j < n; ++j) a[i * n + j] = FR_A(stuck[i], stuck[j]);
     }
-    small_solve(n, a, P);
+    lu_factor(n, a, piv);
+    lu_solve(n, a, piv, P);
     for (int j = 0; j < n; ++j)
         for (int i = 0; i < GR_NDOF; ++i) x[GR_NDOF + i] += FR_IMP(stuck[j], i) * P[j];
     for (int i = 0; i < n; ++i) x[friction_vel[stuck[i]]] = 0.0;
@@ -257,16 +236,8 @@ _DISPATCH = """
             continue;
         }"""
 
-_RUNTIME_SOLVE = r"""
-/* run-time friction groups (System._runtime_forces): friction_data gives per run-time torque its c0,
- * then each group's A (row-major), then per torque its sliding magnitude; friction_data_dx the
- * derivatives of c0 and sliding by x (GR_NX each).  Per group: its size, its first torque in F and
- * the offset of its A in friction_data's output; per torque its friction element. */
-#define FD_C0(i)        fd[i]
-#define FD_SLIDE(i)     fd[FD_SIZE - GR_NF + (i)]
-#define FDX_C0(i, j)    fdx[(i) * GR_NX + (j)]
-#define FDX_SLIDE(i, j) fdx[(GR_NF + (i)) * GR_NX + (j)]
-
+#: Gaussian elimination with partial pivoting: the stick jump and the run-time friction solve
+_LU = r"""
 /* a[n*n] row-major := its LU factors, partial pivoting (rows exchanged as recorded in piv) */
 static void lu_factor(int n, double *a, int *piv)
 {
@@ -295,6 +266,17 @@ static void lu_solve(int n, const double *a, const int *piv, double *b)
         b[c] /= a[c * n + c];
     }
 }
+"""
+
+_RUNTIME_SOLVE = r"""
+/* run-time friction groups (System._runtime_forces): friction_data gives per run-time torque its c0,
+ * then each group's A (row-major), then per torque its sliding magnitude; friction_data_dx the
+ * derivatives of c0 and sliding by x (GR_NX each).  Per group: its size, its first torque in F and
+ * the offset of its A in friction_data's output; per torque its friction element. */
+#define FD_C0(i)        fd[i]
+#define FD_SLIDE(i)     fd[FD_SIZE - GR_NF + (i)]
+#define FDX_C0(i, j)    fdx[(i) * GR_NX + (j)]
+#define FDX_SLIDE(i, j) fdx[(GR_NF + (i)) * GR_NX + (j)]
 
 /* the run-time torques F[GR_NF] under the modes: slipping F_j = m_j sliding_j, stuck
  * A_SS F_S = -(c0_S + A_SN F_N); with dF (GR_NF x GR_NX, row-major, or null) dF/dx by implicit
@@ -429,6 +411,7 @@ def generate_c(system) -> str:
         "/* states: " + ", ".join(f"x[{i}] {comment_text(n)}" for i, n in enumerate(system.state_names)) + " */",
         "/* parameters: " + ", ".join(f"p[{i}] {comment_text(n)}" for i, n in enumerate(system.param_names)) + " */",
         "",
+        *([_LU, ""] if nm else []),
         *(piece for part in _runtime_parts(system) for piece in (part, "")),
         _with_forces(system, "rhs", _body(system, system.rhs_exprs)),
         "",
