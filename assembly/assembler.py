@@ -18,6 +18,7 @@ import functools
 import hashlib
 import inspect
 import math
+import numbers
 import sys
 import types
 from collections import Counter, defaultdict
@@ -221,6 +222,11 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
     ``friction_runtime``: coupled stick/slip groups of at least this many elements are solved at run
     time (default :data:`~gearrattle.assembly.friction.RUNTIME_GROUP`; assembly/friction.py).
     """
+    runtime_from = RUNTIME_GROUP if friction_runtime is None else friction_runtime
+    if isinstance(runtime_from, bool) or not isinstance(runtime_from, numbers.Integral) or runtime_from < 1:
+        raise ModelError(f"{model.name}: friction_runtime = {runtime_from!r}: must be an integer >= 1 (the smallest "
+                         f"coupled group of stick/slip elements solved at run time)")
+    runtime_from = int(runtime_from)
     check_names(model)
     check_ports(model)
     bodies, where = merge_bodies(model)
@@ -365,7 +371,6 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
     dvel = [accel[r.index] for r in sel.roots] + [rel_acc(c.name) for c, _, _ in sel.tree_edges]
 
     # stick/slip friction: the coupled constraint torques, resolved by mode (assembly/friction.py)
-    runtime_from = RUNTIME_GROUP if friction_runtime is None else int(friction_runtime)
     friction_elems, modes, dvel, friction_events, friction_groups = resolve_frictions(
         model.name, frictions, dvel, vel, len(pos), runtime_from)
     for fg in friction_groups:          # the run-time solve (and its Jacobian) takes A as constant in x

@@ -11,6 +11,7 @@ unit-inertia Coulomb chain of tests/test_coupled_friction.py.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,8 +21,6 @@ from gearrattle.assembly.model_file import load_model
 from gearrattle.components import FrictionClutch, Inertia, Step
 from gearrattle.solver import solve
 from test_coupled_friction import chain, check_stuck_exact, run
-
-from pathlib import Path
 
 MSL = Path(__file__).resolve().parent.parent / "models" / "msl" / "coupled_clutches.toml"
 PY = "scipy-Radau"          # the Python evaluation (rhs, analytic jac, mode logic of System)
@@ -224,6 +223,13 @@ def test_small_run_time_groups_follow_the_hand_solutions(runtime):
             np.testing.assert_allclose(sol[f"c{k + 1}.friction_torque"][late], F, rtol=1e-9)
     assert system.friction_groups and len(system.friction_groups[0].members) == runtime
     check_stuck_exact(sol, system)
+
+
+@pytest.mark.parametrize("bad", [0, -2, 2.5, True, "4"])
+def test_a_bad_friction_runtime_is_one_clear_error(bad):
+    from gearrattle.assembly.model import ModelError
+    with pytest.raises(ModelError, match=r"coulomb_chain: friction_runtime = .*: must be an integer >= 1"):
+        assemble(chain((1.0, 1.0)), w0=0.0, friction_runtime=bad)
 
 
 # ----------------------------------------------------------------------------------------------
