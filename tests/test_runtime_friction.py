@@ -294,6 +294,48 @@ def test_compiled_rhs_jacobian_outputs_events_and_modes_equal_pythons(runtime):
         assert len(seen) >= 30
 
 
+def two_groups():
+    """J1 -c1- J2 -c2- J3 -spring- J4 -c3- J5 -c4- J6 -c5- J7 -c6- J8, a torque on J1: the spring
+    separates a pair (closed form under friction_runtime=4) from a group of four (run time)."""
+    from gearrattle.assembly.model import Model
+    from gearrattle.components import HarmonicTorque, SpringDamper
+    from test_coupled_friction import Coulomb
+    m = Model("two_groups")
+    J = [m.add(Inertia(f"J{i + 1}", J=0.5 + 0.25 * i)) for i in range(8)]
+    m.connect(m.add(HarmonicTorque("src", mean=3.0, w_c=1.0)).flange, J[0].flange_a)
+    links = {0: "c1", 1: "c2", 2: "k", 3: "c3", 4: "c4", 5: "c5", 6: "c6"}
+    for i, name in links.items():
+        c = m.add(SpringDamper(name, k=40.0, d=0.5) if name == "k" else Coulomb(name, L=1.0 + 0.5 * i))
+        m.connect(J[i].flange_b, c.flange_a)
+        m.connect(c.flange_b, J[i + 1].flange_a)
+    return m
+
+
+def test_compiled_mixed_closed_form_and_run_time_groups_equal_python(tmp_path):
+    """A closed-form pair and a run-time group of four in one model: the generated C (strict C99)
+    dispatches each group to its own mode logic, and agrees with the Python path."""
+    import shutil
+    import subprocess
+    from gearrattle.solver.compiled_methods import compiled_model
+    s = assemble(two_groups(), w0=0.0, friction_runtime=4)
+    assert sorted(len(g.members) for g in s.friction_groups) == [4] and len({f.group for f in s.frictions}) == 2
+    if shutil.which("gcc"):
+        (tmp_path / "m.c").write_text(s.c_source)
+        csrc = Path(__file__).resolve().parent.parent / "solver" / "csrc"
+        r = subprocess.run(["gcc", "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-I", str(csrc), "-c", "m.c"],
+                           cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+    cm, p = compiled_model(s), s.parameter_vector()
+    for t, x, mode in random_states(s, np.random.default_rng(8), 30):
+        np.testing.assert_allclose(cm.rhs(t, x, p, mode=mode), s.rhs(t, x, p, mode=mode), rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(cm.jac(t, x, p, mode=mode), s.jac(t, x, p, mode=mode), rtol=1e-13, atol=1e-12)
+        assert list(cm.init_modes(t, x, p)) == s.init_modes(t, x, p)
+        changed_c, x_c, mode_c = cm.update_modes(t, x, p, None, mode)
+        changed_py, x_py, mode_py = s.update_modes(t, x, p, None, mode)
+        assert list(mode_c) == mode_py and changed_c == changed_py
+        np.testing.assert_allclose(x_c, x_py, rtol=0, atol=1e-14)
+
+
 def test_compiled_default_solve_equals_the_python_solve(msl4):
     """The default method (compiled DOPRI5 here) against the Python evaluation under scipy's Radau,
     both at rtol 1e-9 with the speeds' atol scaled to 1e-9 rad/s: each is within 4e-8 rad/s of a
