@@ -225,6 +225,20 @@ def test_small_run_time_groups_follow_the_hand_solutions(runtime):
     check_stuck_exact(sol, system)
 
 
+def test_an_active_set_out_of_iterations_warns_and_takes_the_least_violating_set(monkeypatch):
+    """At rest with T = 6 on J1 of the (3, 2.5) chain, all stuck is inconsistent (c1 would carry
+    4 > 3: tests/test_coupled_friction.py); one iteration allowed, the iteration cannot reach the
+    consistent set: a RuntimeWarning naming the elements, and the one set met (all stuck)."""
+    from gearrattle.system import system as system_module
+    s = assemble(chain((3.0, 2.5), T=6.0), w0=0.0, friction_runtime=2)
+    x = np.zeros(s.nx)
+    assert s.init_modes(0.0, x) == [-1, 0]
+    monkeypatch.setattr(system_module, "active_set_bound", lambda n: 1)
+    with pytest.warns(RuntimeWarning, match=r"no consistent stick/slip modes for the coupled friction elements "
+                                            r"c1, c2 at t = .* in 1 active-set iterations; .*1 N\*m beyond"):
+        assert s.init_modes(0.0, x) == [0, 0]
+
+
 @pytest.mark.parametrize("bad", [0, -2, 2.5, True, "4"])
 def test_a_bad_friction_runtime_is_one_clear_error(bad):
     from gearrattle.assembly.model import ModelError
