@@ -162,6 +162,81 @@ class Wrap(sp.Function):
         return -sp.floor(x / P)
 
 
+def harmonic_sum(theta, coeffs):
+    """sum_i a_i cos(m_i theta) + b_i sin(m_i theta) for ``coeffs`` = (m_1, a_1, b_1, m_2, ...) with
+    increasing integers m_i >= 1: one cos and one sin, then the multiples by the angle-addition
+    recurrence (what the generated C's gr_harmonics does, operation for operation)."""
+    c1, s1 = math.cos(theta), math.sin(theta)
+    c, s, k, total = 1.0, 0.0, 0, 0.0
+    for i in range(0, len(coeffs), 3):
+        m, a, b = int(coeffs[i]), float(coeffs[i + 1]), float(coeffs[i + 2])
+        while k < m:
+            c, s = c * c1 - s * s1, s * c1 + c * s1
+            k += 1
+        total += a * c + b * s
+    return total
+
+
+class HarmonicSum(sp.Function):
+    """``HarmonicSum(theta, m_1, a_1, b_1, ...)`` = sum_i a_i cos(m_i theta) + b_i sin(m_i theta): a
+    Fourier series in one angle with integer multiples m_1 < m_2 < ... and number coefficients.
+    Written as one function so the C (solver/csrc via system/codegen.py) evaluates it with one
+    cos and one sin instead of one cos per order."""
+    is_real = True
+
+    @classmethod
+    def of(cls, angle, orders, amplitudes, phases):
+        """sum_k A_k cos(k angle + phase_k) as a HarmonicSum of a common base angle, or None when the
+        orders have no common step that makes them multiples up to MAX_MULTIPLE."""
+        base = _common_step([float(k) for k in orders])
+        if base is None:
+            return None
+        terms = {}
+        for k, A, ph in zip(orders, amplitudes, phases):
+            m = int(round(float(k) / base))
+            a, b = terms.get(m, (0.0, 0.0))
+            terms[m] = (a + float(A) * math.cos(float(ph)), b - float(A) * math.sin(float(ph)))
+        args = [x for m in sorted(terms) for x in (sp.Integer(m), sp.Float(terms[m][0], 17), sp.Float(terms[m][1], 17))]
+        return cls(base * angle, *args)
+
+    @property
+    def coefficients(self):
+        return self.args[1:]
+
+    def fdiff(self, argindex=1):
+        if argindex != 1:
+            raise sp.ArgumentIndexError(self, argindex)
+        c = self.coefficients
+        args = [x for i in range(0, len(c), 3)
+                for x in (c[i], sp.Float(float(c[i]) * float(c[i + 2]), 17), sp.Float(-float(c[i]) * float(c[i + 1]), 17))]
+        return HarmonicSum(self.args[0], *args)
+
+    def _eval_evalf(self, prec):
+        theta = self.args[0].evalf(prec)
+        if theta.is_Number:
+            return sp.Float(harmonic_sum(float(theta), [float(x) for x in self.coefficients]), prec)
+        return None
+
+
+#: largest multiple of the common step that HarmonicSum.of accepts (beyond: one cos per order)
+MAX_MULTIPLE = 1024
+
+
+def _common_step(orders):
+    """The largest d with every order an integer multiple of d (at most MAX_MULTIPLE), or None."""
+    from fractions import Fraction
+    if not orders or any(not (math.isfinite(k) and k > 0) for k in orders):
+        return None
+    fracs = [Fraction(k).limit_denominator(64) for k in orders]
+    if any(abs(float(f) - k) > 1e-12 * k for f, k in zip(fracs, orders)):
+        return None
+    num = math.gcd(*[f.numerator * (math.lcm(*[g.denominator for g in fracs]) // f.denominator) for f in fracs])
+    base = Fraction(num, math.lcm(*[f.denominator for f in fracs]))
+    if max(fracs) / base > MAX_MULTIPLE:
+        return None
+    return float(base)
+
+
 @dataclass
 class FrictionSpec:
     """A Coulomb friction torque inside a compliant law, for the stick/slip formulation.

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import sympy as sp
 
-from .base import POSITIVE, Constructor, Law, ParameterError, ParamSpec, PartialOneFlange, dataclass_field_docs
+from .base import POSITIVE, Constructor, HarmonicSum, Law, ParameterError, ParamSpec, PartialOneFlange, dataclass_field_docs
 from .files import shown, shown_key
 
 #: most orders of one source (explicit lists and n_orders of an engine cycle): each order is a term
@@ -139,5 +139,8 @@ class HarmonicTorque(PartialOneFlange):
         v = self.values
         phases = v["phases"] or [0.0] * len(v["orders"])
         crank = p["w_c"] * t + p["ramp"] * t ** 2 / 2
-        T = p["mean"] + sum(A * sp.cos(k * crank + ph) for k, A, ph in zip(v["orders"], v["amplitudes"], phases))
+        series = HarmonicSum.of(crank, v["orders"], v["amplitudes"], phases)
+        if series is None:      # orders without a common step: one cos each
+            series = sum(A * sp.cos(k * crank + ph) for k, A, ph in zip(v["orders"], v["amplitudes"], phases))
+        T = p["mean"] + series
         return Law(tau=-T, power_in=T * w, outputs={"torque": T})

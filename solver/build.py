@@ -48,7 +48,7 @@ HEADERS = (CSRC_DIR / "gr_model.h", CSRC_DIR / "gr_integrators.h")
 
 #: No -ffast-math: results must be bitwise reproducible.  -ffp-contract=off keeps the compiler from
 #: fusing multiply-adds, so results do not depend on whether the target has FMA.
-DEFAULT_CFLAGS: tuple[str, ...] = ("-O2", "-fPIC", "-shared", "-ffp-contract=off")
+DEFAULT_CFLAGS: tuple[str, ...] = ("-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno")
 
 #: A temporary file in the cache older than this [s] belongs to a build that will not finish.
 STALE_SECONDS = 3600.0

@@ -6,6 +6,7 @@ The stick/slip mode logic below mirrors System.init_modes / System.update_modes.
 """
 from __future__ import annotations
 
+import hashlib
 import math
 import re
 
@@ -39,8 +40,53 @@ class _Printer(C99CodePrinter):
     def _print_Wrap(self, expr):
         return f"gr_wrap({self._print(expr.args[0])}, {self._print(expr.args[1])})"
 
+    def _print_HarmonicSum(self, expr):
+        return f"gr_harmonics({self._print(expr.args[0])}, {_series_name(expr)}, {len(expr.coefficients) // 3})"
+
     def _print_Relational(self, expr):
         return f"({self._print(expr.lhs)} {expr.rel_op} {self._print(expr.rhs)})"
+
+
+def _series_name(expr) -> str:
+    return "gr_series_" + hashlib.sha256(repr([float(c) for c in expr.coefficients]).encode()).hexdigest()[:16]
+
+
+#: sum_i a_i cos(m_i theta) + b_i sin(m_i theta), coefficient rows (m_i, a_i, b_i), m_i increasing:
+#: the multiples of theta by the angle-addition recurrence (components/base.py harmonic_sum)
+_HARMONICS_C = r"""static double gr_harmonics(double theta, const double *coef, int n)
+{
+    const double c1 = cos(theta), s1 = sin(theta);
+    double c = 1.0, s = 0.0, total = 0.0;
+    int i, k = 0;
+    for (i = 0; i < n; i++) {
+        const int m = (int)coef[3 * i];
+        while (k < m) {
+            const double cn = c * c1 - s * s1;
+            s = s * c1 + c * s1;
+            c = cn;
+            k++;
+        }
+        total += coef[3 * i + 1] * c + coef[3 * i + 2] * s;
+    }
+    return total;
+}"""
+
+
+def _series_tables(exprs_lists) -> list[str]:
+    """The coefficient table of every HarmonicSum in the expressions (and gr_harmonics if any)."""
+    from ..components.base import HarmonicSum
+    found = {}
+    for exprs in exprs_lists:
+        for e in exprs:
+            for h in sp.sympify(e).atoms(HarmonicSum):
+                found[_series_name(h)] = h
+    if not found:
+        return []
+    lines = [_HARMONICS_C]
+    for name in sorted(found):
+        values = ", ".join(repr(float(c)) for c in found[name].coefficients)
+        lines.append(f"static const double {name}[] = {{{values}}};")
+    return lines + [""]
 
 
 def _body(system, exprs, out="out", index=None):
@@ -222,6 +268,9 @@ def generate_c(system) -> str:
         "",
         "static inline double gr_wrap(double x, double P) { return x - P * floor(x / P); }",
         "",
+        *_series_tables([system.rhs_exprs, system.jacobian_exprs, system.output_exprs, system.event_exprs,
+                         system._start_exprs, list(system.balance.values()),
+                         system.friction_exprs() if system.nm else []]),
         "/* states: " + ", ".join(f"x[{i}] {comment_text(n)}" for i, n in enumerate(system.state_names)) + " */",
         "/* parameters: " + ", ".join(f"p[{i}] {comment_text(n)}" for i, n in enumerate(system.param_names)) + " */",
         "",

@@ -17,6 +17,7 @@ from functools import cached_property
 import numpy as np
 import sympy as sp
 
+from ..components.base import harmonic_sum
 from .numeric import SystemBase
 
 
@@ -39,7 +40,11 @@ def _wrap(x, P):
     return x - P * math.floor(x / P)
 
 
-_LAMBDA_MODULES = [{"Wrap": _wrap}, "math"]
+def _harmonics(theta, *coeffs):
+    return harmonic_sum(theta, coeffs)
+
+
+_LAMBDA_MODULES = [{"Wrap": _wrap, "HarmonicSum": _harmonics}, "math"]
 #: |relative speed| below which a friction element counts as at rest when modes are initialised
 STICK_SPEED = 1e-9
 
