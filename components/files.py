@@ -8,7 +8,8 @@ filling memory.  Limits (bytes):
 =====================  ==========  ===========================================
 ``MODEL_FILE_LIMIT``   1 MiB       model files (``load_model``, a sweep's model)
 ``SWEEP_FILE_LIMIT``   4 MiB       sweep files (room for ~10^5 explicit cases)
-``CSV_LIMIT``          64 MiB      measured pressure traces (``pressure_csv``)
+``CSV_LIMIT``          64 MiB      measured pressure traces (``pressure_csv``), time series
+                                   (:func:`read_csv_columns`, ``TimeTable`` from = "csv")
 =====================  ==========  ===========================================
 
 Within :func:`recording_reads` every file read is noted with the sha256 of the bytes read, so
@@ -22,13 +23,14 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import hashlib
+import math
 import os
 import reprlib
 import stat
 from .errors import UserError
 
 __all__ = ["CSV_LIMIT", "FileReadError", "MODEL_FILE_LIMIT", "SWEEP_FILE_LIMIT", "note_read", "read_bounded",
-           "recording_reads", "shown", "shown_key"]
+           "read_csv_columns", "recording_reads", "shown", "shown_key"]
 
 MODEL_FILE_LIMIT = 1 << 20
 SWEEP_FILE_LIMIT = 4 << 20
@@ -101,6 +103,63 @@ def read_bounded(path, limit: int, what: str) -> bytes:
     if reads is not None:
         reads[os.path.realpath(src)] = hashlib.sha256(data).hexdigest()
     return data
+
+
+def read_csv_columns(path, columns: dict[str, str], what: str, *, max_rows: int,
+                     increasing: str | None = None) -> list[list[float]]:
+    """The columns named in the header of the CSV file ``path``, as finite numbers, one list per entry
+    of ``columns`` ({the parameter that names it, e.g. "load.column": its header name}).
+
+    The first line that is neither blank nor a comment (``#``) is the header; columns are chosen by
+    their header names only, never by position.  Fields are separated by commas, else semicolons,
+    else tabs, else white space (whichever the header uses first).  The column of the parameter
+    ``increasing`` (e.g. time) must increase strictly from row to row.  Read through
+    :func:`read_bounded` (``CSV_LIMIT``); at most ``max_rows`` data rows.  Every problem is one
+    :class:`FileReadError` line ``"<path>: [line <n>: ]<problem>"``; OSError if it cannot be opened.
+    """
+    src = os.fspath(path)
+    try:
+        lines = read_bounded(src, CSV_LIMIT, what).decode("utf-8-sig").splitlines()
+    except UnicodeDecodeError as exc:
+        raise FileReadError(f"{src}: {what} is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    rows = ((n, text.strip()) for n, text in enumerate(lines, start=1))
+    rows = [(n, text) for n, text in rows if text and not text.startswith("#")]
+    if not rows:
+        raise FileReadError(f"{src}: {what} has no header line (the first line names the columns)")
+    head_line, head = rows[0]
+    sep = next((c for c in ",;\t" if c in head), None)
+
+    def fields(text):
+        return [f.strip().strip('"').strip() for f in (text.split(sep) if sep else text.split())]
+    names = fields(head)
+    where = {}
+    for param, header in columns.items():
+        hits = [i for i, name in enumerate(names) if name == header]
+        if len(hits) != 1:
+            problem = "no column" if not hits else "more than one column"
+            raise FileReadError(f"{src}: line {head_line}: {problem} named {shown(header)} ({param}); the header "
+                                f"has {', '.join(shown(n) for n in names[:12])}{', ...' if len(names) > 12 else ''}")
+        where[param] = hits[0]
+    if len(rows) - 1 > max_rows:
+        raise FileReadError(f"{src}: {what} has {len(rows) - 1} data rows, more than the limit of {max_rows} "
+                            f"(resample the series)")
+    out = [[] for _ in columns]
+    for n, text in rows[1:]:
+        cells = fields(text)
+        for k, (param, i) in enumerate(where.items()):
+            cell = cells[i] if i < len(cells) else ""
+            try:
+                value = float(cell)
+            except ValueError:
+                raise FileReadError(f"{src}: line {n}: column {shown(columns[param])}: cannot read {shown(cell)} "
+                                    f"as a number") from None
+            if not math.isfinite(value):
+                raise FileReadError(f"{src}: line {n}: column {shown(columns[param])}: {shown(cell)} is not a finite number")
+            if param == increasing and out[k] and value <= out[k][-1]:
+                raise FileReadError(f"{src}: line {n}: column {shown(columns[param])}: {value!r} is not greater than "
+                                    f"the previous {out[k][-1]!r} (it must increase strictly)")
+            out[k].append(value)
+    return out
 
 
 def shown(value, limit: int = SHOWN_LIMIT) -> str:

@@ -2,14 +2,22 @@
 and the block Product (Modelica.Blocks.Math.Product), a source computed from two signals.
 
 Connect ``<source>.y`` to a component's signal port (FrictionClutch.f_normalized, Torque.tau).
+TimeTable's rows may come from a CSV file (``from = "csv"``: the columns named ``time`` and
+``column`` in its header; :meth:`TimeTable.from_csv`).
 Every discontinuity (a step, the corners of a ramp or table) is an event, so the integrator
 restarts there instead of stepping across it.  At the instant itself a source gives its value
 from before (Modelica: after the event iteration): the integrator's event is the first instant
 past the switch, and a step that ends on the switch must integrate the old value to its end.
 """
+from pathlib import Path
+
 import sympy as sp
 
-from .base import POSITIVE, ParamSpec, PartialSignalSource, Signal, check_table, interpolate
+from .base import POSITIVE, Constructor, ParameterError, ParamSpec, PartialSignalSource, Signal, check_table, interpolate
+from .files import FileReadError, read_csv_columns
+
+#: most rows of a TimeTable: each row is a piece of the generated equations and an event
+MAX_TABLE_ROWS = 1000
 
 
 def _after(t, start, value):
@@ -61,15 +69,52 @@ class Ramp(PartialSignalSource):
         return Signal(p["offset"] + ramp, {"start": t - t0, "end": t - t0 - T})
 
 
+#: the keys of TimeTable's from = "csv" besides offset and startTime
+CSV_KEYS = {
+    "file": ParamSpec("", None, "the CSV file (relative to the model file), its first line a header naming "
+                      "the columns", kind=Path),
+    "column": ParamSpec("", None, "header name of the column of y", kind=str),
+    "time": ParamSpec("", "time", "header name of the column of time in s", kind=str),
+}
+
+
 class TimeTable(PartialSignalSource):
     DOC = ("Table signal: y = offset before startTime, then offset + the table [time, y] interpolated "
-           "linearly (extrapolated through its first or last two rows).")
+           "linearly (extrapolated through its first or last two rows); from = \"csv\": the table read from "
+           "the columns time and column of a CSV file.")
     PARAMS = {"table": ParamSpec("1", doc="rows [time in s, y] flattened: [t_1, y_1, t_2, y_2, ...]",
                                  structural=True, kind=list),
               "offset": _OFFSET, "startTime": _START}
 
+    @classmethod
+    def constructors(cls):
+        return {"csv": Constructor("from_csv", CSV_KEYS, required=("file", "column"),
+                                   component_params=("offset", "startTime"))}
+
+    @classmethod
+    def from_csv(cls, name, *, file, column, time="time", **params):
+        """The table of the columns ``time`` [s] and ``column`` of the CSV ``file`` (by their header
+        names); ``params``: offset, startTime.  Every problem with the file is one ParameterError
+        naming ``<name>.file``, the file and the line."""
+        try:
+            times, values = read_csv_columns(file, {f"{name}.time": time, f"{name}.column": column},
+                                             f"time series of {name}", max_rows=MAX_TABLE_ROWS,
+                                             increasing=f"{name}.time")
+        except FileReadError as e:
+            raise ParameterError(f"{name}.file: {e}") from None
+        except OSError as e:
+            raise ParameterError(f"{name}.file: {file}: cannot read ({e.strerror or e})") from None
+        if len(times) < 1:
+            raise ParameterError(f"{name}.file: {file}: no data rows below the header")
+        src = cls(name, table=[v for row in zip(times, values) for v in row], **params)
+        src.file = str(file)
+        return src
+
     def validate(self):
         self.rows = check_table(self.name, "table", self.values["table"])
+        if len(self.rows) > MAX_TABLE_ROWS:
+            raise ParameterError(f"{self.name}.table: {len(self.rows)} rows, more than the limit of {MAX_TABLE_ROWS} "
+                                 f"(each row is a piece of the equations and an event; resample it)")
 
     def signal(self, t, p):
         events = {"start": t - p["startTime"]}
