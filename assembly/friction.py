@@ -68,7 +68,15 @@ def resolve_frictions(model_name: str, frictions: list, dvel: list, vel: list, n
     Fs = [F for _, F, _, _ in frictions]
     idx = [i for *_, i in frictions]
     limits = [spec.limit for _, _, spec, _ in frictions]
-    slip = [spec.limit if spec.sliding is None else spec.sliding for _, _, spec, _ in frictions]
+    limits_neg = [spec.limit if spec.limit_neg is None else spec.limit_neg for _, _, spec, _ in frictions]
+    slip = []
+    for j, (_, _, spec, _) in enumerate(frictions):
+        pos = spec.limit if spec.sliding is None else spec.sliding
+        # one-sided magnitudes: the slipping torque by the slip direction (the mode), never by the
+        # speed, which is 0 when a slip starts
+        neg = pos if spec.sliding_neg is None and spec.limit_neg is None else (
+            limits_neg[j] if spec.sliding_neg is None else spec.sliding_neg)
+        slip.append(pos if neg is pos else sp.Piecewise((neg, modes[j] < 0), (pos, True)))
     zero = {F: 0 for F in Fs}
     A = sp.Matrix(k, k, lambda i, j: sp.diff(dvel[idx[i]], Fs[j]))
     c0 = [dvel[i].subs(zero) for i in idx]
@@ -100,8 +108,11 @@ def resolve_frictions(model_name: str, frictions: list, dvel: list, vel: list, n
         subs[F] = F_expr
         stuck = sp.Eq(modes[j], 0)
         events += [(f"{c.name}.stick_pos", sp.Piecewise((limits[j] - Fstar, stuck), (vel[i], True))),
-                   (f"{c.name}.stick_neg", sp.Piecewise((limits[j] + Fstar, stuck), (vel[i], True)))]
-        elems.append(FrictionElement(c.name, modes[j], F, Fstar, limits[j], n_pos + i, impulses[j], F_expr,
+                   (f"{c.name}.stick_neg", sp.Piecewise((limits_neg[j] + Fstar, stuck), (vel[i], True)))]
+        # the bound |F| is held to: by the side the stuck torque is on, where the two sides differ
+        limit = limits[j] if limits_neg[j] is limits[j] else sp.Piecewise((limits_neg[j], Fstar < 0),
+                                                                           (limits[j], True))
+        elems.append(FrictionElement(c.name, modes[j], F, Fstar, limit, n_pos + i, impulses[j], F_expr,
                                      group=group[j], sliding=slip[j]))
     dvel = [e.subs(subs) for e in dvel]
     for j, i in enumerate(idx):

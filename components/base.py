@@ -246,9 +246,15 @@ class FrictionSpec:
     while ``|F| <= limit``.  ``limit`` may depend on the relative angle (stage-dependent hysteresis).
     ``sliding``, if given, is the magnitude while slipping where it differs from the stuck limit
     (Modelica's friction: a breakaway peak above the sliding friction, a speed-dependent mu).
+    ``limit_neg`` and ``sliding_neg``, if given, are the bound and the slipping magnitude on the
+    negative side where they differ from the positive one (a one-way clutch: stuck while
+    ``-limit_neg <= F <= limit``, slipping at ``F = -sliding_neg`` for ``w_rel < 0``);
+    ``sliding_neg`` defaults to ``limit_neg`` when that is given, else to the positive side's.
     """
     limit: Any
     sliding: Any = None
+    limit_neg: Any = None
+    sliding_neg: Any = None
 
 
 @dataclass
