@@ -8,7 +8,9 @@ Steps (each a function below, each inspectable on its own):
 3. ``select_states``: a spanning forest of the body graph whose edges are the compliant elements.
    States are each free root's angle and speed as deviations from the reference rotation
    ``w0*t`` and the relative angle and speed across every tree edge (the paper's Eq. 3 in
-   general form), so that every state is small and the backlash stays resolvable.
+   general form), so that every state is small and the backlash stays resolvable.  A kinematic
+   constraint among several bodies (PartialConstraint: a planetary) makes one of them follow the
+   others: its tree hangs from it in place of a root.
 4. ``build_equations``: the component laws, the body torque balances J*a = sum of torques, the
    state derivatives, the stick/slip friction constraint, outputs and event indicators.
 """
@@ -27,8 +29,8 @@ from pathlib import Path
 import networkx as nx
 import sympy as sp
 
-from ..components.base import (LAW_OUTPUT_UNITS, ParameterError, PartialCompliant, PartialOneFlange, PartialRigid,
-                               check_component_name)
+from ..components.base import (LAW_OUTPUT_UNITS, ParameterError, PartialCompliant, PartialConstraint,
+                               PartialOneFlange, PartialRigid, check_component_name)
 from ..system.cache import announce
 from ..system.numeric import NumericSystem, code_version, parameter_table
 from ..system.system import System
@@ -157,6 +159,62 @@ class StateSelection:
     loop_edges: list               # compliant elements not in the forest
     order: list                    # bodies in BFS order
     parent: dict = field(default_factory=dict)   # body index -> (component, parent Body)
+    dependent: dict = field(default_factory=dict)  # body index -> the constraint (PartialConstraint) it follows
+
+
+def _declares_start(body) -> bool:
+    return any(c.start_speed() is not None or c.start_angle() is not None for c, _ in body.inertias)
+
+
+def _constrained_components(model: Model, ccs, comp_of, by_index, where):
+    """For the kinematic constraints (PartialConstraint): which body of which connected component of
+    compliant elements follows each (cc index -> (constraint, body)), and the order of the components
+    (the bodies a constraint's follower depends on first).  A constraint must join separate drivelines:
+    two of its bodies already joined (by compliant elements or another constraint) close a loop."""
+    joined = list(range(len(ccs)))
+
+    def root(k):
+        while joined[k] != k:
+            k = joined[k]
+        return k
+
+    def imposed(k):
+        return any(by_index[i].kinematic is not None for i in ccs[k])
+
+    deps = nx.DiGraph()
+    deps.add_nodes_from(range(len(ccs)))
+    dependent = {}
+    for c in model.components.values():
+        if not isinstance(c, PartialConstraint):
+            continue
+        members = [(port, where[port.path][0]) for port, _ in c.constraint(c.values)]
+        tops = [root(comp_of[b.index]) for _, b in members]
+        if len(set(tops)) < len(tops):
+            raise ModelError(f"{model.name}: {c.name}: its flanges {', '.join(p.path for p, _ in members)} are "
+                             f"joined otherwise (rigidly, through compliant elements or another constraint): the "
+                             f"loop through the constraint is not supported, connect each flange to its own driveline")
+        for port, b in members:
+            if b.kinematic is not None and not b.kinematic[0].exact_acceleration:
+                raise ModelError(f"{model.name}: {c.name}: {port.path} is on an input-driven boundary "
+                                 f"({b.kinematic[0].name}); a kinematic constraint needs its acceleration")
+        free = [(port, b) for port, b in members if not imposed(comp_of[b.index]) and comp_of[b.index] not in dependent]
+        if not free:
+            raise ModelError(f"{model.name}: {c.name}: over-constrained: the motion of every flange "
+                             f"({', '.join(p.path for p, _ in members)}) is imposed already")
+        # the follower: a body without a declared start, the last flange among equals
+        port, X = min(reversed(free), key=lambda pb: _declares_start(pb[1]))
+        if _declares_start(X):
+            inertias = ", ".join(i.name for i, _ in X.inertias)
+            raise ModelError(f"{model.name}: {c.name}: the motion of {port.path} follows from its other flanges, "
+                             f"so {inertias} may declare no w_start / phi_start (leave them 'free')")
+        k = comp_of[X.index]
+        dependent[k] = (c, X)
+        for _, b in members:
+            if b is not X:
+                deps.add_edge(comp_of[b.index], k)
+        for top in tops:
+            joined[top] = tops[0]
+    return dependent, list(nx.lexicographical_topological_sort(deps))
 
 
 def select_states(model: Model, bodies, where) -> StateSelection:
@@ -168,16 +226,23 @@ def select_states(model: Model, bodies, where) -> StateSelection:
             A, B = where[c.flange_a.path][0], where[c.flange_b.path][0]
             g.add_edge(A.index, B.index, key=c.name, comp=c)
     by_index = {b.index: b for b in bodies}
-    roots, tree, order, parent, used = [], [], [], {}, set()
-    for cc in sorted(nx.connected_components(g), key=min):
-        members = [by_index[i] for i in sorted(cc)]
+    roots, tree, order, parent, used, followers = [], [], [], {}, set(), {}
+    ccs = sorted(nx.connected_components(g), key=min)
+    comp_of = {i: k for k, cc in enumerate(ccs) for i in cc}
+    dependent, sequence = _constrained_components(model, ccs, comp_of, by_index, where)
+    for k in sequence:
+        members = [by_index[i] for i in sorted(ccs[k])]
         # bodies whose motion is imposed with its acceleration (Fixed, PrescribedSpeed) root the forest;
         # input-driven ones (MotionInput) stay boundaries reached through loop edges, so that no
         # state derivative needs the acceleration of an input
         kin = [b for b in members if b.kinematic is not None and b.kinematic[0].exact_acceleration]
         boundary = [b for b in members if b.kinematic is not None and b not in kin]
         free = [b for b in members if b.kinematic is None]
-        if kin:
+        if k in dependent:                       # follows a constraint: its tree hangs from that body
+            constraint, X = dependent[k]
+            followers[X.index] = constraint
+            frontier = [X]
+        elif kin:
             frontier = kin
         elif free:
             root = max(free, key=lambda b: sum(_inertia(c, c.values) * f * f for c, f in b.inertias))
@@ -204,7 +269,7 @@ def select_states(model: Model, bodies, where) -> StateSelection:
                     nxt.append(child)
             queue = nxt
     loops = [d["comp"] for _, _, k, d in g.edges(keys=True, data=True) if k not in used]
-    return StateSelection(roots, tree, loops, order, parent)
+    return StateSelection(roots, tree, loops, order, parent, followers)
 
 
 # --- 4. equations ---------------------------------------------------------------------------------
@@ -262,6 +327,13 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
         elif b.index in root_state:
             i = root_state[b.index]
             Phi[b.index], W[b.index] = w0_sym * t + pos[i], w0_sym + vel[i]
+        elif b.index in sel.dependent:             # sum c_i f_i Phi_i = 0 solved for this body
+            c = sel.dependent[b.index]
+            terms = [(where[port.path], coef) for port, coef in c.constraint(psyms[c.name])]
+            (_, fx), cx = next(((B, f), coef) for (B, f), coef in terms if B is b)
+            others = [(B, f, coef) for (B, f), coef in terms if B is not b]
+            Phi[b.index] = -sum(coef * f * Phi[B.index] for B, f, coef in others) / (cx * fx)
+            W[b.index] = -sum(coef * f * W[B.index] for B, f, coef in others) / (cx * fx)
         else:
             c, par = sel.parent[b.index]
             i = edge_state[c.name]
@@ -336,6 +408,22 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
         for k, e in law.outputs.items():
             outputs.append(output(model, c, k, e))
         losses_of[c.name] = loss_terms[first_loss:]
+
+    # kinematic constraints: their torques lambda, solved from the bodies' accelerations
+    constraints = []
+    for c in comps.values():
+        if isinstance(c, PartialConstraint):
+            lam = sp.Symbol(f"__lambda_{c.name}", real=True)
+            terms = [(port, where[port.path], coef) for port, coef in c.constraint(psyms[c.name])]
+            for port, (B, f), coef in terms:
+                torque[B.index] += f * coef * lam        # flange torque -coef*lam: the body feels f*coef*lam
+                outputs.append(output(model, c, f"tau_{port.name}", -coef * lam))
+            constraints.append((lam, terms))
+    if constraints:
+        subs_lam = solve_constraints(constraints, bodies, torque, t, psyms, usyms)
+        for k in list(torque):
+            torque[k] = sp.sympify(torque[k]).xreplace(subs_lam)
+        outputs = [(n, sp.sympify(e).xreplace(subs_lam), u) for n, e, u in outputs]
 
     # Newton for every free body, imposed motion for kinematic ones
     accel = {}
@@ -443,6 +531,23 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
                   mesh_wheels={c.name: model.inertia_on(f"{c.name}.flange_b")
                                for c in comps.values() if "mesh" in c.CAPABILITIES}),
     )
+
+
+def solve_constraints(constraints, bodies, torque, t, psyms, usyms) -> dict:
+    """The torques lambda_k of the kinematic constraints sum_i c_ki f_i Phi_i = 0: with every free body
+    at J a = its torques (lambda's included) and imposed bodies at their acceleration, the constraints
+    differentiated twice are linear in the lambdas (coefficients: inertias and ratios only)."""
+    lams = [lam for lam, _ in constraints]
+
+    def acc(B):
+        if B.kinematic is not None:
+            kc, f = B.kinematic
+            return kc.kinematics(t, psyms[kc.name], usyms)[2] / f
+        return torque[B.index] / sum(_inertia(c, psyms[c.name]) * f * f for c, f in B.inertias)
+    eqs = [sum(coef * f * acc(B) for _, (B, f), coef in terms) for _, terms in constraints]
+    M = sp.Matrix([[sp.diff(e, lam) for lam in lams] for e in eqs])
+    b = sp.Matrix([-e.subs({lam: 0 for lam in lams}) for e in eqs])
+    return dict(zip(lams, M.LUsolve(b) if len(lams) > 1 else [b[0] / M[0, 0]]))
 
 
 def potential_rates(c, p, t, q, v, phi_a, w_a):

@@ -513,6 +513,22 @@ class PartialRigid(Component):
         return []
 
 
+class PartialConstraint(Component):
+    """A rigid kinematic constraint among several flanges that merges none of them (an ideal planetary
+    gear: three flanges, one constraint).  :meth:`constraint` gives coefficients c_i with
+
+        sum_i c_i * phi_i = 0,   flange torques tau_i = -c_i * lambda,
+
+    lambda the constraint torque the assembler solves for (a Lagrange multiplier: the flange powers
+    sum to -lambda * sum c_i w_i = 0).  The assembler makes one of the flanges' bodies follow the
+    others (its speed is no state), solves lambda from the bodies' accelerations and reports the flange
+    torques as the outputs ``<name>.tau_<port>``."""
+
+    def constraint(self, p) -> list[tuple[Port, Any]]:
+        """[(flange, c_i)] in the order the ports are declared."""
+        raise NotImplementedError
+
+
 @dataclass
 class Signal:
     """What a signal source gives the assembler: its value as a sympy expression of time and its
