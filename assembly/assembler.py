@@ -19,6 +19,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import inspect
+import itertools
 import math
 import sys
 import types
@@ -409,21 +410,25 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
             outputs.append(output(model, c, k, e))
         losses_of[c.name] = loss_terms[first_loss:]
 
-    # kinematic constraints: their torques lambda, solved from the bodies' accelerations
-    constraints = []
-    for c in comps.values():
-        if isinstance(c, PartialConstraint):
-            lam = sp.Symbol(f"__lambda_{c.name}", real=True)
-            terms = [(port, where[port.path], coef) for port, coef in c.constraint(psyms[c.name])]
-            for port, (B, f), coef in terms:
-                torque[B.index] += f * coef * lam        # flange torque -coef*lam: the body feels f*coef*lam
-                outputs.append(output(model, c, f"tau_{port.name}", -coef * lam))
-            constraints.append((lam, terms))
-    if constraints:
-        subs_lam = solve_constraints(constraints, bodies, torque, t, psyms, usyms)
-        for k in list(torque):
-            torque[k] = sp.sympify(torque[k]).xreplace(subs_lam)
-        outputs = [(n, sp.sympify(e).xreplace(subs_lam), u) for n, e, u in outputs]
+    # kinematic constraints: their flange torques, solved from the bodies' accelerations (a lossy one's
+    # by the direction of the power flow through it)
+    constrained = [c for c in comps.values() if isinstance(c, PartialConstraint)]
+    if constrained:
+        flange_torques, flow_events = solve_constraints(model, constrained, where, torque, W, t, psyms, usyms,
+                                                        [(c.name, F) for c, F, _, _ in frictions])
+        for c in constrained:
+            lost = sp.Integer(0)
+            for port, _ in c.constraint(psyms[c.name]):
+                B, f = where[port.path]
+                tau = flange_torques[port.path]
+                torque[B.index] += -f * tau              # the body feels minus the flange torque
+                outputs.append(output(model, c, f"tau_{port.name}", tau))
+                lost += tau * f * W[B.index]             # the flange powers into the gear: its loss
+            if c.efficiency(psyms[c.name]) is not None:
+                outputs.append(output(model, c, "loss_power", lost, of_law=True))
+                loss_terms.append(lost)
+                losses_of[c.name] = [lost]
+        events += flow_events
 
     # Newton for every free body, imposed motion for kinematic ones
     accel = {}
@@ -533,21 +538,78 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
     )
 
 
-def solve_constraints(constraints, bodies, torque, t, psyms, usyms) -> dict:
-    """The torques lambda_k of the kinematic constraints sum_i c_ki f_i Phi_i = 0: with every free body
-    at J a = its torques (lambda's included) and imposed bodies at their acceleration, the constraints
-    differentiated twice are linear in the lambdas (coefficients: inertias and ratios only)."""
-    lams = [lam for lam, _ in constraints]
+#: largest number of lossy constraints (LossyGear) in one model: their power-flow directions make 2**n cases
+MAX_LOSSY = 4
 
-    def acc(B):
+
+def solve_constraints(model, constrained, where, torque, W, t, psyms, usyms, friction_symbols):
+    """The flange torques of the kinematic constraints sum_i c_ki f_i Phi_i = 0 (PartialConstraint).
+
+    With flange torques tau_i = -c_i kappa_i lambda_k (kappa_i = 1, or at the flange of a lossy
+    constraint 1/eta while the power flows into the gear there and eta while it flows out), every free
+    body at J a = its torques and imposed bodies at their acceleration, the constraints differentiated
+    twice are linear in the lambdas.  For a lossy constraint, of the two directions exactly one is
+    consistent (the torque through the gear is monotone in lambda and keeps its sign in both cases):
+    the torques are a Piecewise over the directions, with events where the torque at its flange or
+    the flange's speed changes sign.  Returns ({flange path: tau}, events)."""
+    lams, kappas, taus = [], [], {}
+    for c in constrained:
+        lam = sp.Symbol(f"__lambda_{c.name}", real=True)
+        lams.append(lam)
+        eff = c.efficiency(psyms[c.name])
+        for port, coef in c.constraint(psyms[c.name]):
+            kappa = 1
+            if eff is not None and port is eff[0]:
+                kappa = sp.Symbol(f"__kappa_{c.name}", real=True)
+                kappas.append((kappa, c, port, eff[1]))
+            taus[port.path] = -coef * kappa * lam
+    if len(kappas) > MAX_LOSSY:
+        raise ModelError(f"{model.name}: {len(kappas)} lossy gears ({', '.join(k[1].name for k in kappas)}); at "
+                         f"most {MAX_LOSSY} are supported")
+    total = defaultdict(lambda: sp.Integer(0), torque)
+    for c in constrained:
+        for port, _ in c.constraint(psyms[c.name]):
+            B, f = where[port.path]
+            total[B.index] += -f * taus[port.path]
+
+    def acc(B, values):
         if B.kinematic is not None:
             kc, f = B.kinematic
             return kc.kinematics(t, psyms[kc.name], usyms)[2] / f
-        return torque[B.index] / sum(_inertia(c, psyms[c.name]) * f * f for c, f in B.inertias)
-    eqs = [sum(coef * f * acc(B) for _, (B, f), coef in terms) for _, terms in constraints]
+        return sp.sympify(total[B.index]).xreplace(values) / sum(_inertia(c, psyms[c.name]) * f * f
+                                                                 for c, f in B.inertias)
+    eqs = [sum(coef * where[port.path][1] * acc(where[port.path][0], {}) for port, coef in c.constraint(psyms[c.name]))
+           for c in constrained]
     M = sp.Matrix([[sp.diff(e, lam) for lam in lams] for e in eqs])
-    b = sp.Matrix([-e.subs({lam: 0 for lam in lams}) for e in eqs])
-    return dict(zip(lams, M.LUsolve(b) if len(lams) > 1 else [b[0] / M[0, 0]]))
+    b = sp.Matrix([-sp.sympify(e).subs({lam: 0 for lam in lams}) for e in eqs])
+    solution = dict(zip(lams, M.LUsolve(b) if len(lams) > 1 else [b[0] / M[0, 0]]))
+    pieces = []                                  # (values of the kappas and lambdas, condition)
+    for directions in itertools.product((True, False), repeat=len(kappas)):
+        values = {kappa: (1 / eta if into else eta) for (kappa, _, _, eta), into in zip(kappas, directions)}
+        values.update({lam: e.xreplace(values) for lam, e in solution.items()})
+        conds = []
+        for (kappa, c, port, eta), into in zip(kappas, directions):
+            B, f = where[port.path]
+            tau, w, a = taus[port.path].xreplace(values), f * W[B.index], f * acc(B, values)
+            flows_in = sp.Or(tau * w > 0, sp.And(sp.Eq(w, 0), tau * a > 0))
+            cond = flows_in if into else sp.Not(flows_in)
+            coupled = [name for name, F in friction_symbols if cond.has(F)]
+            if coupled:
+                raise ModelError(f"{model.name}: {c.name}: the direction of its power flow would depend on the "
+                                 f"stick/slip friction of {', '.join(coupled)} (coupled without compliance); put a "
+                                 f"compliant element between them")
+            conds.append(cond)
+        pieces.append((values, sp.And(*conds)))
+    if len(pieces) == 1:
+        out = {path: tau.xreplace(pieces[0][0]) for path, tau in taus.items()}
+    else:
+        out = {path: sp.Piecewise(*[(tau.xreplace(v), cond) for v, cond in pieces[:-1]],
+                                  (tau.xreplace(pieces[-1][0]), True)) for path, tau in taus.items()}
+    events = []
+    for kappa, c, port, _ in kappas:
+        B, f = where[port.path]
+        events += [(f"{c.name}.power_flow", out[port.path]), (f"{c.name}.reverse", f * W[B.index])]
+    return out, events
 
 
 def potential_rates(c, p, t, q, v, phi_a, w_a):

@@ -528,6 +528,13 @@ class PartialConstraint(Component):
         """[(flange, c_i)] in the order the ports are declared."""
         raise NotImplementedError
 
+    def efficiency(self, p) -> tuple[Port, Any] | None:
+        """(flange, eta) of a lossy constraint: the torque at that flange is 1/eta times the lossless one
+        while power flows into the gear there, eta times while it flows out (the other flange then gets
+        eta times the power in either direction; the loss, the sum of the flange powers, is its
+        ``<name>.loss_power``).  None: lossless."""
+        return None
+
 
 @dataclass
 class Signal:

@@ -20,7 +20,7 @@ class IdealPlanetary(PartialConstraint):
            "tau_ring = ratio*tau_sun, tau_carrier = -(1+ratio)*tau_sun; ratio = z_ring/z_sun.")
     SYMBOL = "gear"
     PORTS = ("sun", "carrier", "ring")
-    PARAMS = {"ratio": ParamSpec("1", 2.0, "number of ring teeth / number of sun teeth, above 1 (structural)",
+    PARAMS = {"ratio": ParamSpec("1", 2.0, "number of ring teeth / number of sun teeth, above 1",
                                  structural=True, lo=1.0, lo_open=True)}
     OUTPUTS = {"tau_sun": "N*m", "tau_carrier": "N*m", "tau_ring": "N*m"}
 
