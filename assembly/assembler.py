@@ -591,8 +591,8 @@ def solve_constraints(model, constrained, where, torque, W, t, psyms, usyms, fri
         for (kappa, c, port, eta), into in zip(kappas, directions):
             B, f = where[port.path]
             tau, w, a = taus[port.path].xreplace(values), f * W[B.index], f * acc(B, values)
-            flows_in = sp.Or(tau * w > 0, sp.And(sp.Eq(w, 0), tau * a > 0))
-            cond = flows_in if into else sp.Not(flows_in)
+            power = sp.Piecewise((tau * a, sp.Eq(w, 0)), (tau * w, True))   # at rest: of the motion that starts
+            cond = power > 0 if into else power <= 0
             coupled = [name for name, F in friction_symbols if cond.has(F)]
             if coupled:
                 raise ModelError(f"{model.name}: {c.name}: the direction of its power flow would depend on the "

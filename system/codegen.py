@@ -46,6 +46,16 @@ class _Printer(C99CodePrinter):
     def _print_Relational(self, expr):
         return f"({self._print(expr.lhs)} {expr.rel_op} {self._print(expr.rhs)})"
 
+    # every operand of && and || in parentheses: strict C99 builds (-Wall -Werror) refuse a && b || c
+    def _print_And(self, expr):
+        return "(" + " && ".join(f"({self._print(a)})" for a in sorted(expr.args, key=sp.default_sort_key)) + ")"
+
+    def _print_Or(self, expr):
+        return "(" + " || ".join(f"({self._print(a)})" for a in sorted(expr.args, key=sp.default_sort_key)) + ")"
+
+    def _print_Not(self, expr):
+        return f"(!({self._print(expr.args[0])}))"
+
 
 def _series_name(expr) -> str:
     return "gr_series_" + hashlib.sha256(repr([float(c) for c in expr.coefficients]).encode()).hexdigest()[:16]
