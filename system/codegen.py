@@ -286,14 +286,15 @@ def generate_c(system) -> str:
         "",
         f"static void rhs{_SIG}\n{{\n    (void)t; (void)p; (void)u; (void)mode;\n{_body(system, system.rhs_exprs)}\n}}",
         "",
-        f"static void jac{_SIG}\n{{\n    (void)t; (void)p; (void)u; (void)mode;\n"
+        # (void)x: a Jacobian constant in the states (a linear law, a rigid train) reads no x
+        f"static void jac{_SIG}\n{{\n    (void)t; (void)x; (void)p; (void)u; (void)mode;\n"
         f"{_body(system, list(system.jacobian_exprs))}\n}}",
         "",
-        f"static void outputs{_SIG}\n{{\n    (void)t; (void)p; (void)u; (void)mode;\n"
+        f"static void outputs{_SIG}\n{{\n    (void)t; (void)x; (void)p; (void)u; (void)mode;\n"
         f"{_body(system, system.output_exprs)}\n}}",
         "",
-        f"static void events{_SIG}\n{{\n    (void)t; (void)p; (void)u; (void)mode;\n"
-        f"{_body(system, system.event_exprs) if ng else '    (void)x; (void)out;'}\n}}",
+        f"static void events{_SIG}\n{{\n    (void)t; (void)x; (void)p; (void)u; (void)mode;\n"
+        f"{_body(system, system.event_exprs) if ng else '    (void)out;'}\n}}",
         "",
         "/* for the warm start (ctypes, system/numeric.py): the position starts in terms of the parameters",
         " * (System.start_state) and the flange speed of each source balancing the losses (resolve_parameters) */",
@@ -314,7 +315,7 @@ def generate_c(system) -> str:
         groups = ", ".join(str(int(f.group)) for f in system.frictions)
         parts.append(f"static const int friction_vel[GR_NM] = {{{vel_idx}}};")
         parts.append(f"static const int friction_group[GR_NM] = {{{groups}}};")
-        parts.append(f"static void friction{_SIG}\n{{\n    (void)t; (void)p; (void)u; (void)mode;\n"
+        parts.append(f"static void friction{_SIG}\n{{\n    (void)t; (void)x; (void)p; (void)u; (void)mode;\n"
                      f"{_body(system, system.friction_exprs())}\n}}")
         parts.append(_MODE_LOGIC)
     else:

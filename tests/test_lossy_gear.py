@@ -6,6 +6,8 @@ the power flow; the loss always dissipates (the energy balance closes, the loss 
 times the driving power)."""
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 
@@ -142,3 +144,32 @@ def test_bad_parameters_are_one_line_naming_them(params, text):
     with pytest.raises(ParameterError, match=text) as info:
         LossyGear("g", **params)
     assert "\n" not in str(info.value)
+
+
+@pytest.mark.skipif(not shutil.which("gcc"), reason="no gcc")
+def test_its_generated_c_is_strict_c99_and_the_fmu_runs_as_the_model(tmp_path):
+    """The power-flow Piecewise (and the planetary's constraint behind it) in an exported FMU: its sources
+    build with -std=c99 -pedantic -Wall -Wextra -Werror, and fmpy runs it as the native solver does."""
+    from test_fmu_portable import STRICT, build_from_sources, unzip
+    from gearrattle.fmu_export.export import export_fmu
+    from gearrattle.components import Fixed, IdealPlanetary
+    m = Model("lossy_fmu")
+    m.add(Inertia("J1", J=J1, w_start=0.0), Inertia("J2", J=J2), LossyGear("g", ratio=RATIO, eta=0.8),
+          IdealPlanetary("pg", ratio=3.0), Inertia("carrier", J=1.0), Fixed("ground"), Torque("drive"),
+          Sine("T", amplitude=2.0, f=1.0, offset=0.3))
+    m.connect("J1.flange_b", "g.flange_a")
+    m.connect("g.flange_b", "J2.flange_a")
+    m.connect("J2.flange_b", "pg.sun")
+    m.connect("pg.carrier", "carrier.flange_a")
+    m.connect("pg.ring", "ground.flange")
+    m.connect("drive.flange", "J1.flange_a")
+    m.connect("T.y", "drive.tau")
+    fmu = export_fmu(m, tmp_path / "lossy.fmu")
+    build_from_sources(unzip(fmu, tmp_path / "u"), tmp_path / "strict.so", *STRICT)
+    fmpy = pytest.importorskip("fmpy")
+    s = assemble(m)
+    t = np.linspace(0, 2, 201)
+    sol = solve(s, t_out=t, x0=s.x0, method="dopri5", rtol=1e-10)
+    res = fmpy.simulate_fmu(str(fmu), stop_time=2.0, output_interval=0.01, output=["carrier.w", "J1.w"])
+    for key in ("carrier.w", "J1.w"):
+        np.testing.assert_allclose(np.interp(t, res["time"], res[key]), sol[key], atol=1e-6)
