@@ -237,3 +237,24 @@ def test_starts_declared_on_two_flanges_give_the_third():
 def test_a_ratio_not_above_one_is_refused(ratio):
     with pytest.raises(ParameterError, match=r"pg\.ratio = .*out of range"):
         IdealPlanetary("pg", ratio=ratio)
+
+
+def test_a_slipping_clutch_behind_the_following_carrier_loads_the_sun_by_its_torque_over_1_plus_r():
+    """Ring held, a clutch (cgeo fn mu = 1 N*m) from the carrier to a load J = 3 at rest: carrying the load
+    along would take 3 a_c = 1.82 N*m, so it slips: the carrier is braked by 1 N*m, the sun by 1/(1+r) of
+    it: a_sun = (T - 1/(1+r)) / (J_sun + J_carrier/(1+r)^2), the load at 1/3 rad/s^2."""
+    m = ring_held()
+    m.add(FrictionClutch("cl", fn_max=2.0, mu_pos=[0.0, 0.5]), Step("on"), Inertia("load", J=3.0))
+    m.connect("carrier.flange_b", "cl.flange_a")
+    m.connect("cl.flange_b", "load.flange_a")
+    m.connect("on.y", "cl.f_normalized")
+    s = assemble(m, energy=True)
+    t = np.linspace(0, 3, 31)
+    sol = solve(s, t_out=t, x0=s.x0, method="dopri5", rtol=1e-10)
+    assert np.all(sol.mode[1:, 0] == -1)
+    a_sun = (1.0 - 1.0 / (1 + R)) / (JS + JC / (1 + R) ** 2)
+    np.testing.assert_allclose(sol["sun.w"], a_sun * t, atol=1e-9)
+    np.testing.assert_allclose(sol["load.w"], t / 3.0, atol=1e-9)
+    np.testing.assert_allclose(sol["carrier.w"], sol["sun.w"] / (1 + R), atol=1e-12)
+    np.testing.assert_allclose(sol["energy.input_work"], sol["total.kinetic_energy"] + sol["energy.dissipated"],
+                               atol=1e-8)
