@@ -258,3 +258,31 @@ def test_a_slipping_clutch_behind_the_following_carrier_loads_the_sun_by_its_tor
     np.testing.assert_allclose(sol["carrier.w"], sol["sun.w"] / (1 + R), atol=1e-12)
     np.testing.assert_allclose(sol["energy.input_work"], sol["total.kinetic_energy"] + sol["energy.dissipated"],
                                atol=1e-8)
+
+
+def test_two_planetaries_in_series_and_a_flange_behind_an_ideal_gear():
+    """Sun 1 driven (through an IdealGear of ratio 2: phi_sun1 = phi_input / 2), carrier 1 on sun 2, both
+    rings held: the output turns at w_input / (2 (1+r1) (1+r2)) and the input sees
+    J_in + (J_c1 / (1+r1)^2 + J_c2 / ((1+r1)(1+r2))^2) / 4 (the second carrier follows the first)."""
+    r1, r2 = 2.0, 4.0
+    m = Model("series")
+    m.add(Inertia("input", J=0.05, w_start=0.0), IdealGear("pre", ratio=2.0), Inertia("c1", J=0.8),
+          Inertia("c2", J=1.6), IdealPlanetary("pg1", ratio=r1), IdealPlanetary("pg2", ratio=r2), Fixed("g1"),
+          Fixed("g2"))
+    m.connect("input.flange_b", "pre.flange_a")
+    m.connect("pre.flange_b", "pg1.sun")
+    m.connect("pg1.ring", "g1.flange")
+    m.connect("pg1.carrier", "c1.flange_a")
+    m.connect("c1.flange_b", "pg2.sun")
+    m.connect("pg2.ring", "g2.flange")
+    m.connect("pg2.carrier", "c2.flange_a")
+    driven(m, "input", Constant("T", k=1.0))
+    s = assemble(m)
+    assert s.n_dof == 1
+    t = np.linspace(0, 1, 11)
+    sol = solve(s, t_out=t, x0=s.x0, method="dopri5", rtol=1e-10)
+    n1, n2 = 2 * (1 + r1), 2 * (1 + r1) * (1 + r2)
+    a_in = 1.0 / (0.05 + 0.8 / n1 ** 2 + 1.6 / n2 ** 2)
+    np.testing.assert_allclose(sol["input.w"], a_in * t, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(sol["c1.w"], sol["input.w"] / n1, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(sol["c2.w"], sol["input.w"] / n2, rtol=1e-12, atol=1e-12)
