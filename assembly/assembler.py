@@ -398,6 +398,13 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None) -> 
         starts[len(states) + i] = _periodic_start_speed(r, sel, bodies, where, comps, psyms, W, w0_val, vel)
     declared_starts(sel, Phi, W, pos, vel, start_exprs, starts, {**numeric, w0_sym: w0_val, t: 0})
     atols = [s[4] for s in states] + [s[5] for s in states]
+    speed_atol = model.experiment.get("speed_atol")
+    if speed_atol is not None:      # the model's own choice for its speeds (not the slip speeds of friction)
+        with_friction = {c.name for c, *_ in frictions}
+        for i, (name, *_) in enumerate(states):
+            c = comps.get(name)
+            if not (c is not None and (name in with_friction or c.smoothed())):
+                atols[len(states) + i] = float(speed_atol)
     units = ["rad"] * len(states) + ["rad/s"] * len(states)
     if energy:
         # per component its losses and parametric work, then the totals (the last two states)
@@ -571,6 +578,8 @@ def structure_key(model: Model, energy: bool) -> str | None:
                        sorted((k, repr(v)) for k, v in c.values.items()), c.balanced())).encode())
     h.update(repr(model.connections()).encode())
     h.update(repr(("energy", energy)).encode())
+    if "speed_atol" in model.experiment:            # in the C (the model's atol vector)
+        h.update(repr(("speed_atol", model.experiment["speed_atol"])).encode())
     return h.hexdigest()
 
 

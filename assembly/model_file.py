@@ -3,7 +3,7 @@
     [model]
     name = "paper_idle"
     connections = [["engine.flange", "flywheel.flange_a"], ...]
-    [experiment]                # t_end, sample_rate, speed, transient
+    [experiment]                # t_end, sample_rate, speed, transient, speed_atol
     [analysis]                  # reference = "flywheel", meshes = ["mesh1", "mesh2"]
     [components.flywheel]
     type = "Inertia"
@@ -37,7 +37,8 @@ class ModelFileError(UserError):
     """A problem in a model file; str() is one line: 'file: key: problem'."""
 
 
-_EXPERIMENT_UNITS = {"t_end": "s", "sample_rate": "Hz", "speed": "rad/s", "transient": "s", "window": "s"}
+_EXPERIMENT_UNITS = {"t_end": "s", "sample_rate": "Hz", "speed": "rad/s", "transient": "s", "window": "s",
+                     "speed_atol": "rad/s"}
 
 
 def parse_value(value, si_unit: str, where: str):

@@ -43,6 +43,21 @@ class _Printer(C99CodePrinter):
     def _print_HarmonicSum(self, expr):
         return f"gr_harmonics({self._print(expr.args[0])}, {_series_name(expr)}, {len(expr.coefficients) // 3})"
 
+    def _print_Pow(self, expr):
+        # x**(k/2) of a plain operand (the cse temps, x[i], p[i]): sqrt and multiplications
+        # (~5x cheaper than pow); x**n for n = 2..4 as products (gcc folds only n = 2 without fast-math)
+        b, e = expr.base, expr.exp
+        if isinstance(b, sp.Symbol) and e.is_Rational and e.q in (1, 2) and 0 < abs(e.p) <= 7 and e != 1 \
+                and not (e.q == 1 and abs(e.p) == 1):
+            name = self._print(b)
+            whole = abs(e.p) // e.q if e.q == 1 else (abs(e.p) - 1) // 2
+            factors = [name] * whole + ([f"sqrt({name})"] if e.q == 2 else [])
+            if e.q == 1 and whole > 4:
+                return super()._print_Pow(expr)
+            body = "*".join(factors)
+            return f"(1.0/({body}))" if e.p < 0 else f"({body})"
+        return super()._print_Pow(expr)
+
     def _print_Relational(self, expr):
         return f"({self._print(expr.lhs)} {expr.rel_op} {self._print(expr.rhs)})"
 
@@ -89,6 +104,68 @@ def _series_tables(exprs_lists) -> list[str]:
     return lines + [""]
 
 
+#: functions whose call costs tens of nanoseconds: a cse temp made of one, used only inside branches
+#: of a Piecewise, is computed in those branches (_sink_conditional) instead of always
+_EXPENSIVE = (sp.exp, sp.log, sp.sin, sp.cos, sp.tan, sp.asin, sp.acos, sp.atan, sp.atan2, sp.sinh,
+              sp.cosh, sp.tanh)
+
+
+def _expensive(e) -> bool:
+    from ..components.base import HarmonicSum
+    return any(isinstance(a, _EXPENSIVE + (HarmonicSum,)) or (a.is_Pow and not a.exp.is_Integer)
+               for a in sp.preorder_traversal(e))
+
+
+def _sink_conditional(subs, reduced):
+    """Put back into its uses a cse temp that costs a function call and is needed only in branches of
+    a Piecewise (a contact force's mesh stiffness: 3 exp per mesh, needed only in contact), so that
+    the C's ternaries evaluate it only when the branch is taken.  Only when its uses exclude each
+    other (different branches of one Piecewise): inlined anywhere else it would be computed twice."""
+    temps = {sym for sym, _ in subs}
+    uses = {}                     # temp -> [(container, path)]; path: ((piecewise position, branch), ...)
+
+    def walk(e, where, path, pos):
+        if e in temps:
+            uses.setdefault(e, []).append((where, path))
+        elif isinstance(e, sp.Piecewise):
+            for i, (value, cond) in enumerate(e.args):
+                walk(cond, where, path if i == 0 else path + ((pos, "cond"),), pos + (i, 1))
+                walk(value, where, path + ((pos, i),), pos + (i, 0))
+        else:
+            for k, a in enumerate(e.args):
+                walk(a, where, path, pos + (k,))
+
+    def exclusive(u, v):
+        if u[0] != v[0]:
+            return False
+        branch_u = dict(u[1])
+        return any(pos in branch_u and branch_u[pos] != b != "cond" and branch_u[pos] != "cond"
+                   for pos, b in v[1])
+
+    for i, e in enumerate(reduced):
+        walk(e, ("out", i), (), ())
+    sunk = set()
+    for sym, value in reversed(subs):
+        occ = uses.get(sym, [])
+        if occ and _expensive(value) and all(path for _, path in occ) \
+                and all(exclusive(a, b) for k, a in enumerate(occ) for b in occ[k + 1:]):
+            sunk.add(sym)
+            for where, path in occ:           # its own temps are used where it is
+                walk(value, where, path, ("in", str(sym)) + tuple(str(x) for x in path))
+        else:
+            walk(value, ("temp", str(sym)), (), ())
+    if not sunk:
+        return subs, reduced
+    inline, kept = {}, []
+    for sym, value in subs:
+        value = value.xreplace(inline)
+        if sym in sunk:
+            inline[sym] = value
+        else:
+            kept.append((sym, value))
+    return kept, [e.xreplace(inline) for e in reduced]
+
+
 def _body(system, exprs, out="out", index=None):
     """C statements computing exprs into out[...] (cse'd)."""
     mapping = {}
@@ -102,6 +179,7 @@ def _body(system, exprs, out="out", index=None):
         mapping[s] = sp.Symbol(f"mode[{i}]", integer=True)
     exprs = [sp.sympify(e).xreplace(mapping) for e in exprs]
     subs, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("c"), optimizations=None)
+    subs, reduced = _sink_conditional(subs, reduced)
     pr = _Printer()
     lines = []
     for sym, e in subs:

@@ -1,5 +1,5 @@
 """Issue 13's accuracy pin for the fast path: the default solver's ensemble G.I. agrees with a
-converged reference (rtol 10x tighter) on the three H cases (starved), and a run is bitwise
+converged reference (rtol and atol 10x tighter) on the three H cases (starved), and a run is bitwise
 reproducible on this machine.  A faster default must keep this passing.
 
 The agreement is tests/chaos_stats.agreement: the members' G.I. differ by no more than 2 % beyond a
@@ -32,7 +32,7 @@ def _spec(h, **kw):
 def ensembles():
     seed = chaos_stats.seed(13)
     _, fast = ensemble_cases([_spec(h) for h in H_CASES], n=N, seed=seed, workers=2, progress=False)
-    _, ref = ensemble_cases([_spec(h, rtol=1e-7) for h in H_CASES], n=N, seed=seed + 1, workers=2, progress=False)
+    _, ref = ensemble_cases([_spec(h, rtol=1e-7, atol_scale=0.1) for h in H_CASES], n=N, seed=seed + 1, workers=2, progress=False)
     return dict(zip(H_CASES, fast)), dict(zip(H_CASES, ref))
 
 

@@ -123,6 +123,24 @@ def test_the_tiny_file_loads_and_assembles(tmp_path):
     assert s.state_names == ["fly.dphi", "spring.phi_rel", "fly.dw", "spring.w_rel"]
 
 
+def test_speed_atol_sets_the_speed_tolerances_but_not_a_friction_slip_speed(tmp_path):
+    f = tmp_path / "tiny.toml"
+    f.write_text(TINY.replace('t_end = "0.1 s"', 't_end = "0.1 s"\nspeed_atol = "3e-5 rad/s"'))
+    s = assemble(load_model(f)[0])
+    assert dict(zip(s.state_names, s.atol)) == pytest.approx(
+        {"fly.dphi": 1e-8, "spring.phi_rel": 1e-9, "fly.dw": 3e-5, "spring.w_rel": 3e-5}, rel=1e-15)
+    assert s.content_hash != assemble(load_model(_tiny(tmp_path))[0]).content_hash    # the C differs
+    sy = assemble(load_model(PAPER)[0])
+    paper = dict(zip(sy.state_names, sy.atol))
+    assert paper["clutch.w_rel"] == 1e-6 and paper["shaft.w_rel"] == paper["mesh1.w_rel"] == 1e-5
+
+
+def _tiny(tmp_path):
+    f = tmp_path / "tiny_plain.toml"
+    f.write_text(TINY)
+    return f
+
+
 BROKEN = {
     "toml_syntax": (('J = "0.1 kg*m^2"', 'J = "0.1 kg*m^2'), [r"TOML syntax error", r"line 17"]),
     "unknown_type": (('type = "SpringDamper"', 'type = "SpringDampr"'),
@@ -143,6 +161,8 @@ BROKEN = {
     "unknown_experiment_key": (('t_end = "0.1 s"', 't_stop = "0.1 s"'), [r"experiment\.t_stop"]),
     "bad_experiment_value": (('t_end = "0.1 s"', 't_end = "-1 s"'), [r"experiment\.t_end"]),
     "experiment_unit": (('t_end = "0.1 s"', 't_end = "0.1 m"'), [r"experiment\.t_end"]),
+    "speed_atol_zero": (('t_end = "0.1 s"', 't_end = "0.1 s"\nspeed_atol = "0 rad/s"'), [r"experiment\.speed_atol"]),
+    "speed_atol_unit": (('t_end = "0.1 s"', 't_end = "0.1 s"\nspeed_atol = "1e-5 rad"'), [r"experiment\.speed_atol"]),
     "missing_type": (('type = "SpringDamper"\n', ''), [r"components\.spring\.type", "missing"]),
     "bad_orders": (("amplitudes = [1.0]", "amplitudes = [1.0, 2.0]"), [r"src\.amplitudes"]),
     "preset_unknown": (("", '\n[presets.hot]\n"fly.JJ" = 1.0\n'), [r"presets\.hot\.fly\.JJ"]),
