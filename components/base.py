@@ -165,7 +165,7 @@ class Wrap(sp.Function):
 def harmonic_sum(theta, coeffs):
     """sum_i a_i cos(m_i theta) + b_i sin(m_i theta) for ``coeffs`` = (m_1, a_1, b_1, m_2, ...) with
     increasing integers m_i >= 1: one cos and one sin, then the multiples by the angle-addition
-    recurrence (what the generated C's gr_harmonics does, operation for operation)."""
+    recurrence (what the generated C's series function (system/codegen.py _series_function) does, operation for operation)."""
     c1, s1 = math.cos(theta), math.sin(theta)
     c, s, k, total = 1.0, 0.0, 0, 0.0
     for i in range(0, len(coeffs), 3):

@@ -41,7 +41,7 @@ class _Printer(C99CodePrinter):
         return f"gr_wrap({self._print(expr.args[0])}, {self._print(expr.args[1])})"
 
     def _print_HarmonicSum(self, expr):
-        return f"gr_harmonics({self._print(expr.args[0])}, {_series_name(expr)}, {len(expr.coefficients) // 3})"
+        return f"{_series_name(expr)}({self._print(expr.args[0])})"
 
     def _print_Pow(self, expr):
         # x**(k/2) of a plain operand (the cse temps, x[i], p[i]): sqrt and multiplications
@@ -66,42 +66,32 @@ def _series_name(expr) -> str:
     return "gr_series_" + hashlib.sha256(repr([float(c) for c in expr.coefficients]).encode()).hexdigest()[:16]
 
 
-#: sum_i a_i cos(m_i theta) + b_i sin(m_i theta), coefficient rows (m_i, a_i, b_i), m_i increasing:
-#: the multiples of theta by the angle-addition recurrence (components/base.py harmonic_sum)
-_HARMONICS_C = r"""static double gr_harmonics(double theta, const double *coef, int n)
-{
-    const double c1 = cos(theta), s1 = sin(theta);
-    double c = 1.0, s = 0.0, total = 0.0;
-    int i, k = 0;
-    for (i = 0; i < n; i++) {
-        const int m = (int)coef[3 * i];
-        while (k < m) {
-            const double cn = c * c1 - s * s1;
-            s = s * c1 + c * s1;
-            c = cn;
-            k++;
-        }
-        total += coef[3 * i + 1] * c + coef[3 * i + 2] * s;
-    }
-    return total;
-}"""
+def _series_function(name: str, coefficients) -> str:
+    """sum_i a_i cos(m_i theta) + b_i sin(m_i theta) (m_i increasing) as straight-line C: one cos and
+    one sin, then the multiples by the angle-addition recurrence, operation for operation what
+    components/base.py harmonic_sum does (so Python and C agree to rounding of the same steps)."""
+    lines = [f"static double {name}(double theta)", "{",
+             "    const double c1 = cos(theta), s1 = sin(theta);",
+             "    double c = 1.0, s = 0.0, cn, total = 0.0;"]
+    k = 0
+    for i in range(0, len(coefficients), 3):
+        m, a, b = int(coefficients[i]), float(coefficients[i + 1]), float(coefficients[i + 2])
+        while k < m:
+            lines.append("    cn = c * c1 - s * s1; s = s * c1 + c * s1; c = cn;")
+            k += 1
+        lines.append(f"    total += {a!r} * c + {b!r} * s;")
+    return "\n".join(lines + ["    return total;", "}"])
 
 
 def _series_tables(exprs_lists) -> list[str]:
-    """The coefficient table of every HarmonicSum in the expressions (and gr_harmonics if any)."""
+    """A C function for every HarmonicSum in the expressions."""
     from ..components.base import HarmonicSum
     found = {}
     for exprs in exprs_lists:
         for e in exprs:
             for h in sp.sympify(e).atoms(HarmonicSum):
                 found[_series_name(h)] = h
-    if not found:
-        return []
-    lines = [_HARMONICS_C]
-    for name in sorted(found):
-        values = ", ".join(repr(float(c)) for c in found[name].coefficients)
-        lines.append(f"static const double {name}[] = {{{values}}};")
-    return lines + [""]
+    return [_series_function(name, found[name].coefficients) for name in sorted(found)] + ([""] if found else [])
 
 
 #: functions whose call costs tens of nanoseconds: a cse temp made of one, used only inside branches
@@ -117,23 +107,28 @@ def _expensive(e) -> bool:
 
 
 def _sink_conditional(subs, reduced):
-    """Put back into its uses a cse temp that costs a function call and is needed only in branches of
-    a Piecewise (a contact force's mesh stiffness: 3 exp per mesh, needed only in contact), so that
-    the C's ternaries evaluate it only when the branch is taken.  Only when its uses exclude each
-    other (different branches of one Piecewise): inlined anywhere else it would be computed twice."""
-    temps = {sym for sym, _ in subs}
-    uses = {}                     # temp -> [(container, path)]; path: ((piecewise position, branch), ...)
+    """Keep a cse temp that costs a function call from being computed where it is not needed:
 
-    def walk(e, where, path, pos):
+    * needed only in branches of a Piecewise that exclude each other (a contact force's mesh
+      stiffness: 3 exp per mesh, only in contact): put back into those branches, so the C's
+      ternaries evaluate it only when a branch is taken;
+    * needed only where one condition holds (the stuck clutch's constraint torque, in two event
+      indicators, only while stuck): computed as ``cond ? value : 0``, once.
+    Inlined anywhere else it would be computed twice."""
+    temps = {sym for sym, _ in subs}
+    defs = dict(subs)
+    uses = {}          # temp -> [(container, path, guards)]; path: ((piecewise position, branch), ...)
+
+    def walk(e, where, path, guards, pos):
         if e in temps:
-            uses.setdefault(e, []).append((where, path))
+            uses.setdefault(e, []).append((where, path, guards))
         elif isinstance(e, sp.Piecewise):
             for i, (value, cond) in enumerate(e.args):
-                walk(cond, where, path if i == 0 else path + ((pos, "cond"),), pos + (i, 1))
-                walk(value, where, path + ((pos, i),), pos + (i, 0))
+                walk(cond, where, path if i == 0 else path + ((pos, "cond"),), guards, pos + (i, 1))
+                walk(value, where, path + ((pos, i),), guards | {cond} if i == 0 else guards, pos + (i, 0))
         else:
             for k, a in enumerate(e.args):
-                walk(a, where, path, pos + (k,))
+                walk(a, where, path, guards, pos + (k,))
 
     def exclusive(u, v):
         if u[0] != v[0]:
@@ -142,23 +137,38 @@ def _sink_conditional(subs, reduced):
         return any(pos in branch_u and branch_u[pos] != b != "cond" and branch_u[pos] != "cond"
                    for pos, b in v[1])
 
+    def expanded(cond):
+        for _ in range(len(subs) + 1):
+            if not (cond.free_symbols & temps):
+                return cond
+            cond = cond.xreplace(defs)
+        return None
+
     for i, e in enumerate(reduced):
-        walk(e, ("out", i), (), ())
-    sunk = set()
+        walk(e, ("out", i), (), frozenset(), ())
+    sunk, guarded = set(), {}
     for sym, value in reversed(subs):
         occ = uses.get(sym, [])
-        if occ and _expensive(value) and all(path for _, path in occ) \
+        costly = bool(occ) and _expensive(value)
+        if costly and all(path for _, path, _ in occ) \
                 and all(exclusive(a, b) for k, a in enumerate(occ) for b in occ[k + 1:]):
             sunk.add(sym)
-            for where, path in occ:           # its own temps are used where it is
-                walk(value, where, path, ("in", str(sym)) + tuple(str(x) for x in path))
+            for where, path, guards in occ:           # its own temps are used where it is
+                walk(value, where, path, guards, ("in", str(sym)) + tuple(str(x) for x in path))
+            continue
+        common = frozenset.intersection(*[g for _, _, g in occ]) if costly else frozenset()
+        guard = next((g for g in (expanded(c) for c in sorted(common, key=sp.srepr)) if g is not None
+                      and not _expensive(g)), None)
+        if guard is not None:
+            guarded[sym] = sp.Piecewise((value, guard), (0.0, True))
+            walk(value, ("temp", str(sym)), ((("guard", str(sym)), 0),), frozenset({guard}), ())
         else:
-            walk(value, ("temp", str(sym)), (), ())
-    if not sunk:
+            walk(value, ("temp", str(sym)), (), frozenset(), ())
+    if not sunk and not guarded:
         return subs, reduced
     inline, kept = {}, []
     for sym, value in subs:
-        value = value.xreplace(inline)
+        value = guarded.get(sym, value).xreplace(inline)
         if sym in sunk:
             inline[sym] = value
         else:

@@ -38,6 +38,24 @@ def test_a_temp_also_used_outside_a_branch_is_computed_once():
     assert any(v == sp.exp(x) for _, v in kept)
 
 
+def test_a_costly_temp_needed_under_one_condition_is_computed_once_under_it():
+    x, y, z, m = sp.symbols("x y z m", real=True)
+    stuck = sp.Eq(m, 0)
+    torque = sp.exp(x) * (y + 1)
+    exprs = [sp.Piecewise((torque - y, stuck), (z, True)), sp.Piecewise((torque + y, stuck), (z, True))]
+    subs, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("c"), optimizations=None)
+    kept, reduced2 = _sink_conditional(subs, reduced)
+    costly = [v for _, v in kept if v.has(sp.exp)]
+    assert len(costly) == 1 and isinstance(costly[0], sp.Piecewise) and costly[0].args[0][1] == stuck
+    back = {}
+    for sym, v in kept:
+        back[sym] = v.xreplace(back)
+    for a, b in zip(exprs, reduced2):
+        for mv in (0.0, 1.0):
+            vals = {x: 0.3, y: 0.4, z: -1.1, m: mv}
+            assert float(b.xreplace(back).subs(vals)) == pytest.approx(float(a.subs(vals)), rel=1e-14)
+
+
 def test_half_integer_and_small_integer_powers_print_without_pow():
     a = sp.Symbol("a", positive=True)
     pr = _Printer()

@@ -63,7 +63,7 @@ def test_generated_c_equals_python_on_a_driven_inertia():
                                           amplitudes=[3.0, -1.2, 0.4], phases=[0.3, -1.1, 2.0]),
                            Inertia("fly", J=0.1)], [("src.flange", "fly.flange_a")])
     s = assemble(m, w0=80.0, energy=True)
-    assert "gr_harmonics(" in s.c_source                       # one series, not one cos per order
+    assert s.c_source.count("cos(") == 1                       # one series, not one cos per order
     cm = compiled_model(s)
     p = s.parameter_vector()
     rng = np.random.default_rng(5)
