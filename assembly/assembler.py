@@ -8,7 +8,9 @@ Steps (each a function below, each inspectable on its own):
 3. ``select_states``: a spanning forest of the body graph whose edges are the compliant elements.
    States are each free root's angle and speed as deviations from the reference rotation
    ``w0*t`` and the relative angle and speed across every tree edge (the paper's Eq. 3 in
-   general form), so that every state is small and the backlash stays resolvable.
+   general form), so that every state is small and the backlash stays resolvable.  A kinematic
+   constraint among several bodies (PartialConstraint: a planetary) makes one of them follow the
+   others: its tree hangs from it in place of a root.
 4. ``build_equations``: the component laws, the body torque balances J*a = sum of torques, the
    state derivatives, the stick/slip friction constraint, outputs and event indicators.
 """
@@ -17,6 +19,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import inspect
+import itertools
 import math
 import numbers
 import sys
@@ -28,8 +31,8 @@ from pathlib import Path
 import networkx as nx
 import sympy as sp
 
-from ..components.base import (LAW_OUTPUT_UNITS, ParameterError, PartialCompliant, PartialOneFlange, PartialRigid,
-                               check_component_name)
+from ..components.base import (LAW_OUTPUT_UNITS, ParameterError, PartialCompliant, PartialConstraint,
+                               PartialOneFlange, PartialRigid, check_component_name)
 from ..system.cache import announce
 from ..system.numeric import NumericSystem, code_version, parameter_table
 from ..system.system import System
@@ -158,6 +161,62 @@ class StateSelection:
     loop_edges: list               # compliant elements not in the forest
     order: list                    # bodies in BFS order
     parent: dict = field(default_factory=dict)   # body index -> (component, parent Body)
+    dependent: dict = field(default_factory=dict)  # body index -> the constraint (PartialConstraint) it follows
+
+
+def _declares_start(body) -> bool:
+    return any(c.start_speed() is not None or c.start_angle() is not None for c, _ in body.inertias)
+
+
+def _constrained_components(model: Model, ccs, comp_of, by_index, where):
+    """For the kinematic constraints (PartialConstraint): which body of which connected component of
+    compliant elements follows each (cc index -> (constraint, body)), and the order of the components
+    (the bodies a constraint's follower depends on first).  A constraint must join separate drivelines:
+    two of its bodies already joined (by compliant elements or another constraint) close a loop."""
+    joined = list(range(len(ccs)))
+
+    def root(k):
+        while joined[k] != k:
+            k = joined[k]
+        return k
+
+    def imposed(k):
+        return any(by_index[i].kinematic is not None for i in ccs[k])
+
+    deps = nx.DiGraph()
+    deps.add_nodes_from(range(len(ccs)))
+    dependent = {}
+    for c in model.components.values():
+        if not isinstance(c, PartialConstraint):
+            continue
+        members = [(port, where[port.path][0]) for port, _ in c.constraint(c.values)]
+        tops = [root(comp_of[b.index]) for _, b in members]
+        if len(set(tops)) < len(tops):
+            raise ModelError(f"{model.name}: {c.name}: its flanges {', '.join(p.path for p, _ in members)} are "
+                             f"joined otherwise (rigidly, through compliant elements or another constraint): the "
+                             f"loop through the constraint is not supported, connect each flange to its own driveline")
+        for port, b in members:
+            if b.kinematic is not None and not b.kinematic[0].exact_acceleration:
+                raise ModelError(f"{model.name}: {c.name}: {port.path} is on an input-driven boundary "
+                                 f"({b.kinematic[0].name}); a kinematic constraint needs its acceleration")
+        free = [(port, b) for port, b in members if not imposed(comp_of[b.index]) and comp_of[b.index] not in dependent]
+        if not free:
+            raise ModelError(f"{model.name}: {c.name}: over-constrained: the motion of every flange "
+                             f"({', '.join(p.path for p, _ in members)}) is imposed already")
+        # the follower: a body without a declared start, the last flange among equals
+        port, X = min(reversed(free), key=lambda pb: _declares_start(pb[1]))
+        if _declares_start(X):
+            inertias = ", ".join(i.name for i, _ in X.inertias)
+            raise ModelError(f"{model.name}: {c.name}: the motion of {port.path} follows from its other flanges, "
+                             f"so {inertias} may declare no w_start / phi_start (leave them 'free')")
+        k = comp_of[X.index]
+        dependent[k] = (c, X)
+        for _, b in members:
+            if b is not X:
+                deps.add_edge(comp_of[b.index], k)
+        for top in tops:
+            joined[top] = tops[0]
+    return dependent, list(nx.lexicographical_topological_sort(deps))
 
 
 def select_states(model: Model, bodies, where) -> StateSelection:
@@ -169,16 +228,23 @@ def select_states(model: Model, bodies, where) -> StateSelection:
             A, B = where[c.flange_a.path][0], where[c.flange_b.path][0]
             g.add_edge(A.index, B.index, key=c.name, comp=c)
     by_index = {b.index: b for b in bodies}
-    roots, tree, order, parent, used = [], [], [], {}, set()
-    for cc in sorted(nx.connected_components(g), key=min):
-        members = [by_index[i] for i in sorted(cc)]
+    roots, tree, order, parent, used, followers = [], [], [], {}, set(), {}
+    ccs = sorted(nx.connected_components(g), key=min)
+    comp_of = {i: k for k, cc in enumerate(ccs) for i in cc}
+    dependent, sequence = _constrained_components(model, ccs, comp_of, by_index, where)
+    for k in sequence:
+        members = [by_index[i] for i in sorted(ccs[k])]
         # bodies whose motion is imposed with its acceleration (Fixed, PrescribedSpeed) root the forest;
         # input-driven ones (MotionInput) stay boundaries reached through loop edges, so that no
         # state derivative needs the acceleration of an input
         kin = [b for b in members if b.kinematic is not None and b.kinematic[0].exact_acceleration]
         boundary = [b for b in members if b.kinematic is not None and b not in kin]
         free = [b for b in members if b.kinematic is None]
-        if kin:
+        if k in dependent:                       # follows a constraint: its tree hangs from that body
+            constraint, X = dependent[k]
+            followers[X.index] = constraint
+            frontier = [X]
+        elif kin:
             frontier = kin
         elif free:
             root = max(free, key=lambda b: sum(_inertia(c, c.values) * f * f for c, f in b.inertias))
@@ -205,7 +271,7 @@ def select_states(model: Model, bodies, where) -> StateSelection:
                     nxt.append(child)
             queue = nxt
     loops = [d["comp"] for _, _, k, d in g.edges(keys=True, data=True) if k not in used]
-    return StateSelection(roots, tree, loops, order, parent)
+    return StateSelection(roots, tree, loops, order, parent, followers)
 
 
 # --- 4. equations ---------------------------------------------------------------------------------
@@ -271,6 +337,13 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
         elif b.index in root_state:
             i = root_state[b.index]
             Phi[b.index], W[b.index] = w0_sym * t + pos[i], w0_sym + vel[i]
+        elif b.index in sel.dependent:             # sum c_i f_i Phi_i = 0 solved for this body
+            c = sel.dependent[b.index]
+            terms = [(where[port.path], coef) for port, coef in c.constraint(psyms[c.name])]
+            (_, fx), cx = next(((B, f), coef) for (B, f), coef in terms if B is b)
+            others = [(B, f, coef) for (B, f), coef in terms if B is not b]
+            Phi[b.index] = -sum(coef * f * Phi[B.index] for B, f, coef in others) / (cx * fx)
+            W[b.index] = -sum(coef * f * W[B.index] for B, f, coef in others) / (cx * fx)
         else:
             c, par = sel.parent[b.index]
             i = edge_state[c.name]
@@ -346,6 +419,26 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
             outputs.append(output(model, c, k, e))
         losses_of[c.name] = loss_terms[first_loss:]
 
+    # kinematic constraints: their flange torques, solved from the bodies' accelerations (a lossy one's
+    # by the direction of the power flow through it)
+    constrained = [c for c in comps.values() if isinstance(c, PartialConstraint)]
+    if constrained:
+        flange_torques, flow_events = solve_constraints(model, constrained, where, torque, W, t, psyms, usyms,
+                                                        [(c.name, F) for c, F, _, _ in frictions])
+        for c in constrained:
+            lost = sp.Integer(0)
+            for port, _ in c.constraint(psyms[c.name]):
+                B, f = where[port.path]
+                tau = flange_torques[port.path]
+                torque[B.index] += -f * tau              # the body feels minus the flange torque
+                outputs.append(output(model, c, f"tau_{port.name}", tau))
+                lost += tau * f * W[B.index]             # the flange powers into the gear: its loss
+            if c.efficiency(psyms[c.name]) is not None:
+                outputs.append(output(model, c, "loss_power", lost, of_law=True))
+                loss_terms.append(lost)
+                losses_of[c.name] = [lost]
+        events += flow_events
+
     # Newton for every free body, imposed motion for kinematic ones
     accel = {}
     for b in bodies:
@@ -413,6 +506,12 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
         starts[len(states) + i] = _periodic_start_speed(r, sel, bodies, where, comps, psyms, W, w0_val, vel)
     declared_starts(sel, Phi, W, pos, vel, start_exprs, starts, {**numeric, w0_sym: w0_val, t: 0})
     atols = [s[4] for s in states] + [s[5] for s in states]
+    speed_atol = model.experiment.get("speed_atol")
+    if speed_atol is not None:      # the model's own choice for its speeds (not a smoothed friction law's slip speed)
+        for i, (name, *_) in enumerate(states):
+            c = comps.get(name)
+            if not (c is not None and c.smoothed()):
+                atols[len(states) + i] = float(speed_atol)
     units = ["rad"] * len(states) + ["rad/s"] * len(states)
     if energy:
         # per component its losses and parametric work, then the totals (the last two states)
@@ -458,6 +557,80 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
                   mesh_wheels={c.name: model.inertia_on(f"{c.name}.flange_b")
                                for c in comps.values() if "mesh" in c.CAPABILITIES}),
     )
+
+
+#: largest number of lossy constraints (LossyGear) in one model: their power-flow directions make 2**n cases
+MAX_LOSSY = 4
+
+
+def solve_constraints(model, constrained, where, torque, W, t, psyms, usyms, friction_symbols):
+    """The flange torques of the kinematic constraints sum_i c_ki f_i Phi_i = 0 (PartialConstraint).
+
+    With flange torques tau_i = -c_i kappa_i lambda_k (kappa_i = 1, or at the flange of a lossy
+    constraint 1/eta while the power flows into the gear there and eta while it flows out), every free
+    body at J a = its torques and imposed bodies at their acceleration, the constraints differentiated
+    twice are linear in the lambdas.  For a lossy constraint, of the two directions exactly one is
+    consistent (the torque through the gear is monotone in lambda and keeps its sign in both cases):
+    the torques are a Piecewise over the directions, with events where the torque at its flange or
+    the flange's speed changes sign.  Returns ({flange path: tau}, events)."""
+    lams, kappas, taus = [], [], {}
+    for c in constrained:
+        lam = sp.Symbol(f"__lambda_{c.name}", real=True)
+        lams.append(lam)
+        eff = c.efficiency(psyms[c.name])
+        for port, coef in c.constraint(psyms[c.name]):
+            kappa = 1
+            if eff is not None and port is eff[0]:
+                kappa = sp.Symbol(f"__kappa_{c.name}", real=True)
+                kappas.append((kappa, c, port, eff[1]))
+            taus[port.path] = -coef * kappa * lam
+    if len(kappas) > MAX_LOSSY:
+        raise ModelError(f"{model.name}: {len(kappas)} lossy gears ({', '.join(k[1].name for k in kappas)}); at "
+                         f"most {MAX_LOSSY} are supported")
+    total = defaultdict(lambda: sp.Integer(0), torque)
+    for c in constrained:
+        for port, _ in c.constraint(psyms[c.name]):
+            B, f = where[port.path]
+            total[B.index] += -f * taus[port.path]
+
+    def acc(B, values):
+        if B.kinematic is not None:
+            kc, f = B.kinematic
+            return kc.kinematics(t, psyms[kc.name], usyms)[2] / f
+        return sp.sympify(total[B.index]).xreplace(values) / sum(_inertia(c, psyms[c.name]) * f * f
+                                                                 for c, f in B.inertias)
+    eqs = [sum(coef * where[port.path][1] * acc(where[port.path][0], {}) for port, coef in c.constraint(psyms[c.name]))
+           for c in constrained]
+    M = sp.Matrix([[sp.diff(e, lam) for lam in lams] for e in eqs])
+    b = sp.Matrix([-sp.sympify(e).subs({lam: 0 for lam in lams}) for e in eqs])
+    solution = dict(zip(lams, M.LUsolve(b) if len(lams) > 1 else [b[0] / M[0, 0]]))
+    pieces = []                                  # (values of the kappas and lambdas, condition)
+    for directions in itertools.product((True, False), repeat=len(kappas)):
+        values = {kappa: (1 / eta if into else eta) for (kappa, _, _, eta), into in zip(kappas, directions)}
+        values.update({lam: e.xreplace(values) for lam, e in solution.items()})
+        conds = []
+        for (kappa, c, port, eta), into in zip(kappas, directions):
+            B, f = where[port.path]
+            tau, w, a = taus[port.path].xreplace(values), f * W[B.index], f * acc(B, values)
+            power = sp.Piecewise((tau * a, sp.Eq(w, 0)), (tau * w, True))   # at rest: of the motion that starts
+            cond = power > 0 if into else power <= 0
+            coupled = [name for name, F in friction_symbols if cond.has(F)]
+            if coupled:
+                raise ModelError(f"{model.name}: {c.name}: the direction of its power flow would depend on the "
+                                 f"stick/slip friction of {', '.join(coupled)} (coupled without compliance); put a "
+                                 f"compliant element between them")
+            conds.append(cond)
+        pieces.append((values, sp.And(*conds)))
+    if len(pieces) == 1:
+        out = {path: tau.xreplace(pieces[0][0]) for path, tau in taus.items()}
+    else:
+        out = {path: sp.Piecewise(*[(tau.xreplace(v), cond) for v, cond in pieces[:-1]],
+                                  (tau.xreplace(pieces[-1][0]), True)) for path, tau in taus.items()}
+    events = []
+    for kappa, c, port, _ in kappas:
+        B, f = where[port.path]
+        events += [(f"{c.name}.power_flow", out[port.path]), (f"{c.name}.reverse", f * W[B.index])]
+    return out, events
 
 
 def potential_rates(c, p, t, q, v, phi_a, w_a):
@@ -588,6 +761,8 @@ def structure_key(model: Model, energy: bool, friction_runtime: int = RUNTIME_GR
     h.update(repr(("energy", energy)).encode())
     if friction_runtime != RUNTIME_GROUP:          # the default leaves the key as it was
         h.update(repr(("friction_runtime", friction_runtime)).encode())
+    if "speed_atol" in model.experiment:            # in the C (the model's atol vector)
+        h.update(repr(("speed_atol", model.experiment["speed_atol"])).encode())
     return h.hexdigest()
 
 

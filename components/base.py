@@ -162,6 +162,81 @@ class Wrap(sp.Function):
         return -sp.floor(x / P)
 
 
+def harmonic_sum(theta, coeffs):
+    """sum_i a_i cos(m_i theta) + b_i sin(m_i theta) for ``coeffs`` = (m_1, a_1, b_1, m_2, ...) with
+    increasing integers m_i >= 1: one cos and one sin, then the multiples by the angle-addition
+    recurrence (what the generated C's series function (system/codegen.py _series_function) does, operation for operation)."""
+    c1, s1 = math.cos(theta), math.sin(theta)
+    c, s, k, total = 1.0, 0.0, 0, 0.0
+    for i in range(0, len(coeffs), 3):
+        m, a, b = int(coeffs[i]), float(coeffs[i + 1]), float(coeffs[i + 2])
+        while k < m:
+            c, s = c * c1 - s * s1, s * c1 + c * s1
+            k += 1
+        total += a * c + b * s
+    return total
+
+
+class HarmonicSum(sp.Function):
+    """``HarmonicSum(theta, m_1, a_1, b_1, ...)`` = sum_i a_i cos(m_i theta) + b_i sin(m_i theta): a
+    Fourier series in one angle with integer multiples m_1 < m_2 < ... and number coefficients.
+    Written as one function so the C (solver/csrc via system/codegen.py) evaluates it with one
+    cos and one sin instead of one cos per order."""
+    is_real = True
+
+    @classmethod
+    def of(cls, angle, orders, amplitudes, phases):
+        """sum_k A_k cos(k angle + phase_k) as a HarmonicSum of a common base angle, or None when the
+        orders have no common step that makes them multiples up to MAX_MULTIPLE."""
+        base = _common_step([float(k) for k in orders])
+        if base is None:
+            return None
+        terms = {}
+        for k, A, ph in zip(orders, amplitudes, phases):
+            m = int(round(float(k) / base))
+            a, b = terms.get(m, (0.0, 0.0))
+            terms[m] = (a + float(A) * math.cos(float(ph)), b - float(A) * math.sin(float(ph)))
+        args = [x for m in sorted(terms) for x in (sp.Integer(m), sp.Float(terms[m][0], 17), sp.Float(terms[m][1], 17))]
+        return cls(base * angle, *args)
+
+    @property
+    def coefficients(self):
+        return self.args[1:]
+
+    def fdiff(self, argindex=1):
+        if argindex != 1:
+            raise sp.ArgumentIndexError(self, argindex)
+        c = self.coefficients
+        args = [x for i in range(0, len(c), 3)
+                for x in (c[i], sp.Float(float(c[i]) * float(c[i + 2]), 17), sp.Float(-float(c[i]) * float(c[i + 1]), 17))]
+        return HarmonicSum(self.args[0], *args)
+
+    def _eval_evalf(self, prec):
+        theta = self.args[0].evalf(prec)
+        if theta.is_Number:
+            return sp.Float(harmonic_sum(float(theta), [float(x) for x in self.coefficients]), prec)
+        return None
+
+
+#: largest multiple of the common step that HarmonicSum.of accepts (beyond: one cos per order)
+MAX_MULTIPLE = 1024
+
+
+def _common_step(orders):
+    """The largest d with every order an integer multiple of d (at most MAX_MULTIPLE), or None."""
+    from fractions import Fraction
+    if not orders or any(not (math.isfinite(k) and k > 0) for k in orders):
+        return None
+    fracs = [Fraction(k).limit_denominator(64) for k in orders]
+    if any(abs(float(f) - k) > 1e-12 * k for f, k in zip(fracs, orders)):
+        return None
+    num = math.gcd(*[f.numerator * (math.lcm(*[g.denominator for g in fracs]) // f.denominator) for f in fracs])
+    base = Fraction(num, math.lcm(*[f.denominator for f in fracs]))
+    if max(fracs) / base > MAX_MULTIPLE:
+        return None
+    return float(base)
+
+
 @dataclass
 class FrictionSpec:
     """A Coulomb friction torque inside a compliant law, for the stick/slip formulation.
@@ -171,9 +246,15 @@ class FrictionSpec:
     while ``|F| <= limit``.  ``limit`` may depend on the relative angle (stage-dependent hysteresis).
     ``sliding``, if given, is the magnitude while slipping where it differs from the stuck limit
     (Modelica's friction: a breakaway peak above the sliding friction, a speed-dependent mu).
+    ``limit_neg`` and ``sliding_neg``, if given, are the bound and the slipping magnitude on the
+    negative side where they differ from the positive one (a one-way clutch: stuck while
+    ``-limit_neg <= F <= limit``, slipping at ``F = -sliding_neg`` for ``w_rel < 0``);
+    ``sliding_neg`` defaults to ``limit_neg`` when that is given, else to the positive side's.
     """
     limit: Any
     sliding: Any = None
+    limit_neg: Any = None
+    sliding_neg: Any = None
 
 
 @dataclass
@@ -430,6 +511,29 @@ class PartialRigid(Component):
     def rigid_links(self) -> list[tuple[Port, Port, float, str]]:
         """(port a, port b, c, description): the constraints phi_a = c * phi_b it imposes."""
         return []
+
+
+class PartialConstraint(Component):
+    """A rigid kinematic constraint among several flanges that merges none of them (an ideal planetary
+    gear: three flanges, one constraint).  :meth:`constraint` gives coefficients c_i with
+
+        sum_i c_i * phi_i = 0,   flange torques tau_i = -c_i * lambda,
+
+    lambda the constraint torque the assembler solves for (a Lagrange multiplier: the flange powers
+    sum to -lambda * sum c_i w_i = 0).  The assembler makes one of the flanges' bodies follow the
+    others (its speed is no state), solves lambda from the bodies' accelerations and reports the flange
+    torques as the outputs ``<name>.tau_<port>``."""
+
+    def constraint(self, p) -> list[tuple[Port, Any]]:
+        """[(flange, c_i)] in the order the ports are declared."""
+        raise NotImplementedError
+
+    def efficiency(self, p) -> tuple[Port, Any] | None:
+        """(flange, eta) of a lossy constraint: the torque at that flange is 1/eta times the lossless one
+        while power flows into the gear there, eta times while it flows out (the other flange then gets
+        eta times the power in either direction; the loss, the sum of the flange powers, is its
+        ``<name>.loss_power``).  None: lossless."""
+        return None
 
 
 @dataclass

@@ -9,6 +9,7 @@ active_set_modes (System._active_set).
 """
 from __future__ import annotations
 
+import hashlib
 import math
 import re
 
@@ -42,8 +43,150 @@ class _Printer(C99CodePrinter):
     def _print_Wrap(self, expr):
         return f"gr_wrap({self._print(expr.args[0])}, {self._print(expr.args[1])})"
 
+    def _print_HarmonicSum(self, expr):
+        return f"{_series_name(expr)}({self._print(expr.args[0])})"
+
+    def _print_Pow(self, expr):
+        # x**(k/2) of a plain operand (the cse temps, x[i], p[i]): sqrt and multiplications
+        # (~5x cheaper than pow); x**n for n = 2..4 as products (gcc folds only n = 2 without fast-math)
+        b, e = expr.base, expr.exp
+        if isinstance(b, sp.Symbol) and e.is_Rational and e.q in (1, 2) and 0 < abs(e.p) <= 7 and e != 1 \
+                and not (e.q == 1 and abs(e.p) == 1):
+            name = self._print(b)
+            whole = abs(e.p) // e.q if e.q == 1 else (abs(e.p) - 1) // 2
+            factors = [name] * whole + ([f"sqrt({name})"] if e.q == 2 else [])
+            if e.q == 1 and whole > 4:
+                return super()._print_Pow(expr)
+            body = "*".join(factors)
+            return f"(1.0/({body}))" if e.p < 0 else f"({body})"
+        return super()._print_Pow(expr)
+
     def _print_Relational(self, expr):
         return f"({self._print(expr.lhs)} {expr.rel_op} {self._print(expr.rhs)})"
+
+    # every operand of && and || in parentheses: strict C99 builds (-Wall -Werror) refuse a && b || c
+    def _print_And(self, expr):
+        return "(" + " && ".join(f"({self._print(a)})" for a in sorted(expr.args, key=sp.default_sort_key)) + ")"
+
+    def _print_Or(self, expr):
+        return "(" + " || ".join(f"({self._print(a)})" for a in sorted(expr.args, key=sp.default_sort_key)) + ")"
+
+    def _print_Not(self, expr):
+        return f"(!({self._print(expr.args[0])}))"
+
+
+def _series_name(expr) -> str:
+    return "gr_series_" + hashlib.sha256(repr([float(c) for c in expr.coefficients]).encode()).hexdigest()[:16]
+
+
+def _series_function(name: str, coefficients) -> str:
+    """sum_i a_i cos(m_i theta) + b_i sin(m_i theta) (m_i increasing) as straight-line C: one cos and
+    one sin, then the multiples by the angle-addition recurrence, operation for operation what
+    components/base.py harmonic_sum does (so Python and C agree to rounding of the same steps)."""
+    lines = [f"static double {name}(double theta)", "{",
+             "    const double c1 = cos(theta), s1 = sin(theta);",
+             "    double c = 1.0, s = 0.0, cn, total = 0.0;"]
+    k = 0
+    for i in range(0, len(coefficients), 3):
+        m, a, b = int(coefficients[i]), float(coefficients[i + 1]), float(coefficients[i + 2])
+        while k < m:
+            lines.append("    cn = c * c1 - s * s1; s = s * c1 + c * s1; c = cn;")
+            k += 1
+        lines.append(f"    total += {a!r} * c + {b!r} * s;")
+    return "\n".join(lines + ["    return total;", "}"])
+
+
+def _series_tables(exprs_lists) -> list[str]:
+    """A C function for every HarmonicSum in the expressions."""
+    from ..components.base import HarmonicSum
+    found = {}
+    for exprs in exprs_lists:
+        for e in exprs:
+            for h in sp.sympify(e).atoms(HarmonicSum):
+                found[_series_name(h)] = h
+    return [_series_function(name, found[name].coefficients) for name in sorted(found)] + ([""] if found else [])
+
+
+#: functions whose call costs tens of nanoseconds: a cse temp made of one, used only inside branches
+#: of a Piecewise, is computed in those branches (_sink_conditional) instead of always
+_EXPENSIVE = (sp.exp, sp.log, sp.sin, sp.cos, sp.tan, sp.asin, sp.acos, sp.atan, sp.atan2, sp.sinh,
+              sp.cosh, sp.tanh)
+
+
+def _expensive(e) -> bool:
+    from ..components.base import HarmonicSum
+    return any(isinstance(a, _EXPENSIVE + (HarmonicSum,)) or (a.is_Pow and not a.exp.is_Integer)
+               for a in sp.preorder_traversal(e))
+
+
+def _sink_conditional(subs, reduced):
+    """Keep a cse temp that costs a function call from being computed where it is not needed:
+
+    * needed only in branches of a Piecewise that exclude each other (a contact force's mesh
+      stiffness: 3 exp per mesh, only in contact): put back into those branches, so the C's
+      ternaries evaluate it only when a branch is taken;
+    * needed only where one condition holds (the stuck clutch's constraint torque, in two event
+      indicators, only while stuck): computed as ``cond ? value : 0``, once.
+    Inlined anywhere else it would be computed twice."""
+    temps = {sym for sym, _ in subs}
+    defs = dict(subs)
+    uses = {}          # temp -> [(container, path, guards)]; path: ((piecewise position, branch), ...)
+
+    def walk(e, where, path, guards, pos):
+        if e in temps:
+            uses.setdefault(e, []).append((where, path, guards))
+        elif isinstance(e, sp.Piecewise):
+            for i, (value, cond) in enumerate(e.args):
+                walk(cond, where, path if i == 0 else path + ((pos, "cond"),), guards, pos + (i, 1))
+                walk(value, where, path + ((pos, i),), guards | {cond} if i == 0 else guards, pos + (i, 0))
+        else:
+            for k, a in enumerate(e.args):
+                walk(a, where, path, guards, pos + (k,))
+
+    def exclusive(u, v):
+        if u[0] != v[0]:
+            return False
+        branch_u = dict(u[1])
+        return any(pos in branch_u and branch_u[pos] != b != "cond" and branch_u[pos] != "cond"
+                   for pos, b in v[1])
+
+    def expanded(cond):
+        for _ in range(len(subs) + 1):
+            if not (cond.free_symbols & temps):
+                return cond
+            cond = cond.xreplace(defs)
+        return None
+
+    for i, e in enumerate(reduced):
+        walk(e, ("out", i), (), frozenset(), ())
+    sunk, guarded = set(), {}
+    for sym, value in reversed(subs):
+        occ = uses.get(sym, [])
+        costly = bool(occ) and _expensive(value)
+        if costly and all(path for _, path, _ in occ) \
+                and all(exclusive(a, b) for k, a in enumerate(occ) for b in occ[k + 1:]):
+            sunk.add(sym)
+            for where, path, guards in occ:           # its own temps are used where it is
+                walk(value, where, path, guards, ("in", str(sym)) + tuple(str(x) for x in path))
+            continue
+        common = frozenset.intersection(*[g for _, _, g in occ]) if costly else frozenset()
+        guard = next((g for g in (expanded(c) for c in sorted(common, key=sp.srepr)) if g is not None
+                      and not _expensive(g)), None)
+        if guard is not None:
+            guarded[sym] = sp.Piecewise((value, guard), (0.0, True))
+            walk(value, ("temp", str(sym)), ((("guard", str(sym)), 0),), frozenset({guard}), ())
+        else:
+            walk(value, ("temp", str(sym)), (), frozenset(), ())
+    if not sunk and not guarded:
+        return subs, reduced
+    inline, kept = {}, []
+    for sym, value in subs:
+        value = guarded.get(sym, value).xreplace(inline)
+        if sym in sunk:
+            inline[sym] = value
+        else:
+            kept.append((sym, value))
+    return kept, [e.xreplace(inline) for e in reduced]
 
 
 def _body(system, exprs, out="out", index=None):
@@ -61,6 +204,7 @@ def _body(system, exprs, out="out", index=None):
         mapping[s] = sp.Symbol(f"F[{i}]", real=True)
     exprs = [sp.sympify(e).xreplace(mapping) for e in exprs]
     subs, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("c"), optimizations=None)
+    subs, reduced = _sink_conditional(subs, reduced)
     pr = _Printer()
     lines = []
     for sym, e in subs:
@@ -332,7 +476,8 @@ def _with_forces(system, name: str, body: str) -> str:
     run-time friction groups one plain function; with them ``name``_F, a function of the torques F
     too, and ``name`` computing F first (friction_forces)."""
     if not system.runtime_F:
-        return f"static void {name}{_SIG}\n{{\n    (void)t; (void)p; (void)u; (void)mode;\n{body}\n}}"
+        # (void)x: a Jacobian constant in the states (a linear law, a rigid train) reads no x
+        return f"static void {name}{_SIG}\n{{\n    (void)t; (void)x; (void)p; (void)u; (void)mode;\n{body}\n}}"
     return (f"static void {name}_F{_SIG_F}\n{{\n    (void)t; (void)x; (void)p; (void)u; (void)mode; (void)F;\n"
             f"{body}\n}}\n\n"
             f"static void {name}{_SIG}\n{{\n    double F[GR_NF];\n"
@@ -408,6 +553,9 @@ def generate_c(system) -> str:
         "",
         "static inline double gr_wrap(double x, double P) { return x - P * floor(x / P); }",
         "",
+        *_series_tables([system.rhs_exprs, system.jacobian_exprs, system.output_exprs, system.event_exprs,
+                         system._start_exprs, list(system.balance.values()),
+                         system.friction_exprs() if system.nm else []]),
         "/* states: " + ", ".join(f"x[{i}] {comment_text(n)}" for i, n in enumerate(system.state_names)) + " */",
         "/* parameters: " + ", ".join(f"p[{i}] {comment_text(n)}" for i, n in enumerate(system.param_names)) + " */",
         "",
