@@ -33,7 +33,7 @@ MODEL = str(ROOT / "models" / "paper_idle.toml")
 
 T_SHORT = 0.01        # trajectory horizon [s]
 DT = 1e-4             # sample interval [s]
-TOL_FMU = 1e-8        # relative tolerance of the FMU runs over the short horizon
+TOL_FMU = 1e-9        # relative tolerance of the FMU runs over the short horizon (atol: 1e-3 of the model's)
 N_ENS = 8
 N_LIN = 12            # runs per interface in the plain-vs-linearized test
 
