@@ -360,12 +360,13 @@ def test_interrupted_sweep_rerun_records_every_case_once(tmp_path):
         preset = "full"
         outputs = ["gi_mesh1", "gi_mesh2", "impact_rate_mesh1_drive"]
         [options]
-        t_end = 0.3
-        transient = 0.15
+        t_end = 0.5
+        transient = 0.25
         [grid]
-        "clutch.H_1" = [0.0, 0.2]
-        "clutch.H_2" = [0.0, 1.0]
+        "clutch.H_1" = [0.0, 0.1, 0.2]
+        "clutch.H_2" = [0.0, 1.0, 5.0]
     """))
+    n_cases = 9        # enough that the sweep is still running when its first case is recorded
     db = tmp_path / "tiny.sqlite"
     cmd = [sys.executable, "-c", "import sys; from gearrattle.cli_sweep import sweep_main; "
            "sys.exit(sweep_main(sys.argv[1:]))", str(sweep), "-o", str(db), "-j", "1", "--no-progress"]
@@ -374,7 +375,7 @@ def test_interrupted_sweep_rerun_records_every_case_once(tmp_path):
         deadline = time.monotonic() + 90
         n_done = 0
         while time.monotonic() < deadline and proc.poll() is None:
-            time.sleep(0.2)
+            time.sleep(0.02)
             if db.exists():
                 try:
                     with sqlite3.connect(db, timeout=1) as con:
@@ -392,12 +393,12 @@ def test_interrupted_sweep_rerun_records_every_case_once(tmp_path):
         proc.wait(timeout=30)
     with sqlite3.connect(db) as con:
         first = {r[0] for r in con.execute("SELECT case_id FROM cases WHERE status='ok'")}
-    assert 1 <= len(first) < 4
+    assert 1 <= len(first) < n_cases
     from gearrattle.runs.sweep import run_sweep
     from gearrattle.runs.sweep_spec import load_sweep
 
     res = run_sweep(load_sweep(sweep), "gearrattle.runs.cases:run_case", db, workers=2, progress=False)
-    assert res.ok and res.n_total == 4 and res.n_skipped == len(first) and res.n_run == 4 - len(first)
+    assert res.ok and res.n_total == n_cases and res.n_skipped == len(first) and res.n_run == n_cases - len(first)
     with sqlite3.connect(db) as con:
         rows = con.execute("SELECT case_id, status, attempts, outputs FROM cases").fetchall()
     ids = [r[0] for r in rows]
