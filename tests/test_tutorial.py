@@ -66,6 +66,12 @@ def test_tutorial_code_runs(tmp_path, monkeypatch):
     assert diff < 1e-6
     churn = re.findall(r"c_q = (\S+): reaches the coast flank: (True|False)", printed)
     assert [(float(c) > 0, r) for c, r in churn] == [(False, "True"), (True, "False")]
+    # section 9: the planetary's speed ratio and reflected inertia, the freewheel locked then free
+    assert "carrier / sun speed: 0.25\n" in printed
+    assert "locked, pushing: load speed == carrier speed: True" in printed
+    a_sun, a_exact = map(float, re.search(r"sun acceleration \[rad/s\^2\]: (\S+) = (\S+)", printed).groups())
+    assert a_sun == pytest.approx(a_exact, rel=1e-4)
+    assert "free-wheeling: load speed constant: True" in printed
 
 
 def _build_docs_module():
