@@ -1,21 +1,22 @@
 """CPU per case of the default solver on every case of the Fig. 6 grid (issue 13), against a baseline
 in the same run, and the whole command a user runs.
 
-    python benchmarks/bench_fig6_grid.py            # 2 x 25 cases, 3 s each (~1 min)
+    python benchmarks/bench_fig6_grid.py            # 2 x 25 cases, 3 s each (~3 min)
     python benchmarks/bench_fig6_grid.py --quick    # the 6 cases H = (0, 0), (0.2, 1), (0, 10), 3 s
 
 For each case (starved/full x H_1 x H_2 of ``paper_idle``, one unperturbed 3 s run sampled at
 10 kHz) the compiled DOPRI5 solve at the model's tolerances (rtol 1e-6, its per-state atol with
 ``experiment.speed_atol``) and, as the baseline, the same solve with every speed state's atol at the
 generic 1e-6 rad/s (the tolerances before issue 13).  CPU: ``time.process_time`` around the solve
-(the C loop, outputs at every sample included).  Steps and evaluations are deterministic on one
-machine; CPU depends on the load, printed with the machine.  Then ``gearrattle simulate
+(the C loop, outputs at every sample included), the least of REPEATS solves.  Steps and
+evaluations are deterministic on one machine; CPU depends on the load, printed with the machine.  Then ``gearrattle simulate
 models/paper_idle.toml`` as a subprocess: wall and CPU of the whole command (start-up included).
 Output: a markdown table, printed and written to ``benchmarks/results/fig6_grid.md``.
 """
 from __future__ import annotations
 
 import argparse
+import math
 import resource
 import shutil
 import subprocess
@@ -32,6 +33,8 @@ QUICK = ((0.0, 0.0), (0.2, 1.0), (0.0, 10.0))
 #: issue 13's estimate of the floor: steps of an independent event-located implementation per 3 s case
 REFERENCE_STEPS = 1.5e5
 GENERIC_SPEED_ATOL = 1e-6
+#: solves per case and configuration; the table gives the least CPU (the trajectory is the same each time)
+REPEATS = 3
 
 
 def machine() -> str:
@@ -54,9 +57,11 @@ def solve_case(lub, h, baseline: bool):
             if unit == "rad/s":
                 atol[i] = min(atol[i], GENERIC_SPEED_ATOL)
     t_out = np.linspace(0.0, 3.0, 30001)
-    t0 = time.process_time()
-    r = cm.solve(0.0, s.start_state(p), p, t_out, rtol=1e-6, atol=atol)
-    cpu = time.process_time() - t0
+    cpu = math.inf
+    for _ in range(REPEATS):          # the least of a few: CPU time on a shared VM jitters by ~30 %
+        t0 = time.process_time()
+        r = cm.solve(0.0, s.start_state(p), p, t_out, rtol=1e-6, atol=atol)
+        cpu = min(cpu, time.process_time() - t0)
     st = r["stats"]
     if st["status"] != 0:
         raise SystemExit(f"{lub} {h}: the solve failed: {st['message']}")
@@ -90,7 +95,7 @@ def main(argv=None):
               file=sys.stderr, flush=True)
     wall, cpu = whole_command()
     out = [f"Fig. 6 grid, {len(cases)} cases x 3 s (one unperturbed run each, 10 kHz samples), compiled DOPRI5 "
-           f"at rtol 1e-6.", f"Machine at start: {start}.", f"Machine at end: {machine()}.", "",
+           f"at rtol 1e-6; CPU the least of {REPEATS} solves.", f"Machine at start: {start}.", f"Machine at end: {machine()}.", "",
            "| case | steps | rejected | rhs evals | events | CPU s | baseline steps | baseline rhs evals | baseline CPU s |",
            "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for lub, h, new, old in rows:

@@ -17,7 +17,7 @@ times ``atol_scale``):
 * scipy LSODA and Radau on the numeric (Python) right-hand side, if registered.
 
 Error: ensemble mean G.I. minus the reference's (24 runs, default method, rtol 10x tighter than the
-tightest above), in combined standard errors sqrt(se_ens^2 + se_ref^2) and in % of the reference;
+tightest above and atol 10x tighter than the model's), in combined standard errors sqrt(se_ens^2 + se_ref^2) and in % of the reference;
 the worst of the two meshes.  An error of ~1 standard error is the statistical floor of an 8-run
 ensemble: below it the solver's error cannot be seen.  DOPRI5 runs with the solver's default step
 budget and so with its stiffness stop (reported as "stiff stop").  CPU: ``time.process_time`` of each solve
@@ -122,8 +122,8 @@ def run(args) -> tuple[list[dict], dict]:
     def stats_of(rows):
         return {m: ensemble_stats([r["gi"][m] for r in rows]) for m in rows[0]["gi"]}
 
-    refs = {c: spec(c, {"method": "auto"}, ref_rtol) for c in cases}
-    print(f"# reference: {args.reference} runs per case, default method, rtol {ref_rtol:g}", flush=True)
+    refs = {c: spec(c, {"method": "auto", "atol_scale": 0.1}, ref_rtol) for c in cases}   # rtol and atol 10x tighter
+    print(f"# reference: {args.reference} runs per case, default method, rtol {ref_rtol:g}, atol x 0.1", flush=True)
     ref_rows = run_cases([m for c in cases for m in members(refs[c], range(args.reference))],
                          workers=args.workers, progress=True, desc="reference")
     bad = [r for r in ref_rows if not r["ok"]]
