@@ -286,8 +286,11 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
     the quadratures ``energy.elastic.<name>`` and ``energy.parametric.<name>`` (:func:`potential_rates`);
     then the dissipated energy and the input work (``energy.dissipated``, ``energy.input_work``, the last two).
     ``friction_runtime``: coupled stick/slip groups of at least this many elements are solved at run
-    time (default :data:`~gearrattle.assembly.friction.RUNTIME_GROUP`; assembly/friction.py).
+    time (default: the model's ``experiment.friction_runtime``, else
+    :data:`~gearrattle.assembly.friction.RUNTIME_GROUP`; assembly/friction.py).
     """
+    if friction_runtime is None and "friction_runtime" in model.experiment:
+        friction_runtime = int(model.experiment["friction_runtime"])
     runtime_from = RUNTIME_GROUP if friction_runtime is None else friction_runtime
     if isinstance(runtime_from, bool) or not isinstance(runtime_from, numbers.Integral) or runtime_from < 1:
         raise ModelError(f"{model.name}: friction_runtime = {runtime_from!r}: must be an integer >= 1 (the smallest "
@@ -741,7 +744,7 @@ def _stable_repr(value) -> str:
     return "" if " at 0x" in text else text          # an object's address differs by process
 
 
-def structure_key(model: Model, energy: bool, friction_runtime: int = RUNTIME_GROUP) -> str | None:
+def structure_key(model: Model, energy: bool, friction_runtime: int | None = None) -> str | None:
     """Identifies the generated C: the model name, component types, names and construction values,
     connections, options, the source of every component class and the code version (runtime
     parameter changes keep the key).  None when a component class has no source to hash (its C
@@ -759,6 +762,8 @@ def structure_key(model: Model, energy: bool, friction_runtime: int = RUNTIME_GR
                        sorted((k, repr(v)) for k, v in c.values.items()), c.balanced())).encode())
     h.update(repr(model.connections()).encode())
     h.update(repr(("energy", energy)).encode())
+    if friction_runtime is None:                    # the model's own, as assemble takes it
+        friction_runtime = int(model.experiment.get("friction_runtime", RUNTIME_GROUP))
     if friction_runtime != RUNTIME_GROUP:          # the default leaves the key as it was
         h.update(repr(("friction_runtime", friction_runtime)).encode())
     if "speed_atol" in model.experiment:            # in the C (the model's atol vector)

@@ -3,7 +3,7 @@
     [model]
     name = "paper_idle"
     connections = [["engine.flange", "flywheel.flange_a"], ...]
-    [experiment]                # t_end, sample_rate, speed, transient, speed_atol
+    [experiment]                # t_end, sample_rate, speed, transient, speed_atol, friction_runtime
     [analysis]                  # reference = "flywheel", meshes = ["mesh1", "mesh2"]
     [components.flywheel]
     type = "Inertia"
@@ -38,7 +38,7 @@ class ModelFileError(UserError):
 
 
 _EXPERIMENT_UNITS = {"t_end": "s", "sample_rate": "Hz", "speed": "rad/s", "transient": "s", "window": "s",
-                     "speed_atol": "rad/s"}
+                     "speed_atol": "rad/s", "friction_runtime": "1"}
 
 
 def parse_value(value, si_unit: str, where: str):
@@ -291,6 +291,8 @@ def _from_dict(data: dict, fname: str):
         val = parse_value(v, _EXPERIMENT_UNITS[k], f"experiment.{k}")
         if not isinstance(val, (int, float)) or not math.isfinite(val) or val < 0 or (k != "speed" and k != "transient" and val == 0):
             raise ModelFileError(f"experiment.{k}: must be a positive number, got {shown(v)}")
+        if k == "friction_runtime" and val != int(val):
+            raise ModelFileError(f"experiment.{k}: must be a whole number of friction elements, got {shown(v)}")
         model.experiment[k] = float(val)
     ana = data.get("analysis", {})
     if not isinstance(ana, dict):

@@ -436,3 +436,25 @@ def test_an_fmu_of_the_four_clutches_builds_as_strict_c99_and_runs(msl4, tmp_pat
     ref = solve(system, t_out=t, rtol=1e-6)
     for n in names:     # the same generated C and DOPRI5 (tolerance 1e-6), both stepping onto each 1 ms point
         np.testing.assert_allclose(out[n], ref[n], rtol=0, atol=1e-12, err_msg=n)
+
+
+def test_a_model_file_sets_friction_runtime_in_its_experiment(tmp_path):
+    """experiment.friction_runtime = 2 puts CoupledClutches' three clutches in one run-time group (by
+    default they are a closed-form group of three); the key differs, so neither cache hands the other's
+    C; the run equals the closed form's; a fraction is one line naming the key."""
+    from gearrattle import Simulation
+    from gearrattle.assembly.model_file import ModelFileError
+    text = MSL.read_text()
+    assert "[experiment]" in text
+    f = tmp_path / "cc_runtime.toml"
+    f.write_text(text.replace("[experiment]", "[experiment]\nfriction_runtime = 2", 1))
+    closed, runtime = Simulation(str(MSL)), Simulation(str(f))
+    assert closed.system.friction_groups == [] and len(runtime.system.friction_groups) == 1
+    assert closed.system.content_hash != runtime.system.content_hash
+    a, b = closed.solve(t_end=1.5, sample_rate=1000), runtime.solve(t_end=1.5, sample_rate=1000)
+    assert np.array_equal(a.mode, b.mode)
+    np.testing.assert_allclose(b["J1.w"], a["J1.w"], rtol=1e-8, atol=1e-8)
+    f.write_text(text.replace("[experiment]", "[experiment]\nfriction_runtime = 2.5", 1))
+    with pytest.raises(ModelFileError, match=r"experiment\.friction_runtime: must be a whole number") as e:
+        load_model(f)
+    assert "\n" not in str(e.value)
