@@ -573,6 +573,16 @@ def check_table(comp: str, name: str, table: list, *, x_from_zero: bool = False)
     return rows
 
 
+def check_slip_table(comp: str, name: str, table: list, what: str) -> list[tuple[float, float]]:
+    """check_table for a friction characteristic over |w_rel| (mirrored for w_rel < 0): speeds and
+    ``what`` (the second column, e.g. "torques") must be >= 0."""
+    rows = check_table(comp, name, table)
+    if rows[0][0] < 0 or any(y < 0 for _, y in rows):
+        raise ParameterError(f"{comp}.{name}: speeds and {what} must be >= 0 (the table is mirrored "
+                             f"for w_rel < 0), got {table!r}")
+    return rows
+
+
 def interpolate(x, rows):
     """Piecewise-linear y(x) through ``rows`` [(x, y)], extrapolated linearly through the first or
     last two rows (Modelica.Math.Vectors.interpolate, CombiTable's LastTwoPoints); one row: constant."""

@@ -17,7 +17,7 @@ options are LinearSegments here (linear interpolation, extrapolated through the 
 """
 import sympy as sp
 
-from .base import FrictionSpec, Law, ParameterError, ParamSpec, PartialCompliant, check_table, interpolate
+from .base import FrictionSpec, Law, ParamSpec, PartialCompliant, check_slip_table, interpolate
 
 
 class BearingFriction(PartialCompliant):
@@ -32,10 +32,7 @@ class BearingFriction(PartialCompliant):
     CAPABILITIES = frozenset({"friction"})
 
     def validate(self):
-        self.tau_rows = check_table(self.name, "tau_pos", self.values["tau_pos"])
-        if self.tau_rows[0][0] < 0 or any(tau < 0 for _, tau in self.tau_rows):
-            raise ParameterError(f"{self.name}.tau_pos: speeds and torques must be >= 0 (the table is mirrored "
-                                 f"for w_rel < 0), got {self.values['tau_pos']!r}")
+        self.tau_rows = check_slip_table(self.name, "tau_pos", self.values["tau_pos"], "torques")
 
     def law(self, phi_rel, w_rel, phi_a, t, p):
         sliding = interpolate(sp.Abs(w_rel), self.tau_rows)

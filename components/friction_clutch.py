@@ -13,7 +13,7 @@ from w_rel = 0 here.
 """
 import sympy as sp
 
-from .base import NONNEG, FrictionSpec, Law, ParameterError, ParamSpec, PartialCompliant, check_table, interpolate
+from .base import NONNEG, FrictionSpec, Law, ParamSpec, PartialCompliant, check_slip_table, interpolate
 
 
 class FrictionClutch(PartialCompliant):
@@ -33,10 +33,7 @@ class FrictionClutch(PartialCompliant):
     CAPABILITIES = frozenset({"friction"})
 
     def validate(self):
-        self.mu_rows = check_table(self.name, "mu_pos", self.values["mu_pos"])
-        if self.mu_rows[0][0] < 0 or any(mu < 0 for _, mu in self.mu_rows):
-            raise ParameterError(f"{self.name}.mu_pos: speeds and friction coefficients must be >= 0 "
-                                 f"(the table is mirrored for w_rel < 0), got {self.values['mu_pos']!r}")
+        self.mu_rows = check_slip_table(self.name, "mu_pos", self.values["mu_pos"], "friction coefficients")
 
     def law(self, phi_rel, w_rel, phi_a, t, p):
         fn = p["fn_max"] * sp.Max(p["f_normalized"], 0)
