@@ -13,6 +13,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from .fmu_export.pairing import KEEP_CHOICES
 from .cli import ArgumentParser, _load_model, _parse_set, _si_overrides, check_output, positive_int, run_command
 
 __all__ = ["build_cosim_parser", "build_export_parser", "cosim_main", "export_main", "set_values"]
@@ -34,7 +35,7 @@ def _add_model_options(ap: argparse.ArgumentParser, model_help: str, *, cut_defa
     cut component, its preset and --set overrides."""
     ap.add_argument("model", nargs="?" if optional else None, help=model_help)
     ap.add_argument("--cut", default=cut_default, help=cut_help)
-    ap.add_argument("--keep", choices=("a", "b"), default="a", help=keep_help)
+    ap.add_argument("--keep", choices=KEEP_CHOICES, default="auto", help=keep_help)
     ap.add_argument("--preset", default=None, help="parameter preset of the model file (e.g. starved, full)")
     ap.add_argument("--set", action="append", metavar="COMP.PARAM=VALUE", help=SET_HELP)
 
@@ -52,8 +53,9 @@ def build_export_parser() -> argparse.ArgumentParser:
     _add_model_options(ap, "model file (TOML) or the name of a shipped model, e.g. paper_idle",
                        cut_default=None, cut_help="cut at this compliant component (e.g. clutch) or connection "
                                                   "'comp.port--comp.port'",
-                       keep_help="with --cut at a component: keep it with the side of its flange_a (default) or "
-                                 "flange_b")
+                       keep_help="with --cut at a component: which side keeps it: auto (default: the side on "
+                                 "which a stick/slip clutch keeps exact stick phases, for paper_idle the gearbox), "
+                                 "a (the side of its flange_a) or b (of its flange_b)")
     ap.add_argument("--out", required=True, help="the .fmu file to write")
     ap.add_argument("--side", default="gearbox", help="with --cut: the part to export, gearbox or engine "
                                                       "(default gearbox)")
@@ -122,9 +124,10 @@ def build_cosim_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     _add_model_options(ap, "model file (TOML) or shipped model name (exports the two FMUs)", optional=True,
                        cut_default="clutch", cut_help="component or connection to cut at (default clutch)",
-                       keep_help="which side keeps the cut component: a = its flange_a side (default: the engine "
-                                 "keeps the clutch, smoothed), b = its flange_b side (the gearbox keeps the clutch "
-                                 "with exact stick phases and receives the flywheel's motion)")
+                       keep_help="which side keeps the cut component: auto (default) = the side on which a "
+                                 "stick/slip clutch keeps exact stick phases (for paper_idle b), a = its flange_a side "
+                                 "(the engine keeps the clutch, smoothed), b = its flange_b side (the gearbox keeps "
+                                 "the clutch with exact stick phases and receives the flywheel's motion)")
     ap.add_argument("--fmus", nargs=2, metavar=("ENGINE_FMU", "GEARBOX_FMU"), help="use these FMUs instead of a model")
     ap.add_argument("--pairing", default=None, help="with --fmus: the pairing JSON written by export-fmu --pairing")
     ap.add_argument("--t-end", type=float, default=None, help="simulated time [s] (default: the model's, or 3 s)")

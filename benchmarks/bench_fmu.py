@@ -116,7 +116,7 @@ class Bench:
         from gearrattle.fmu_export.export import export_cut_fmus, export_fmu
         t0 = time.perf_counter()
         self.mono_fmu = export_fmu(self.sim.system, self.work / "PaperIdle.fmu")
-        self.parts, self.cut, _ = export_cut_fmus(MODEL, self.work, cut="clutch")
+        self.parts, self.cut, _ = export_cut_fmus(MODEL, self.work, cut="clutch", keep="a")
         self.main_parts, self.main_cut = self.parts, self.cut
         if alt:
             self.alt_parts, self.alt_cut, _ = export_cut_fmus(MODEL, self.work, cut="clutch", keep="b",

@@ -4,7 +4,7 @@
     python examples/cosim_gearbox.py --n 8 --preset full  # the ensemble size of the validation
     python examples/cosim_gearbox.py --set clutch.H_1=0.2 --set clutch.H_2=1
     python examples/cosim_gearbox.py --plain-interface    # the baseline: torque and motion only
-    python examples/cosim_gearbox.py --keep b             # the gearbox FMU keeps the clutch
+    python examples/cosim_gearbox.py --keep b             # the gearbox FMU keeps the clutch (gearrattle's default)
 
 What it does, step by step:
 
@@ -19,8 +19,8 @@ What it does, step by step:
                clutch_torque.tau (+ .stiffness, .damping, .phi_ref, .w_ref), outputs
                pinion1.phi / pinion1.w; DOPRI5 inside
    The same can be done from the shell:
-     gearrattle export-fmu models/paper_idle.toml --cut clutch --side gearbox --out Gearbox.fmu --pairing pairing.json
-     gearrattle export-fmu models/paper_idle.toml --cut clutch --side engine --out Engine.fmu
+     gearrattle export-fmu models/paper_idle.toml --cut clutch --keep a --side gearbox --out Gearbox.fmu --pairing pairing.json
+     gearrattle export-fmu models/paper_idle.toml --cut clutch --keep a --side engine --out Engine.fmu
 2. Writes an SSP 1.0 package of the two-FMU system (run it with fmpy.ssp.simulation.simulate_ssp;
    fmpy's SSP runner holds inputs constant over a step, so the package connects the plain
    interface only, and that is unstable at 1e-4 s here -- see fmu_export/ssp.py).
@@ -60,8 +60,9 @@ def main(argv=None) -> int:
     ap.add_argument("--plain-interface", action="store_true",
                     help="exchange only torque and motion (the baseline without the clutch's linearization)")
     ap.add_argument("--keep", choices=("a", "b"), default="a",
-                    help="a: the engine FMU keeps the clutch (default, as in the issue); b: the gearbox FMU keeps it "
-                         "and receives the flywheel's motion (better conditioned)")
+                    help="a: the engine FMU keeps the clutch (default here: the linearized torque interface this "
+                         "example shows); b: the gearbox FMU keeps it with exact stick phases and receives the "
+                         "flywheel's motion (what export-fmu --keep auto picks for this driveline)")
     ap.add_argument("--out-dir", default="cosim_gearbox_out", help="folder for the FMUs, the SSP and the plot")
     args = ap.parse_args(argv)
 

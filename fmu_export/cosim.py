@@ -66,11 +66,11 @@ Hysteresis.  The derivatives hold the smoothed switches xi of the clutch law fix
 as a torque only.  With the engine keeping the clutch (``keep="a"``) the clutch is smoothed (a stuck
 clutch there would make the flywheel follow the 7000x lighter pinion: fmu_export/cut.py); the gear
 index agrees at 1e-4 s, but the clutch hardly sticks across the cut (|slip speed| < 1e-3 rad/s in
-0.06 % of the samples vs 10-12 % monolithic).  With the gearbox keeping it (``keep="b"``, ``--keep
-b``) the clutch keeps its stick/slip modes next to the flywheel's motion (angle, speed and
+0.06 % of the samples vs 10-12 % monolithic).  With the gearbox keeping it (``keep="b"``, what the default ``keep="auto"``
+picks here) the clutch keeps its stick/slip modes next to the flywheel's motion (angle, speed and
 acceleration handed over), and the gearbox FMU re-evaluates the modes when the master sets its
 inputs (a communication point is an event: fmi2_wrapper.c).  Measured (H = (0.2, 1) N*m, 1e-4 s,
-8 + 8 runs of 3 s, window [2, 3] s; ``gearrattle cosim paper_idle --keep b --preset starved
+8 + 8 runs of 3 s, window [2, 3] s; ``gearrattle cosim paper_idle --preset starved
 --set clutch.H_1=0.2 --set clutch.H_2=1 --ensemble 8 --compare --json``): starved stuck 11.3 +- 0.4 %
 vs 11.0 +- 0.5 % monolithic, G.I. mesh1 5.99 +- 0.12 vs 5.79 +- 0.11 (+1.2 s.e.), mesh2 10.54 +- 0.30
 vs 10.15 +- 0.21 (+1.1 s.e.); full (``--preset full``) stuck 9.3 +- 0.4 % vs 8.9 +- 0.3 %, G.I. mesh1

@@ -8,14 +8,15 @@ with input ``<name>.tau``) and returns the angle and speed of the body it acts o
 
 Where to cut
     ``cut_model(model, "clutch")`` cuts at the compliant component ``clutch``: the element stays
-    on the side of its flange_a (``keep="a"``, the default) and a MotionInput is attached to its
-    flange_b in place of everything that was connected there; a TorqueInput takes the element's
-    place on the other side.  ``keep="b"`` keeps it on the flange_b side instead.
+    on the side of its flange_a (``keep="a"``) and a MotionInput is attached to its flange_b in
+    place of everything that was connected there; a TorqueInput takes the element's place on the
+    other side.  ``keep="b"`` keeps it on the flange_b side instead; ``keep="auto"`` (the default)
+    chooses the side on which a stick/slip element keeps exact stick phases (:func:`choose_keep`).
     ``cut_model(model, "pinion1.flange_b--mesh1.flange_a")`` cuts one connection; one of its two
     ports must belong to a force element (compliant or one-flange), which stays on its side, and
     that port must have no other connection (otherwise cut at the component).
 
-For the paper's driveline ``cut_model(model, "clutch")`` gives
+For the paper's driveline ``cut_model(model, "clutch", keep="a")`` gives
 
     engine  : engine, flywheel, clutch, MotionInput ``input_shaft`` at clutch.flange_b
               inputs  input_shaft.phi [rad], input_shaft.w [rad/s]; outputs clutch.tau [N*m]
@@ -73,7 +74,9 @@ What the cut changes, and why
       mean is fixed to the monolithic value (a plain parameter: changing e.g. a drag torque in the
       gearbox FMU does not re-balance it).
 
-Which side should keep the clutch?  ``keep="a"`` (the default, the interface of the issue) gives
+Which side should keep the clutch?  ``keep="auto"`` (the default) picks the one below on which a
+stick/slip clutch keeps exact stick phases (:func:`choose_keep`; for the paper's driveline "b").
+``keep="a"`` gives
 the gearbox a torque input on its smallest inertia; the clutch's stiffness acts across the FMU
 boundary, which the linearized interface makes converge at 1e-4 s, but the clutch is smoothed
 (the flywheel is the heavier body) and, with hysteresis, hardly sticks.  ``keep="b"`` (the gearbox
@@ -100,9 +103,10 @@ from ..assembly.assembler import merge_bodies
 from ..assembly.model import ModelError
 from ..components import MotionInput, TorqueInput
 from ..components.base import PartialCompliant, PartialOneFlange
-from .pairing import Interface, plain_pairing  # noqa: F401  (the pairing of a cut; re-exported)
+from .pairing import KEEP_CHOICES, Interface, plain_pairing  # noqa: F401  (the pairing of a cut; re-exported)
 
-__all__ = ["Interface", "Cut", "CutError", "cut_model", "cut_points", "plain_pairing", "resolve_cut"]
+__all__ = ["Interface", "Cut", "CutError", "KEEP_CHOICES", "cut_model", "cut_points", "plain_pairing", "resolve_cut"]
+
 
 
 class CutError(ModelError):
@@ -144,6 +148,7 @@ class Cut:
     torque_input: str
     overrides: dict[str, dict[str, float]]    # per part: parameter values to apply
     notes: list[str] = field(default_factory=list)
+    keep: str = "a"                       # the side that keeps a component cut at ("a" or "b", auto resolved)
     _port_paths: dict = field(default_factory=dict, repr=False)   # motion/torque: port info
 
     # --- systems ------------------------------------------------------------------------------
@@ -289,7 +294,7 @@ class Cut:
         return out
 
     def describe(self) -> str:
-        lines = [f"{self.model.name} cut at {self.element} (kept in part {self.element_part!r}):"]
+        lines = [f"{self.model.name} cut at {self.element} (kept in part {self.element_part!r}, keep={self.keep!r}):"]
         for name, m in self.parts.items():
             lines.append(f"  {name}: {', '.join(m.components)}")
         lines.append("pairing:")
@@ -347,9 +352,9 @@ def resolve_cut(model: Model, at, keep: str = "a"):
         if not isinstance(elem, PartialCompliant):
             raise CutError(f"{model.name}: cannot cut at {at!r} ({type(elem).__name__}): only compliant elements "
                            f"with two flanges ({', '.join(cut_points(model))}) or connections can be cut")
-        if keep not in ("a", "b"):
-            raise CutError(f"keep must be 'a' or 'b', got {keep!r}")
-        port = elem.flange_b if keep == "a" else elem.flange_a
+        if keep not in KEEP_CHOICES:
+            raise CutError(f"keep must be one of {', '.join(KEEP_CHOICES)}, got {keep!r}")
+        port = elem.flange_b if keep in ("a", "auto") else elem.flange_a     # auto: checked as a here
     if not any(port.path in (x.path, y.path) for x, y in conns):
         raise CutError(f"{model.name}: {port.path} is not connected; nothing to cut")
     return elem, port
@@ -373,7 +378,12 @@ def _stick_across_the_cut(elem, port, others, where, system, p) -> tuple[bool, s
     an element next to a boundary without acceleration must be.  (Tried for the flywheel following
     the pinion: a torque input that also carries the follower's inertia keeps the stuck phase
     stable, but the element's stick test then sees the light leader's rattling acceleration
-    instead of the joined bodies' and never sticks again: 0 % stuck samples.)"""
+    instead of the joined bodies' and never sticks again: 0 % stuck samples.  Also tried: the same
+    relative states with the stick test solved for the two bodies joined (the input body given the
+    leader's inertia, about the torque the other side already feels): at 1e-4 s the co-simulation
+    diverges within 25 ms while slipping, since relative states make the heavy follower ride on
+    the light leader's extrapolated motion, whose error each communication point hands it; stable
+    at 2e-5 s, but 0.6 % stuck over the first 0.1 s.)"""
     own = elem.flange_a if port is elem.flange_b else elem.flange_b
     follower = _body_inertia(where[own.path][0], system, p)
     leader = _body_inertia(where[others[0].path][0], system, p)
@@ -381,15 +391,31 @@ def _stick_across_the_cut(elem, port, others, where, system, p) -> tuple[bool, s
         return True, ""
     return False, (f"stuck, it would move its own body ({follower:.3g} kg*m^2) with the motion across the cut "
                    f"({leader:.3g} kg*m^2): an explicit coupling through the heavier inertia is unstable; "
-                   f"cut with the other side keeping {elem.name} for exact stick phases")
+                   f"cut with the other side keeping {elem.name} (keep='auto' does) for exact stick phases")
 
 
-def cut_model(model: Model, at, *, keep: str = "a", system=None, p=None, parameters: dict | None = None,
+def choose_keep(model: Model, elem, system, p) -> str:
+    """The side keep='auto' keeps the component ``elem`` with: for a stick/slip friction element, the
+    one whose own body (the body the element moves when stuck, at the flange it keeps) is the lighter
+    of its two bodies, so its stick phases stay exact across the cut (_stick_across_the_cut); "a"
+    otherwise (no stick/slip at the cut, or both bodies equally heavy)."""
+    if "friction" not in type(elem).CAPABILITIES or elem.smoothed():
+        return "a"
+    _, where = merge_bodies(model)
+    if elem.flange_a.path not in where or elem.flange_b.path not in where:
+        return "a"
+    j_a = _body_inertia(where[elem.flange_a.path][0], system, p)
+    j_b = _body_inertia(where[elem.flange_b.path][0], system, p)
+    return "b" if j_b < j_a else "a"
+
+
+def cut_model(model: Model, at, *, keep: str = "auto", system=None, p=None, parameters: dict | None = None,
               motion_input: str | None = None, torque_input: str | None = None) -> Cut:
     """Cut ``model`` at a compliant component (name) or one connection ("comp.port--comp.port").
 
-    ``keep`` ("a" or "b"): for a component cut, the element stays with the side of its flange_a
-    (default) or flange_b.  ``system``/``p``: the monolithic System and parameter vector if already
+    ``keep`` ("auto", "a" or "b"): for a component cut, the element stays with the side of its
+    flange_a ("a") or flange_b ("b"); "auto" (default) picks the side on which a stick/slip element
+    keeps exact stick phases (:func:`choose_keep`: for the paper's clutch, "b", the gearbox), else "a".  ``system``/``p``: the monolithic System and parameter vector if already
     assembled (default: assembled here, with ``parameters`` applied).  ``motion_input`` /
     ``torque_input``: names of the interface components (defaults: "input_shaft" when the element
     is a friction element (capability 'friction': the clutch), else "<element>_motion"; "<element>_torque").
@@ -397,6 +423,12 @@ def cut_model(model: Model, at, *, keep: str = "a", system=None, p=None, paramet
     comps = model.components
     conns = model.port_connections()
     elem, port = resolve_cut(model, at, keep)
+    if system is None:
+        system = assemble(model)
+    p_mono = system.parameter_vector(parameters) if p is None else np.asarray(p, dtype=float)
+    if keep == "auto":
+        keep = choose_keep(model, elem, system, p_mono) if _parse_connection(at) is None else "a"
+        elem, port = resolve_cut(model, at, keep)
     removed = [(x, y) for x, y in conns if port.path in (x.path, y.path)]
     if not removed:
         raise CutError(f"{model.name}: {port.path} is not connected; nothing to cut")
@@ -433,11 +465,6 @@ def cut_model(model: Model, at, *, keep: str = "a", system=None, p=None, paramet
     for n in (motion_input, torque_input):
         if n in comps:
             raise CutError(f"{model.name}: interface name {n!r} is already a component name; pass another name")
-
-    # --- monolithic system and parameters ------------------------------------------------------------
-    if system is None:
-        system = assemble(model)
-    p_mono = system.parameter_vector(parameters) if p is None else np.asarray(p, dtype=float)
 
     # --- stick/slip at the cut ----------------------------------------------------------------------
     notes = []
@@ -534,7 +561,7 @@ def cut_model(model: Model, at, *, keep: str = "a", system=None, p=None, paramet
     ]
     cut = Cut(model=model, mono=system, p_mono=p_mono, parts=parts, pairing=pairing, element=elem.name,
               element_part=names["e"], motion_input=motion_input, torque_input=torque_input,
-              overrides=overrides, notes=notes,
+              overrides=overrides, notes=notes, keep=keep if _parse_connection(at) is None else "a",
               _port_paths=dict(motion_inertia_mono=c_m.name, motion_factor_mono=f_pm / f_cm,
                                torque_factor=torque_factor))
     return cut

@@ -215,7 +215,7 @@ def _describe(system, cut=None, side=None) -> str:
 
 
 def export_fmu(source, out, *, preset: str | None = None, parameters: dict | None = None, cut=None,
-               side: str = "gearbox", keep: str = "a", model_identifier: str | None = None,
+               side: str = "gearbox", keep: str = "auto", model_identifier: str | None = None,
                cs_method: str | None = None, formulation: str | None = None, build_dir=None,
                return_cut: bool = False, progress: bool = False, platforms=None):
     """Write an FMI 2.0 FMU (ME + CS) of a model, or of one part of a cut model; return its path.
@@ -224,7 +224,8 @@ def export_fmu(source, out, *, preset: str | None = None, parameters: dict | Non
         (not modified), or an assembled :class:`~gearrattle.system.System` (then ``parameters``
         override its p0; ``preset``/``cut``/``formulation`` need a model).
     cut : a component ("clutch") or connection to cut at (fmu_export/cut.py); ``side`` selects
-        the part ("engine" or "gearbox"), ``keep`` which side keeps the cut element.
+        the part ("engine" or "gearbox"), ``keep`` which side keeps the cut element ("auto": the
+        side on which a stick/slip element keeps exact stick phases, fmu_export/cut.py choose_keep).
     cs_method : Co-Simulation integrator, default :func:`choose_cs_method`.
     return_cut : also return the :class:`~gearrattle.fmu_export.cut.Cut` (path, cut).
     progress : report the build's steps (compiling, probing, linking, packing) on stderr
@@ -269,7 +270,7 @@ def _export_target(source, preset, parameters, cut, side, keep, formulation):
     return system, system.p0, system.x0, system.u0, _describe(system, cut_obj, side), cut_obj
 
 
-def export_cut_fmus(source, out_dir, *, cut="clutch", preset=None, parameters=None, keep="a", formulation=None,
+def export_cut_fmus(source, out_dir, *, cut="clutch", preset=None, parameters=None, keep="auto", formulation=None,
                     prefix=None, build_dir=None, progress: bool = False):
     """Export both parts of a cut model into ``out_dir``: returns ({part: path}, cut, simulation).
 

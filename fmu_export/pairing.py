@@ -16,7 +16,11 @@ from pathlib import Path
 
 from .errors import CosimUserError
 
-__all__ = ["Interface", "plain_pairing", "load_pairing", "load_cut_file", "cut_file_text"]
+__all__ = ["Interface", "KEEP_CHOICES", "plain_pairing", "load_pairing", "load_cut_file", "cut_file_text"]
+
+#: which side keeps a component cut at: auto (the side on which a stick/slip element keeps exact
+#: stick phases, cut.choose_keep; else a), a (the side of its flange_a), b (of its flange_b)
+KEEP_CHOICES = ("auto", "a", "b")
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,7 @@ constraint torque goes to the engine.  The co-simulation then sticks as often as
 model (before: |slip speed| < 1e-3 rad/s in 0.06 % of the samples against 10-12 %).  With
 ``keep="a"`` the stuck clutch would make the flywheel follow the pinion (an explicit coupling
 through the heavier inertia): there the clutch stays smoothed, as the cut says in its notes.
+The default ``keep="auto"`` picks the side with the lighter follower.
 """
 from __future__ import annotations
 
@@ -21,11 +22,36 @@ MODEL = str(ROOT / "models" / "paper_idle.toml")
 HYSTERESIS = {"clutch.H_1": 0.2, "clutch.H_2": 1.0}
 
 
-def _cut(keep, parameters=None):
+def _cut(keep, parameters=None, at="clutch", formulation=None):
     from gearrattle.fmu_export.cut import cut_model
     from gearrattle.fmu_export.export import load_for_export
-    sim = load_for_export(MODEL, preset="starved", parameters={**HYSTERESIS, **(parameters or {})})
-    return cut_model(sim.model, "clutch", keep=keep, system=sim.system, p=sim.p)
+    sim = load_for_export(MODEL, preset="starved", parameters={**HYSTERESIS, **(parameters or {})},
+                          formulation=formulation)
+    kw = {} if keep is None else {"keep": keep}
+    return cut_model(sim.model, at, system=sim.system, p=sim.p, **kw)
+
+
+def test_keep_auto_gives_the_clutch_to_the_side_whose_own_body_is_lighter():
+    default = _cut(None)               # the default is auto: the pinion (1.4e-5 kg*m^2) follows the flywheel (0.1)
+    assert default.keep == "b" and default.element_part == "gearbox"
+    assert default.system("gearbox").mode_names == ["clutch"] and not default.notes[0].startswith("engine: clutch uses")
+    assert [c.input for c in default.pairing] == [c.input for c in _cut("b").pairing]
+    # the inertias the other way round: the engine side moves the lighter body, so it keeps the clutch
+    light = _cut("auto", {"flywheel.J": 1e-6})
+    assert light.keep == "a" and light.system("engine").mode_names == ["clutch"]
+    # no stick/slip at the cut (the smooth law), or a cut at a connection: keep's own default side a
+    assert _cut("auto", formulation="smooth").keep == "a"
+    assert _cut("auto", at="flywheel.flange_b--clutch.flange_a").keep == "a"
+
+
+def test_keep_must_be_one_of_its_choices():
+    import pytest
+    from gearrattle.fmu_export.cut import CutError
+    with pytest.raises(CutError, match="keep must be one of auto, a, b, got 'c'"):
+        _cut("c")
+    r = subprocess.run([sys.executable, "-m", "gearrattle.cli", "export-fmu", MODEL, "--cut", "clutch", "--keep", "c",
+                        "--out", "x.fmu"], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 2 and "invalid choice: 'c' (choose from 'auto', 'a', 'b')" in r.stderr
 
 
 def test_the_side_with_the_lighter_follower_keeps_the_stick_slip_modes():
@@ -48,14 +74,14 @@ def test_the_side_with_the_lighter_follower_keeps_the_stick_slip_modes():
 
 
 def test_stuck_fraction_and_gear_index_across_the_cut_match_the_monolithic_ensemble(tmp_path):
-    """6 co-simulation runs (keep b, starved, H = (0.2, 1) N*m, 1e-4 s, 1.6 s, window [0.8, 1.6] s)
+    """6 co-simulation runs (the default keep, auto: b; starved, H = (0.2, 1) N*m, 1e-4 s, 1.6 s, window [0.8, 1.6] s)
     against 6 monolithic ones, through ``gearrattle cosim --json --compare``.  Each share of stuck
     samples (|slip speed| < 1e-3 rad/s) must agree with the monolithic one to 20 %, each G.I. to
     5 %, up to the sampling error: Welch-t bounds of P = 1e-3 / 6 both tails (three checks), so the
     test fails by chance with probability below 1e-3 for true differences within those margins.
     Measured at 3 s (8 + 8 runs): stuck 11.3 +- 0.4 % vs 11.0 +- 0.5 %; the smoothed clutch
     across the cut gave 0.06 %, which fails here by > 10 standard errors."""
-    cmd = [sys.executable, "-m", "gearrattle.cli", "cosim", MODEL, "--keep", "b", "--preset", "starved",
+    cmd = [sys.executable, "-m", "gearrattle.cli", "cosim", MODEL, "--preset", "starved",      # keep auto: b
            *[a for k, v in HYSTERESIS.items() for a in ("--set", f"{k}={v}")],
            "--t-end", "1.6", "--step", "1e-4", "--ensemble", "6", "--compare", "--json", "--fmu-dir", str(tmp_path)]
     r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=1800)

@@ -79,7 +79,7 @@ def _w_build(out_dir):
     import gearrattle
     from gearrattle.fmu_export.export import export_cut_fmus
     out = Path(out_dir)
-    paths, cut, sim = export_cut_fmus(MODEL, out, cut="clutch")
+    paths, cut, sim = export_cut_fmus(MODEL, out, cut="clutch", keep="a")
     (out / "pairing.json").write_text(json.dumps(cut.pairing_dicts()))
     # FMU-side ensembles: other seeds than the in-process one, and without the unperturbed member 0
     pert = chaos_stats.PERTURBATION
@@ -270,7 +270,7 @@ def test_fmus_validate_and_variables_match_the_system(built, sim):
     from gearrattle.fmu_export.cut import cut_model
     from gearrattle.fmu_export.export import choose_cs_method, fmi_unit, fmu_output_name
     d = _run_worker("describe", paths={k: built[k] for k in ("mono", "engine", "gearbox")})
-    cut = cut_model(sim.model, "clutch", system=sim.system, p=sim.p)
+    cut = cut_model(sim.model, "clutch", keep="a", system=sim.system, p=sim.p)
     systems = {"mono": sim.system, "engine": cut.system("engine"), "gearbox": cut.system("gearbox")}
     for key, s in systems.items():
         info = d[key]
@@ -354,7 +354,7 @@ def test_cut_parts_reproduce_the_monolithic_model_at_any_state(sim):
     a connection)."""
     from gearrattle.fmu_export.cut import cut_model
     rng = np.random.default_rng(7)
-    cut = cut_model(sim.model, "clutch", system=sim.system, p=sim.p)
+    cut = cut_model(sim.model, "clutch", keep="a", system=sim.system, p=sim.p)
     assert _check_cut_exact(sim, cut, rng) > 100
     mono = sim.system
     others = {spec: cut_model(sim.model, spec, keep=keep, system=mono, p=sim.p)
@@ -396,7 +396,7 @@ def test_boundary_linearization_is_the_clutch_law_with_held_switches(sim):
     inputs frozen (central differences along the flywheel's motion, same tails)."""
     import math as m
     from gearrattle.fmu_export.cut import cut_model
-    cut = cut_model(sim.model, "clutch", system=sim.system, p=sim.p)
+    cut = cut_model(sim.model, "clutch", keep="a", system=sim.system, p=sim.p)
     e = cut.system("engine")
     pe = e.p0.copy()
     pe[e.index("param", "clutch.H_1")], pe[e.index("param", "clutch.H_2")] = 0.2, 1.0
@@ -430,7 +430,7 @@ def test_linearized_torque_input_law(sim):
     """The gearbox's TorqueInput applies tau + stiffness*(phi_ref - phi) + damping*(w_ref - w);
     with stiffness = damping = 0 it is the plain torque input."""
     from gearrattle.fmu_export.cut import cut_model
-    cut = cut_model(sim.model, "clutch", system=sim.system, p=sim.p)
+    cut = cut_model(sim.model, "clutch", keep="a", system=sim.system, p=sim.p)
     g = cut.system("gearbox")
     ix = {n: g.index("output", n) for n in g.output_names}
     rng = np.random.default_rng(3)
