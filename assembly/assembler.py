@@ -31,7 +31,7 @@ from pathlib import Path
 import networkx as nx
 import sympy as sp
 
-from ..components.base import (LAW_OUTPUT_UNITS, ParameterError, PartialCompliant, PartialConstraint,
+from ..components.base import (LAW_OUTPUT_UNITS, FrictionSpec, ParameterError, PartialCompliant, PartialConstraint,
                                PartialOneFlange, PartialRigid, check_component_name)
 from ..system.cache import announce
 from ..system.numeric import NumericSystem, code_version, parameter_table
@@ -162,6 +162,7 @@ class StateSelection:
     order: list                    # bodies in BFS order
     parent: dict = field(default_factory=dict)   # body index -> (component, parent Body)
     dependent: dict = field(default_factory=dict)  # body index -> the constraint (PartialConstraint) it follows
+    absolute: bool = False         # roots measured absolutely (a LossyGear's rest is at zero speed), not from w0
 
 
 def _declares_start(body) -> bool:
@@ -232,6 +233,11 @@ def select_states(model: Model, bodies, where) -> StateSelection:
     ccs = sorted(nx.connected_components(g), key=min)
     comp_of = {i: k for k, cc in enumerate(ccs) for i in cc}
     dependent, sequence = _constrained_components(model, ccs, comp_of, by_index, where)
+    # a lossy gear's stuck mode needs its speed to be one body's speed state: root there if possible
+    lossy = [c for c in comps.values() if isinstance(c, PartialConstraint) and c.losses(c.values) is not None]
+    followers_of = {c.name: X.index for c, X in dependent.values()}
+    lossy_bodies = {where[port.path][0].index for c in lossy for port, _ in c.constraint(c.values)
+                    if where[port.path][0].index != followers_of.get(c.name)}
     for k in sequence:
         members = [by_index[i] for i in sorted(ccs[k])]
         # bodies whose motion is imposed with its acceleration (Fixed, PrescribedSpeed) root the forest;
@@ -247,7 +253,8 @@ def select_states(model: Model, bodies, where) -> StateSelection:
         elif kin:
             frontier = kin
         elif free:
-            root = max(free, key=lambda b: sum(_inertia(c, c.values) * f * f for c, f in b.inertias))
+            root = max([b for b in free if b.index in lossy_bodies] or free,
+                       key=lambda b: sum(_inertia(c, c.values) * f * f for c, f in b.inertias))
             roots.append(root)
             frontier = [root]
         else:
@@ -271,7 +278,7 @@ def select_states(model: Model, bodies, where) -> StateSelection:
                     nxt.append(child)
             queue = nxt
     loops = [d["comp"] for _, _, k, d in g.edges(keys=True, data=True) if k not in used]
-    return StateSelection(roots, tree, loops, order, parent, followers)
+    return StateSelection(roots, tree, loops, order, parent, followers, absolute=bool(lossy))
 
 
 # --- 4. equations ---------------------------------------------------------------------------------
@@ -339,7 +346,10 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
             Phi[b.index], W[b.index] = ph / f, w / f
         elif b.index in root_state:
             i = root_state[b.index]
-            Phi[b.index], W[b.index] = w0_sym * t + pos[i], w0_sym + vel[i]
+            if sel.absolute:
+                Phi[b.index], W[b.index] = pos[i], vel[i]
+            else:
+                Phi[b.index], W[b.index] = w0_sym * t + pos[i], w0_sym + vel[i]
         elif b.index in sel.dependent:             # sum c_i f_i Phi_i = 0 solved for this body
             c = sel.dependent[b.index]
             terms = [(where[port.path], coef) for port, coef in c.constraint(psyms[c.name])]
@@ -426,9 +436,13 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
     # by the direction of the power flow through it)
     constrained = [c for c in comps.values() if isinstance(c, PartialConstraint)]
     if constrained:
-        flange_torques, flow_events = solve_constraints(model, constrained, where, torque, W, t, psyms, usyms,
-                                                        [(c.name, F) for c, F, _, _ in frictions])
+        rolling = _lossy_slip_states(model, constrained, where, W, vel, comps, psyms, first_mode=len(frictions))
+        flange_torques, flow_events, lossy_specs = solve_constraints(
+            model, constrained, where, torque, W, t, psyms, usyms, [(c.name, F) for c, F, _, _ in frictions], rolling)
         for c in constrained:
+            if c.name in rolling:            # the gear's stuck/rolling mode: a stick/slip element on w_a
+                _, F, _, i = rolling[c.name]
+                frictions.append((c, F, lossy_specs[c.name], i))
             lost = sp.Integer(0)
             for port, _ in c.constraint(psyms[c.name]):
                 B, f = where[port.path]
@@ -436,8 +450,9 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
                 torque[B.index] += -f * tau              # the body feels minus the flange torque
                 outputs.append(output(model, c, f"tau_{port.name}", tau))
                 lost += tau * f * W[B.index]             # the flange powers into the gear: its loss
-            if c.efficiency(psyms[c.name]) is not None:
+            if c.losses(psyms[c.name]) is not None:
                 outputs.append(output(model, c, "loss_power", lost, of_law=True))
+                outputs.append(output(model, c, "loss_torque", _loss_torque(c, psyms[c.name], flange_torques)))
                 loss_terms.append(lost)
                 losses_of[c.name] = [lost]
         events += flow_events
@@ -506,7 +521,8 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
     start_exprs = [sp.sympify(s[3]) for s in states]          # depend on parameters (e.g. the backlash)
     starts = [float(e.subs(numeric)) for e in start_exprs] + [0.0] * len(states)
     for i, r in enumerate(sel.roots):
-        starts[len(states) + i] = _periodic_start_speed(r, sel, bodies, where, comps, psyms, W, w0_val, vel)
+        starts[len(states) + i] = _periodic_start_speed(r, sel, bodies, where, comps, psyms, W, w0_val, vel) + (
+            w0_val if sel.absolute else 0.0)
     declared_starts(sel, Phi, W, pos, vel, start_exprs, starts, {**numeric, w0_sym: w0_val, t: 0})
     atols = [s[4] for s in states] + [s[5] for s in states]
     speed_atol = model.experiment.get("speed_atol")
@@ -562,34 +578,73 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
     )
 
 
-#: largest number of lossy constraints (LossyGear) in one model: their power-flow directions make 2**n cases
-MAX_LOSSY = 4
+#: largest number of lossy gears coupled through kinematic constraints (their modes and quadrants make
+#: 5**n cases of the constraint torques)
+MAX_LOSSY = 2
 
 
-def solve_constraints(model, constrained, where, torque, W, t, psyms, usyms, friction_symbols):
+def _lossy_slip_states(model, constrained, where, W, vel, comps, psyms, first_mode):
+    """{gear: (mode symbol, F symbol, sigma, index of its speed state)} for every lossy constraint.
+
+    The gear's stuck/rolling mode is a stick/slip element whose slip speed is w_a, the speed of
+    its loss flange, which must be sigma * k * x_i for one speed state x_i (k > 0 a number): the
+    mode's sign is that of x_i, the rolling direction that of w_a (sigma * mode)."""
+    out, taken = {}, {}
+    numeric = {sym: c.values[k] for c in comps.values() for k, sym in psyms[c.name].items()
+               if isinstance(sym, sp.Symbol)}
+    for c in constrained:
+        loss = c.losses(psyms[c.name])
+        if loss is None:
+            continue
+        B, f = where[loss.port.path]
+        w_a = sp.expand(f * W[B.index])
+        speeds = [v for v in vel if w_a.has(v)]
+        k = sp.diff(w_a, speeds[0]) if len(speeds) == 1 else None
+        if k is None or sp.simplify(w_a - k * speeds[0]) != 0 or not k.subs(numeric).is_number or k.subs(numeric) == 0:
+            raise ModelError(f"{model.name}: {c.name}: its stuck mode needs the speed of {loss.port.path} to follow one "
+                             f"free body rigidly (through gears and constraints, no compliant element in between)")
+        i = vel.index(speeds[0])
+        if i in taken:
+            raise ModelError(f"{model.name}: {c.name} and {taken[i]} turn in one rigid train: one lossy gear per "
+                             f"rigid train (combine their losses in one)")
+        taken[i] = c.name
+        j = first_mode + len(out)
+        out[c.name] = (sp.Symbol(f"__mode_{j}", integer=True), sp.Symbol(f"__F_{c.name}", real=True),
+                       1 if float(k.subs(numeric)) > 0 else -1, i)
+    return out
+
+
+def _loss_torque(c, p, flange_torques):
+    """tau_loss of a lossy constraint: its loss flange's torque minus the lossless one, that is what
+    the other flanges' torques would need without losses (tau_a + tau_b / ratio for LossyGear)."""
+    (pa, ca), (pb, cb) = c.constraint(p)[:2]
+    return flange_torques[pa.path] - ca / cb * flange_torques[pb.path]
+
+
+def solve_constraints(model, constrained, where, torque, W, t, psyms, usyms, friction_symbols, rolling):
     """The flange torques of the kinematic constraints sum_i c_ki f_i Phi_i = 0 (PartialConstraint).
 
-    With flange torques tau_i = -c_i kappa_i lambda_k (kappa_i = 1, or at the flange of a lossy
-    constraint 1/eta while the power flows into the gear there and eta while it flows out), every free
-    body at J a = its torques and imposed bodies at their acceleration, the constraints differentiated
-    twice are linear in the lambdas.  For a lossy constraint, of the two directions exactly one is
-    consistent (the torque through the gear is monotone in lambda and keeps its sign in both cases):
-    the torques are a Piecewise over the directions, with events where the torque at its flange or
-    the flange's speed changes sign.  Returns ({flange path: tau}, events)."""
-    lams, kappas, taus = [], [], {}
+    Lossless, the flange torques are tau_i = -c_i lambda_k.  At the loss flange of a lossy gear (its
+    GearLosses, components/lossy_gear.py) tau = kappa (c - lambda): with the loss torque linear in
+    that flange's torque, tau_loss = s tau + c, kappa = 1/(1 - s): stuck (the gear's mode 0) kappa = 1
+    and c = F, the holding torque of its stick/slip element; rolling (mode +-1, direction sigma*mode
+    of w_a) the quadrant's kappa and c, chosen by the sign of tau_eta = tau -+ tau_bf_a (one test per
+    direction: the torque through the gear keeps its sign in both candidates).  With every free body
+    at J a = its torques and imposed bodies at their acceleration, the constraints differentiated
+    twice are linear in the lambdas.  ``rolling``: _lossy_slip_states.  Returns ({flange path: tau},
+    events, {gear: FrictionSpec of its stuck mode})."""
+    lams, gears, taus = [], [], {}
     for c in constrained:
         lam = sp.Symbol(f"__lambda_{c.name}", real=True)
         lams.append(lam)
-        eff = c.efficiency(psyms[c.name])
+        loss = c.losses(psyms[c.name])
         for port, coef in c.constraint(psyms[c.name]):
-            kappa = 1
-            if eff is not None and port is eff[0]:
-                kappa = sp.Symbol(f"__kappa_{c.name}", real=True)
-                kappas.append((kappa, c, port, eff[1]))
-            taus[port.path] = -coef * kappa * lam
-    if len(kappas) > MAX_LOSSY:
-        raise ModelError(f"{model.name}: {len(kappas)} lossy gears ({', '.join(k[1].name for k in kappas)}); at "
-                         f"most {MAX_LOSSY} are supported")
+            if loss is not None and port is loss.port:
+                kappa, bf = sp.Symbol(f"__kappa_{c.name}", real=True), sp.Symbol(f"__bf_{c.name}", real=True)
+                gears.append((c, loss, kappa, bf, lam))
+                taus[port.path] = kappa * (bf - coef * lam)
+            else:
+                taus[port.path] = -coef * lam
     total = defaultdict(lambda: sp.Integer(0), torque)
     for c in constrained:
         for port, _ in c.constraint(psyms[c.name]):
@@ -607,33 +662,93 @@ def solve_constraints(model, constrained, where, torque, W, t, psyms, usyms, fri
     M = sp.Matrix([[sp.diff(e, lam) for lam in lams] for e in eqs])
     b = sp.Matrix([-sp.sympify(e).subs({lam: 0 for lam in lams}) for e in eqs])
     solution = dict(zip(lams, M.LUsolve(b) if len(lams) > 1 else [b[0] / M[0, 0]]))
-    pieces = []                                  # (values of the kappas and lambdas, condition)
-    for directions in itertools.product((True, False), repeat=len(kappas)):
-        values = {kappa: (1 / eta if into else eta) for (kappa, _, _, eta), into in zip(kappas, directions)}
-        values.update({lam: e.xreplace(values) for lam, e in solution.items()})
+    # the lossy gears coupled through the constraints (a nonzero entry of M) share their cases
+    group = {c.name: k for k, c in enumerate(constrained)}
+    for a in range(len(constrained)):
+        for bb in range(len(constrained)):
+            if a != bb and sp.simplify(M[a, bb]) != 0:
+                ga, gb = group[constrained[a].name], group[constrained[bb].name]
+                group = {n: (ga if g == gb else g) for n, g in group.items()}
+    out, events, specs = {}, [], {}
+    lossless = {lam: e for lam, e in solution.items()}
+    done = set()
+    for c in constrained:
+        g = group[c.name]
+        if g in done:
+            continue
+        done.add(g)
+        members = [x for x in constrained if group[x.name] == g]
+        mine = [gear for gear in gears if group[gear[0].name] == g]
+        paths = [port.path for x in members for port, _ in x.constraint(psyms[x.name])]
+        if not mine:
+            for path in paths:
+                out[path] = taus[path].xreplace(lossless)
+            continue
+        if len(mine) > MAX_LOSSY:
+            raise ModelError(f"{model.name}: {len(mine)} lossy gears ({', '.join(x[0].name for x in mine)}) are coupled "
+                             f"through constraints; at most {MAX_LOSSY} are supported")
+        pieces = _lossy_pieces(model, mine, taus, solution, rolling, friction_symbols)
+        for path in paths:
+            expr = [(taus[path].xreplace(values), cond) for values, cond in pieces]
+            out[path] = sp.Piecewise(*expr[:-1], (expr[-1][0], True))
+        for x, loss, kappa, bf, lam in mine:
+            mode, F, sigma, _ = rolling[x.name]
+            tau = out[loss.port.path]
+            tau_bf_a = loss.tau_bf_a()
+            events.append((f"{x.name}.driving_side", sp.Piecewise((1, sp.Eq(mode, 0)), (tau - tau_bf_a, sp.Eq(mode, sigma)),
+                                                                  (tau + tau_bf_a, True))))
+            # stuck: held while tauLossMin(tau) <= F <= tauLossMax(tau) at w_a = 0 (Modelica's quadrant*_p/_m)
+            stuck = {kappa: 1, bf: F}
+            stuck.update({lm: e.xreplace(stuck) for lm, e in solution.items()})
+            tau0 = taus[loss.port.path].xreplace(stuck)
+            q1, q2, q4, q3 = loss.quadrants(tau0)
+            upper = sp.Piecewise((q1, tau0 - tau_bf_a > 0), (q2, True))
+            lower = sp.Piecewise((q4, tau0 + tau_bf_a > 0), (q3, True))
+            specs[x.name] = FrictionSpec(limit=upper, sliding=sp.Integer(0), limit_neg=-lower, sliding_neg=sp.Integer(0))
+    return out, events, specs
+
+
+def _lossy_pieces(model, gears, taus, solution, rolling, friction_symbols):
+    """[(values of the kappas, c's and lambdas, condition)] over the modes and quadrants of coupled lossy
+    gears; the last is the default (the conditions partition the modes and the quadrant tests)."""
+    per_gear = []
+    for c, loss, kappa, bf, lam in gears:
+        mode, F, sigma, _ = rolling[c.name]
+        e1, e2, b1, b2 = loss.eta_mf1, loss.eta_mf2, loss.tau_bf1, loss.tau_bf2
+        tau_bf_a = loss.tau_bf_a()
+        forward_a, backward_b = {kappa: 1 / e1, bf: b1}, {kappa: e2, bf: -b2}
+        # (values, mode condition, quadrant test: (values it is evaluated with, offset, >= 0 or < 0))
+        per_gear.append([
+            ({kappa: 1, bf: F}, sp.Eq(mode, 0), None),                                       # stuck
+            (forward_a, sp.Eq(mode, sigma), (forward_a, -tau_bf_a, True)),                   # forward, a drives
+            ({kappa: e2, bf: b2}, sp.Eq(mode, sigma), (forward_a, -tau_bf_a, False)),        # forward, b drives
+            (backward_b, sp.Eq(mode, -sigma), (backward_b, tau_bf_a, True)),                 # backward, b drives
+            ({kappa: 1 / e1, bf: -b1}, sp.Eq(mode, -sigma), (backward_b, tau_bf_a, False)),  # backward, a drives
+        ])
+    pieces = []
+    for combo in itertools.product(*per_gear):
+        values = {}
+        for v, _, _ in combo:
+            values.update(v)
         conds = []
-        for (kappa, c, port, eta), into in zip(kappas, directions):
-            B, f = where[port.path]
-            tau, w, a = taus[port.path].xreplace(values), f * W[B.index], f * acc(B, values)
-            power = sp.Piecewise((tau * a, sp.Eq(w, 0)), (tau * w, True))   # at rest: of the motion that starts
-            cond = power > 0 if into else power <= 0
-            coupled = [name for name, F in friction_symbols if cond.has(F)]
+        for (v, mode_cond, test), (c, loss, *_) in zip(combo, gears):
+            conds.append(mode_cond)
+            if test is None:
+                continue
+            probe_values, offset, nonnegative = test
+            # the quadrant test: tau_eta of this direction's first candidate, the other gears as in this case
+            probe = {**values, **probe_values}
+            probe.update({lam: e.xreplace(probe) for lam, e in solution.items()})
+            tau_eta = taus[loss.port.path].xreplace(probe) + offset
+            coupled = [name for name, F in friction_symbols if tau_eta.has(F)]
             if coupled:
                 raise ModelError(f"{model.name}: {c.name}: the direction of its power flow would depend on the "
                                  f"stick/slip friction of {', '.join(coupled)} (coupled without compliance); put a "
                                  f"compliant element between them")
-            conds.append(cond)
+            conds.append(tau_eta >= 0 if nonnegative else tau_eta < 0)
+        values.update({lam: e.xreplace(values) for lam, e in solution.items()})
         pieces.append((values, sp.And(*conds)))
-    if len(pieces) == 1:
-        out = {path: tau.xreplace(pieces[0][0]) for path, tau in taus.items()}
-    else:
-        out = {path: sp.Piecewise(*[(tau.xreplace(v), cond) for v, cond in pieces[:-1]],
-                                  (tau.xreplace(pieces[-1][0]), True)) for path, tau in taus.items()}
-    events = []
-    for kappa, c, port, _ in kappas:
-        B, f = where[port.path]
-        events += [(f"{c.name}.power_flow", out[port.path]), (f"{c.name}.reverse", f * W[B.index])]
-    return out, events
+    return pieces
 
 
 def potential_rates(c, p, t, q, v, phi_a, w_a):

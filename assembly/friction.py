@@ -67,6 +67,10 @@ def _stuck_torques(A, c0, slip, S, modes):
     return list(A.extract(list(S), list(S)).LUsolve(b))
 
 
+def _own_mode_stuck(e, mode):
+    return e.subs(mode, 0) if e.has(mode) else e
+
+
 def resolve_frictions(model_name: str, frictions: list, dvel: list, vel: list, n_pos: int,
                       runtime_from: int = RUNTIME_GROUP):
     """The friction torques by mode, substituted into the velocity derivatives ``dvel``.
@@ -92,8 +96,11 @@ def resolve_frictions(model_name: str, frictions: list, dvel: list, vel: list, n
             limits_neg[j] if spec.sliding_neg is None else spec.sliding_neg)
         slip.append(pos if neg is pos else sp.Piecewise((neg, modes[j] < 0), (pos, True)))
     zero = {F: 0 for F in Fs}
-    A = sp.Matrix(k, k, lambda i, j: sp.diff(dvel[idx[i]], Fs[j]))
-    c0 = [dvel[i].subs(zero) for i in idx]
+    # element j's row with its own mode stuck: an element whose dynamics depend on its mode (a lossy
+    # gear's quadrant while rolling) is solved from its stuck case
+    rows = [_own_mode_stuck(dvel[i], modes[j]) for j, i in enumerate(idx)]
+    A = sp.Matrix(k, k, lambda i, j: sp.diff(rows[i], Fs[j]))
+    c0 = [e.subs(zero) for e in rows]
     group = coupling_groups(A)
     for g in set(group):
         members = [frictions[j][0].name for j in range(k) if group[j] == g]
@@ -118,7 +125,8 @@ def resolve_frictions(model_name: str, frictions: list, dvel: list, vel: list, n
                               *[sp.Ne(modes[j], 0) for j in members if j not in S])
                 for j, Fj in zip(S, _stuck_torques(A, c0, slip, S, modes)):
                     stuck_branches[j].append((Fj, cond))
-    impulses = [[sp.diff(e, F) for e in dvel] for F in Fs]   # dvel/dF_j: the momentum-conserving jump direction
+    # dvel/dF_j with j stuck: the momentum-conserving jump direction
+    impulses = [[sp.diff(_own_mode_stuck(e, modes[j]), F) for e in dvel] for j, F in enumerate(Fs)]
     elems, events, subs = [], [], {}
     runtime = {j for fg in runtime_groups for j in fg.members}
     for j, (c, F, spec, i) in enumerate(frictions):
@@ -130,11 +138,13 @@ def resolve_frictions(model_name: str, frictions: list, dvel: list, vel: list, n
             F_expr = sp.Piecewise(*branches, (modes[j] * slip[j], True))
             subs[F] = F_expr
         stuck = sp.Eq(modes[j], 0)
-        events += [(f"{c.name}.stick_pos", sp.Piecewise((limits[j] - Fstar, stuck), (vel[i], True))),
-                   (f"{c.name}.stick_neg", sp.Piecewise((limits_neg[j] + Fstar, stuck), (vel[i], True)))]
+        # a limit may depend on the element's own stuck torque (a lossy gear's, through its flange torque)
+        lim_pos, lim_neg = (sp.sympify(e).subs(F, Fstar) if sp.sympify(e).has(F) else e
+                            for e in (limits[j], limits_neg[j]))
+        events += [(f"{c.name}.stick_pos", sp.Piecewise((lim_pos - Fstar, stuck), (vel[i], True))),
+                   (f"{c.name}.stick_neg", sp.Piecewise((lim_neg + Fstar, stuck), (vel[i], True)))]
         # the bound |F| is held to: by the side the stuck torque is on, where the two sides differ
-        limit = limits[j] if limits_neg[j] is limits[j] else sp.Piecewise((limits_neg[j], Fstar < 0),
-                                                                           (limits[j], True))
+        limit = lim_pos if lim_neg is lim_pos else sp.Piecewise((lim_neg, Fstar < 0), (lim_pos, True))
         elems.append(FrictionElement(c.name, modes[j], F, Fstar, limit, n_pos + i, impulses[j], F_expr,
                                      group=group[j], sliding=slip[j], runtime=j in runtime))
     dvel = [e.subs(subs) for e in dvel]

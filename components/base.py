@@ -528,12 +528,41 @@ class PartialConstraint(Component):
         """[(flange, c_i)] in the order the ports are declared."""
         raise NotImplementedError
 
-    def efficiency(self, p) -> tuple[Port, Any] | None:
-        """(flange, eta) of a lossy constraint: the torque at that flange is 1/eta times the lossless one
-        while power flows into the gear there, eta times while it flows out (the other flange then gets
-        eta times the power in either direction; the loss, the sum of the flange powers, is its
-        ``<name>.loss_power``).  None: lossless."""
+    def losses(self, p) -> "GearLosses | None":
+        """The mesh efficiencies and bearing friction of a lossy constraint (:class:`GearLosses`), with
+        its stuck mode at rest; None: lossless.  The assembler (solve_constraints) takes the flange
+        torque at ``GearLosses.port`` as tau = (lossless torque + tau_loss) with Modelica's LossyGear
+        law for tau_loss, and the loss, the sum of the flange powers, is ``<name>.loss_power``."""
         return None
+
+
+@dataclass
+class GearLosses:
+    """Losses of a lossy constraint, referred to its flange ``port`` (flange_a), as in one row of
+    Modelica's LossyGear lossTable: ``eta_mf1`` / ``eta_mf2`` the mesh efficiency while that flange /
+    the other one drives, ``tau_bf1`` / ``tau_bf2`` the resultant bearing friction torque at that
+    flange in the two cases (sympy expressions)."""
+    port: Any
+    eta_mf1: Any
+    eta_mf2: Any
+    tau_bf1: Any
+    tau_bf2: Any
+
+    def tau_bf_a(self):
+        """The bearing friction on the flange's own side, Modelica's tau_bf_a: from
+        tau_bf1 = eta_mf1 tau_bf_a + tau_bf_b/i and tau_bf2 = tau_bf_a/eta_mf2 + tau_bf_b/i; with
+        both efficiencies 1 the split is not determined and half is taken (as Modelica does)."""
+        product = self.eta_mf1 * self.eta_mf2          # 1 exactly when both are 1 (each in (0, 1])
+        # the denominator kept off 0 so that an eager evaluation of the unused branch cannot divide by 0
+        split = self.eta_mf2 * (self.tau_bf1 - self.tau_bf2) / sp.Min(product - 1, -1e-300)
+        return sp.Piecewise((self.tau_bf1 / 2, sp.Eq(product, 1)), (split, True))
+
+    def quadrants(self, tau):
+        """Modelica's four torque losses at the flange torque ``tau``: (forward and ``tau`` drives,
+        forward and the other flange drives, backward and the other drives, backward and ``tau``
+        drives), i.e. its quadrant1, quadrant2, quadrant4, quadrant3."""
+        return ((1 - self.eta_mf1) * tau + self.tau_bf1, (1 - 1 / self.eta_mf2) * tau + self.tau_bf2,
+                (1 - 1 / self.eta_mf2) * tau - self.tau_bf2, (1 - self.eta_mf1) * tau - self.tau_bf1)
 
 
 @dataclass

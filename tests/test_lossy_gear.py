@@ -40,7 +40,7 @@ def gear_train(gear, *, drive_at="J1", signal=None, w_start=0.0, load=True, ener
 def test_with_eta_one_it_is_the_ideal_gear():
     t = np.linspace(0, 2, 201)
     a, b = (gear_train(g, signal=Sine("T", amplitude=2.0, f=1.0), energy=False)
-            for g in (LossyGear("g", ratio=RATIO, eta=1.0), IdealGear("g", ratio=RATIO)))
+            for g in (LossyGear("g", ratio=RATIO, eta_mf1=1.0, eta_mf2=1.0), IdealGear("g", ratio=RATIO)))
     sa, sb = (solve(s, t_out=t, x0=s.x0, method="dopri5", rtol=1e-11) for s in (a, b))
     for key in ("J1.w", "J2.w", "J3.w", "J1.phi", "sd.tau"):
         np.testing.assert_allclose(sa[key], sb[key], atol=1e-10)
@@ -50,7 +50,7 @@ def test_with_eta_one_it_is_the_ideal_gear():
 @pytest.mark.parametrize("eta", [0.9, 0.6])
 def test_driving_from_flange_a_the_output_power_is_eta_times_the_input(eta):
     """T = 1 N*m on J1 from rest: a_2 = eta r T / (J2 + eta r^2 J1), tau_b = -eta r tau_a."""
-    s = gear_train(LossyGear("g", ratio=RATIO, eta=eta), load=False)
+    s = gear_train(LossyGear("g", ratio=RATIO, eta_mf1=eta, eta_mf2=eta), load=False)
     t = np.linspace(0, 1, 51)
     sol = solve(s, t_out=t, x0=s.x0, method="dopri5", rtol=1e-11)
     a2 = eta * RATIO / (J2 + eta * RATIO ** 2 * J1)
@@ -65,7 +65,7 @@ def test_driving_from_flange_a_the_output_power_is_eta_times_the_input(eta):
 @pytest.mark.parametrize("eta", [0.9, 0.6])
 def test_driving_from_flange_b_the_output_power_is_eta_times_the_input(eta):
     """T = 1 N*m on J2: a_2 = T / (J2 + r^2 J1 / eta), tau_a = -eta tau_b / r."""
-    s = gear_train(LossyGear("g", ratio=RATIO, eta=eta), drive_at="J2", load=False)
+    s = gear_train(LossyGear("g", ratio=RATIO, eta_mf1=eta, eta_mf2=eta), drive_at="J2", load=False)
     t = np.linspace(0, 1, 51)
     sol = solve(s, t_out=t, x0=s.x0, method="dopri5", rtol=1e-11)
     a2 = 1.0 / (J2 + RATIO ** 2 * J1 / eta)
@@ -81,7 +81,7 @@ def test_a_reversal_under_load_switches_the_power_flow():
     the brake): a_2 = T r / (J1 r^2 + eta J2); past w = 0 the torque drives J1 and J2 backwards:
     a_2 = eta r T / (J2 + eta r^2 J1)."""
     eta = 0.7
-    s = gear_train(LossyGear("g", ratio=RATIO, eta=eta), signal=Constant("T", k=-1.0), w_start=3.0, load=False)
+    s = gear_train(LossyGear("g", ratio=RATIO, eta_mf1=eta, eta_mf2=eta), signal=Constant("T", k=-1.0), w_start=3.0, load=False)
     t = np.linspace(0, 4, 401)
     sol = solve(s, t_out=t, x0=s.x0, method="dopri5", rtol=1e-11)
     back = -RATIO / (J1 * RATIO ** 2 + eta * J2)
@@ -103,7 +103,7 @@ def test_the_loss_always_dissipates_and_the_energy_balance_closes(method):
     """A sine torque on J1 with a compliant load: the power flows both ways; input work = kinetic +
     elastic + dissipated, and the gear's loss is (1 - eta) times the driving power, integrated apart."""
     eta = 0.75
-    s = gear_train(LossyGear("g", ratio=RATIO, eta=eta), signal=Sine("T", amplitude=2.0, f=1.0))
+    s = gear_train(LossyGear("g", ratio=RATIO, eta_mf1=eta, eta_mf2=eta), signal=Sine("T", amplitude=2.0, f=1.0))
     t = np.linspace(0, 3, 3001)
     sol = solve(s, t_out=t, x0=s.x0, method=method, rtol=1e-10)
     p_a, p_b = sol["g.tau_flange_a"] * sol["J1.w"], sol["g.tau_flange_b"] * sol["J2.w"]
@@ -120,7 +120,7 @@ def test_the_loss_always_dissipates_and_the_energy_balance_closes(method):
 
 def test_a_stick_slip_friction_on_a_gear_body_is_refused_in_one_line():
     m = Model("braked")
-    m.add(Inertia("J1", J=J1), Inertia("J2", J=J2), LossyGear("g", ratio=RATIO, eta=0.9), Brake("brake", fn_max=10.0),
+    m.add(Inertia("J1", J=J1), Inertia("J2", J=J2), LossyGear("g", ratio=RATIO, eta_mf1=0.9, eta_mf2=0.9), Brake("brake", fn_max=10.0),
           Step("on"), Inertia("J0", J=1.0), Torque("drive"), Constant("T", k=1.0))
     m.connect("J1.flange_b", "g.flange_a")
     m.connect("g.flange_b", "J2.flange_a")
@@ -136,8 +136,8 @@ def test_a_stick_slip_friction_on_a_gear_body_is_refused_in_one_line():
 
 
 @pytest.mark.parametrize("params, text", [
-    (dict(eta=0.0), r"g\.eta = 0\.0 1: out of range"),
-    (dict(eta=1.2), r"g\.eta = 1\.2 1: out of range"),
+    (dict(eta_mf1=0.0), r"g\.eta_mf1 = 0\.0 1: out of range"),
+    (dict(eta_mf2=1.2), r"g\.eta_mf2 = 1\.2 1: out of range"),
     (dict(ratio=0.0), r"g\.ratio = 0: must be non-zero"),
 ])
 def test_bad_parameters_are_one_line_naming_them(params, text):
@@ -154,7 +154,7 @@ def test_its_generated_c_is_strict_c99_and_the_fmu_runs_as_the_model(tmp_path):
     from gearrattle.fmu_export.export import export_fmu
     from gearrattle.components import Fixed, IdealPlanetary
     m = Model("lossy_fmu")
-    m.add(Inertia("J1", J=J1, w_start=0.0), Inertia("J2", J=J2), LossyGear("g", ratio=RATIO, eta=0.8),
+    m.add(Inertia("J1", J=J1, w_start=0.0), Inertia("J2", J=J2), LossyGear("g", ratio=RATIO, eta_mf1=0.8, eta_mf2=0.8),
           IdealPlanetary("pg", ratio=3.0), Inertia("carrier", J=1.0), Fixed("ground"), Torque("drive"),
           Sine("T", amplitude=2.0, f=1.0, offset=0.3))
     m.connect("J1.flange_b", "g.flange_a")
