@@ -570,7 +570,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
         frictions=friction_elems, friction_groups=friction_groups, balance={n: bal_speed[n] for n in balance},
         parameter_table=parameter_table(comps.values(), used),
         info=dict(smooth_friction=any(c.smoothed() for c in comps.values()),
-                  bodies=[b.name for b in bodies], roots=[r.name for r in sel.roots],
+                  bodies=[b.name for b in bodies], roots=[r.name for r in sel.roots], absolute_roots=sel.absolute,
                   tree_edges=[c.name for c, _, _ in sel.tree_edges], loop_edges=[c.name for c in sel.loop_edges],
                   analysis=dict(model.analysis), experiment=dict(model.experiment), source=model.source,
                   mesh_wheels={c.name: model.inertia_on(f"{c.name}.flange_b")

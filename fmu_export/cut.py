@@ -234,7 +234,8 @@ class Cut:
                 if q == "dphi":
                     x0[i] = y[mono.index("output", f"{c}.phi")] / f        # t = 0: w0*t vanishes
                 else:
-                    x0[i] = y[mono.index("output", f"{c}.w")] / f - p[s.index("param", "w0")]
+                    x0[i] = y[mono.index("output", f"{c}.w")] / f - (
+                        0.0 if s.info.get("absolute_roots") else p[s.index("param", "w0")])
         u0 = np.array(s.u0, dtype=float)
         info = self._port_paths
         # the removed port's angle and speed in the monolithic model (the motion at the cut)
