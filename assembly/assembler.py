@@ -321,6 +321,8 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
     inputs = [inp for c in comps.values() for inp in c.inputs()]
     usyms = {name: sp.Symbol(name, real=True) for name, _, _ in inputs}
     signals, signal_events = signal_inputs(model, t, psyms)
+    # what a kinematic source's motion reads: its parameters and the signals at its signal ports
+    kin_p = {c.name: {**psyms[c.name], **signals.get(c.name, {})} for c in comps.values() if hasattr(c, "kinematics")}
 
     # state symbols
     pos, vel, states = [], [], []   # states: (name, unit_pos, start, atol_pos, atol_vel)
@@ -342,7 +344,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
     for b in sel.order:
         if b.kinematic is not None:
             kc, f = b.kinematic
-            ph, w, a = kc.kinematics(t, psyms[kc.name], usyms)
+            ph, w, a = kc.kinematics(t, kin_p[kc.name], usyms)
             Phi[b.index], W[b.index] = ph / f, w / f
         elif b.index in root_state:
             i = root_state[b.index]
@@ -438,7 +440,8 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
     if constrained:
         rolling = _lossy_slip_states(model, constrained, where, W, vel, comps, psyms, first_mode=len(frictions))
         flange_torques, flow_events, lossy_specs = solve_constraints(
-            model, constrained, where, torque, W, t, psyms, usyms, [(c.name, F) for c, F, _, _ in frictions], rolling)
+            model, constrained, where, torque, W, t, {**psyms, **kin_p}, usyms, [(c.name, F) for c, F, _, _ in frictions],
+            rolling)
         for c in constrained:
             if c.name in rolling:            # the gear's stuck/rolling mode: a stick/slip element on w_a
                 _, F, _, i = rolling[c.name]
@@ -462,7 +465,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
     for b in bodies:
         if b.kinematic is not None:
             kc, f = b.kinematic
-            accel[b.index] = kc.kinematics(t, psyms[kc.name], usyms)[2] / f
+            accel[b.index] = kc.kinematics(t, kin_p[kc.name], usyms)[2] / f
             # a body held still does no work; an input-driven one has no acceleration to weigh
             if W[b.index] != 0 and not sp.sympify(accel[b.index]).has(sp.nan):
                 # the source supplies what the body's inertia needs beyond the element torques
