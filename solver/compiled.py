@@ -54,6 +54,9 @@ from .build import (  # noqa: E402,F401
 
 METHODS = {"dopri5": 0, "rodas4": 1}
 
+#: the bits of update_modes' result (gr_model.h)
+GR_MODES_CHANGED, GR_MODES_EXHAUSTED = 1, 2
+
 STATUS_NAMES = {
     0: "ok",
     1: "step_underflow",
@@ -105,6 +108,7 @@ class _GrStats(ctypes.Structure):
         ("mode_switches", ctypes.c_long), ("wall", ctypes.c_double), ("status", ctypes.c_int),
         ("t_fail", ctypes.c_double), ("worst_state", ctypes.c_int),
         ("message", ctypes.c_char * 256), ("t_stiff", ctypes.c_double), ("worst_output", ctypes.c_int),
+        ("active_set_exhausted", ctypes.c_long), ("t_active_set_exhausted", ctypes.c_double),
     ]
 
 
@@ -315,7 +319,7 @@ class CompiledModel:
         ret = 0
         if self._model.update_modes:
             ret = self._model.update_modes(float(t), _dptr(xa), _dptr(pa), _dptr(ua), _iptr(ma))
-        return bool(ret), xa, (ma if self.nm > 0 else np.zeros(0, dtype=np.intc))
+        return bool(ret & GR_MODES_CHANGED), xa, (ma if self.nm > 0 else np.zeros(0, dtype=np.intc))
 
     # ---- options ---------------------------------------------------------------------------------
     def _options(self, method, rtol, atol, atol_scale, h0, hmax, max_steps, max_wall, cancel):

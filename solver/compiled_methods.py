@@ -2,6 +2,8 @@
 content hash (on-disk cache), loaded in-process; the whole integration loop runs in C."""
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from ..system.numeric import NumericSystem
@@ -83,11 +85,23 @@ class _CompiledMethod(Method):
         out = cm.solve(t_out[0], x0, p, t_out, method=self.code, rtol=rtol, atol=np.asarray(atol, dtype=float),
                        u=u if system.nu else None, max_steps=max_steps, max_wall=max_wall)
         st = out["stats"]
-        stats = {k: st[k] for k in ("steps", "rejected", "n_rhs", "n_jac", "n_lu", "events", "mode_switches", "wall")
-                 if k in st}
+        stats = {k: st[k] for k in ("steps", "rejected", "n_rhs", "n_jac", "n_lu", "events", "mode_switches", "wall",
+                                    "active_set_exhausted") if k in st}
+        if stats.get("active_set_exhausted"):
+            stats["t_active_set_exhausted"] = float(st["t_active_set_exhausted"])
+            _warn_exhausted(system, stats["active_set_exhausted"], stats["t_active_set_exhausted"])
         return RawSolution(out["t"], out["x"], out["y"], out["mode"], stats, int(st["status"]),
                            st.get("message", ""), float(st.get("t_fail", np.nan)), int(st.get("worst_state", -1)),
                            int(st.get("worst_output", -1)))
+
+
+def _warn_exhausted(system, count: int, t_first: float) -> None:
+    """The compiled run's one warning for the events whose active-set iteration ran out (the Python
+    path, System._active_set, warns at each of them)."""
+    names = ", ".join(system.frictions[k].name for g in system.friction_groups for k in g.members)
+    warnings.warn(f"{system.name}: no consistent stick/slip modes for the coupled friction elements {names} at "
+                  f"{count} event{'s' if count != 1 else ''} (the first at t = {t_first:.17g} s) in their active-set "
+                  f"iterations; the least inconsistent modes were taken there", RuntimeWarning, stacklevel=4)
 
 
 @register

@@ -340,18 +340,19 @@ _ACTIVE_SET = r"""
 /* the modes of a run-time group's open elements (System._active_set): all stuck to begin with; then,
  * one element per iteration, the one of largest violation changes: a stuck one beyond its limit slips
  * in the direction of its constraint torque, a slipping one whose slip acceleration would reverse its
- * slip sticks.  The first consistent set; after ACTIVE_SET_BOUND iterations without one, the least
- * violating set met (the Python path warns there; not expected: see System._active_set) */
-#define ACTIVE_SET_BOUND(n) (4 * (n) + 8)
-static void active_set_modes(double t, const double *x, const double *p, const double *u, int *mode,
-                             const int *open_, int n_open)
+ * slip sticks.  The first consistent set (returns 0); after active_set_bound[n_open] iterations
+ * without one, the least violating set met, returning GR_MODES_EXHAUSTED: update_modes passes it on
+ * and its caller counts and reports it as the Python path warns (not expected: see System._active_set) */
+@BOUND@
+static int active_set_modes(double t, const double *x, const double *p, const double *u, int *mode,
+                            const int *open_, int n_open)
 {
     double fr[FR_SIZE], best_v = HUGE_VAL;
     int trial[GR_NM], best[GR_NM];
     for (int k = 0; k < GR_NM; ++k) trial[k] = mode[k];
     for (int a = 0; a < n_open; ++a) trial[open_[a]] = 0;
     for (int k = 0; k < GR_NM; ++k) best[k] = trial[k];
-    for (int it = 0; it < ACTIVE_SET_BOUND(n_open); ++it) {
+    for (int it = 0; it < active_set_bound[n_open]; ++it) {
         int worst = -1;
         double worst_v = 0.0, total = 0.0;
         friction(t, x, p, u, trial, fr);
@@ -366,19 +367,62 @@ static void active_set_modes(double t, const double *x, const double *p, const d
         }
         if (worst < 0) {
             for (int k = 0; k < GR_NM; ++k) mode[k] = trial[k];
-            return;
+            return 0;
         }
         trial[worst] = trial[worst] == 0 ? (FR_F(worst) > 0 ? 1 : -1) : 0;
     }
     for (int k = 0; k < GR_NM; ++k) mode[k] = best[k];
+    return GR_MODES_EXHAUSTED;
 }
 """
 
 _DISPATCH = """
         if (friction_runtime[open_[0]]) {          /* a run-time group: the active-set iteration */
-            active_set_modes(t, x, p, u, mode, open_, n_open);
+            exhausted |= active_set_modes(t, x, p, u, mode, open_, n_open);
             continue;
         }"""
+
+#: with a run-time group, choose_modes returns the GR_MODES_EXHAUSTED of its active-set iterations and
+#: update_modes passes it on (the mode logic without one stays as it is: its C does not change)
+_RUNTIME_STATUS = [
+    ("static void choose_modes(double t, const double *x, const double *p, const double *u, int *mode,\n"
+     "                         const int *is_open)",
+     "static int choose_modes(double t, const double *x, const double *p, const double *u, int *mode,\n"
+     "                        const int *is_open)"),
+    ("    int trial[GR_NM], best[GR_NM], open_[GR_NM];\n    for (int g = 0;",
+     "    int trial[GR_NM], best[GR_NM], open_[GR_NM], exhausted = 0;\n    for (int g = 0;"),
+    ("        for (int k = 0; k < GR_NM; ++k) mode[k] = best[k];\n    }\n}",
+     "        for (int k = 0; k < GR_NM; ++k) mode[k] = best[k];\n    }\n    return exhausted;\n}"),
+    ("    choose_modes(t, x, p, u, mode, is_open);\n}",
+     "    (void)choose_modes(t, x, p, u, mode, is_open);\n}"),
+    ("    int is_open[GR_NM], nw[GR_NM], changed = 0, new_stick = 0;",
+     "    int is_open[GR_NM], nw[GR_NM], changed = 0, new_stick = 0, exhausted;"),
+    ("    choose_modes(t, x, p, u, nw, is_open);\n    for",
+     "    exhausted = choose_modes(t, x, p, u, nw, is_open);\n    for"),
+    ("    return changed;\n}", "    return (changed ? GR_MODES_CHANGED : 0) | exhausted;\n}"),
+]
+
+
+def _edited(text: str, edits) -> str:
+    """text with each (old, new) of edits replaced; every old occurs exactly once."""
+    for old, new in edits:
+        if text.count(old) != 1:
+            raise AssertionError(f"codegen template: {old!r} occurs {text.count(old)} times, not once")
+        text = text.replace(old, new)
+    return text
+
+
+def _active_set_bound_table(system) -> str:
+    """System.active_set_bound for every number of open elements of the largest run-time group, as
+    the table active_set_modes reads: the Python path and the C stop after the same iterations."""
+    from . import system as system_module
+    n = max(len(g.members) for g in system.friction_groups)
+    bounds = [int(system_module.active_set_bound(k)) for k in range(n + 1)]
+    if any(b < 1 for b in bounds):
+        raise ValueError(f"active_set_bound must be >= 1, got {bounds}")
+    return ("/* active_set_bound(n_open) of system/system.py, n_open = 0 .. GR_FG_MAX */\n"
+            f"static const int active_set_bound[GR_FG_MAX + 1] = {{{', '.join(map(str, bounds))}}};")
+
 
 #: Gaussian elimination with partial pivoting: the stick jump and the run-time friction solve
 _LU = r"""
@@ -593,9 +637,12 @@ def generate_c(system) -> str:
         if runtime:
             flags = ", ".join("1" if k in runtime else "0" for k in range(nm))
             parts.append(f"static const int friction_runtime[GR_NM] = {{{flags}}};")
-        parts.append(_MODE_LOGIC.replace("@ACTIVE_SET@", _ACTIVE_SET if runtime else "")
-                     .replace("@DISPATCH@", _DISPATCH if runtime else "")
-                     .replace("@RUNTIME_NOTE@", "; a run-time group by its active-set iteration" if runtime else ""))
+        logic = (_MODE_LOGIC.replace("@ACTIVE_SET@", _ACTIVE_SET if runtime else "")
+                 .replace("@DISPATCH@", _DISPATCH if runtime else "")
+                 .replace("@RUNTIME_NOTE@", "; a run-time group by its active-set iteration" if runtime else ""))
+        if runtime:
+            logic = _edited(logic, _RUNTIME_STATUS).replace("@BOUND@", _active_set_bound_table(system))
+        parts.append(logic)
     else:
         parts.append("static void init_modes(double t, const double *x, const double *p, const double *u, int *mode)\n"
                      "{ (void)t; (void)x; (void)p; (void)u; (void)mode; }\n"

@@ -49,7 +49,8 @@ class FrictionGroup:
 
 
 def active_set_bound(n_open: int) -> int:
-    """Iterations the active-set mode logic may take for ``n_open`` free elements (C: ACTIVE_SET_BOUND)."""
+    """Iterations the active-set mode logic may take for ``n_open`` free elements (the C reads the same
+    numbers: system/codegen.py writes this function's values into its active_set_bound table)."""
     return 4 * n_open + 8
 
 

@@ -40,6 +40,11 @@
  *    fmi2Discard (step failed / retry smaller step) or, when nothing can be continued, fmi2Error
  *    with the instance in the error state (only get*, fmi2Get/SetFMUstate, fmi2Reset,
  *    fmi2FreeInstance are then allowed).
+ *  - A run-time friction group's active-set iteration that runs out without consistent modes
+ *    (update_modes returns GR_MODES_EXHAUSTED; the Python path warns, System._active_set) is
+ *    logged once per instance as fmi2Warning, at the first such event; fmi2Terminate logs how many
+ *    there were in all if more than one.  The calls still return fmi2OK (the run goes on with the
+ *    least inconsistent modes, as the Python path does).
  *  - No mutable globals: instances are independent and may live in different threads.
  */
 #include <math.h>
@@ -133,6 +138,8 @@ typedef struct fmu_instance {
     gr_integrator *it;         /* CS only, created lazily */
     double it_tol;             /* tolerance the integrator was created with */
     gr_options opt;            /* kept alive as long as it (the integrator may keep the pointer) */
+    long n_exhausted;          /* events whose active-set iteration ran out (see note_exhausted) */
+    double t_exhausted;        /* the first of them */
 } fmu_instance;
 
 typedef struct fmu_snapshot {
@@ -276,6 +283,20 @@ static void set_defaults(fmu_instance *in, int type)
     for (i = 0; i < FMU_NX; i++) in->c.x[i] = FMU_X_START[i];
     for (i = 0; i < FMU_NU; i++) in->c.u[i] = FMU_U_START[i];
     for (i = 0; i < FMU_NP; i++) in->c.p[i] = FMU_P_START[i];
+}
+
+/* n events (the first at t) whose active-set iteration ran out: one warning per instance, at the
+ * first; the count is kept for fmi2Terminate */
+static void note_exhausted(fmu_instance *in, long n, double t)
+{
+    if (n <= 0) return;
+    if (in->n_exhausted == 0) {
+        in->t_exhausted = t;
+        flog(in, fmi2Warning, "%s: no consistent stick/slip modes for the coupled friction elements at "
+             "t=%.17g in their active-set iterations; the least inconsistent modes were taken "
+             "(logged once; fmi2Terminate gives the count)", FMU_MODEL_IDENTIFIER, t);
+    }
+    in->n_exhausted += n;
 }
 
 static void ensure_modes(fmu_instance *in)
@@ -511,6 +532,10 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 fmi2Status fmi2Terminate(fmi2Component c)
 {
     GET_INST(c, "fmi2Terminate", ST_EVENT | ST_CONT | ST_STEP_COMPLETE | ST_STEP_FAILED)
+    if (in->n_exhausted > 1)
+        flog(in, fmi2Warning, "%s: %ld events in all without consistent stick/slip modes in their "
+             "active-set iterations (the first at t=%.17g)", FMU_MODEL_IDENTIFIER, in->n_exhausted,
+             in->t_exhausted);
     in->c.state = ST_TERMINATED;
     return fmi2OK;
 }
@@ -519,6 +544,8 @@ fmi2Status fmi2Reset(fmi2Component c)
 {
     GET_INST(c, "fmi2Reset", ST_ANY)
     free_integrator(in);
+    in->n_exhausted = 0;
+    in->t_exhausted = 0.0;
     set_defaults(in, in->c.type);
     return fmi2OK;
 }
@@ -893,13 +920,14 @@ fmi2Status fmi2EnterEventMode(fmi2Component c)
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo)
 {
     double x_old[NX_];
-    int changed = 0, k;
+    int changed = 0, ret, k;
     GET_INST_TYPED(c, "fmi2NewDiscreteStates", ST_EVENT, fmi2ModelExchange)
     REQUIRE_PTR(eventInfo, "fmi2NewDiscreteStates")
     ensure_modes(in);
     if (in->c.event_pending && GR_MODEL.update_modes) {
         memcpy(x_old, in->c.x, sizeof x_old);
-        changed = GR_MODEL.update_modes(in->c.t, in->c.x, in->c.p, u_ptr(in), in->c.mode) != 0;
+        ret = GR_MODEL.update_modes(in->c.t, in->c.x, in->c.p, u_ptr(in), in->c.mode);
+        changed = (ret & GR_MODES_CHANGED) != 0;
         if (!finite_all(in->c.x, FMU_NX)) {
             memcpy(in->c.x, x_old, sizeof x_old);
             flog(in, fmi2Error, "fmi2NewDiscreteStates: update_modes produced non-finite states at t=%g",
@@ -907,6 +935,7 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo)
             in->c.state = ST_ERROR;
             return fmi2Error;
         }
+        if (ret & GR_MODES_EXHAUSTED) note_exhausted(in, 1, in->c.t);
         for (k = 0; k < FMU_NX; k++)
             if (x_old[k] != in->c.x[k]) changed = 1;
         if (in->log_events || in->log_all) {
@@ -1105,7 +1134,8 @@ static int step_start_event(fmu_instance *in)
     in->c.inputs_set = 0;
     if (!set || FMU_NM == 0 || !GR_MODEL.update_modes) return 1;
     memcpy(x_old, in->c.x, sizeof x_old);
-    GR_MODEL.update_modes(in->c.t, in->c.x, in->c.p, u_ptr(in), in->c.mode);
+    if (GR_MODEL.update_modes(in->c.t, in->c.x, in->c.p, u_ptr(in), in->c.mode) & GR_MODES_EXHAUSTED)
+        note_exhausted(in, 1, in->c.t);
     if (finite_all(in->c.x, FMU_NX)) return 1;
     memcpy(in->c.x, x_old, sizeof x_old);
     flog(in, fmi2Error, "fmi2DoStep: update_modes produced non-finite states at t=%g", in->c.t);
@@ -1160,6 +1190,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     if (rc == GR_OK)
         rc = gr_integrator_advance(in->it, t_end, in->c.p, u_ptr(in), any_du ? in->c.du : NULL);
     st = gr_integrator_stats(in->it);
+    if (st) note_exhausted(in, st->active_set_exhausted, st->t_active_set_exhausted);
     xs = gr_integrator_state(in->it);
     ms = gr_integrator_modes(in->it);
     if (rc == GR_OK) {

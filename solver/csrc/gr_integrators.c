@@ -34,7 +34,10 @@
  * rejected = rejected attempts, including retries after a singular iteration matrix; n_rhs counts
  * every call of model->rhs (initial step, df/dt, finite-difference Jacobian, dx at outputs);
  * events = located event instants (the event log has one record per indicator that changed sign
- * there); mode_switches = update_modes() calls that returned nonzero.  max_steps bounds the step
+ * there); mode_switches = update_modes() calls that returned GR_MODES_CHANGED;
+ * active_set_exhausted = those that returned GR_MODES_EXHAUSTED (a run-time friction group's
+ * active-set iteration ran out and took the least violating modes), t_active_set_exhausted the
+ * first such event (NaN if none).  max_steps bounds the step
  * attempts (accepted + rejected) of one API call; max_wall is checked every 1024 attempts and
  * *cancel (if given) before every attempt (GR_ERR_INTERRUPTED).  The stateful integrator's counters,
  * wall time and t_stiff accumulate from reset(); status, t_fail, worst_state, worst_output and
@@ -693,14 +696,15 @@ static int apply_event(gr_integrator *it, double tev, const double *ghi)
     }
     if (it->m->update_modes)
         ret = it->m->update_modes(tev, it->x, it->p, u_at(it, tev), it->mode);
-    if (ret) it->st.mode_switches++;
+    if (ret & GR_MODES_CHANGED) it->st.mode_switches++;
+    if ((ret & GR_MODES_EXHAUSTED) && it->st.active_set_exhausted++ == 0) it->st.t_active_set_exhausted = tev;
     i = first_nonfinite(it->x, n);
     if (i >= 0)
         return fail(it, GR_ERR_NONFINITE, i,
                     "update_modes produced a non-finite state %.0f at t=%.17g", (double)i);
     it->f0_ok = 0;
     it->jac_ok = 0;
-    if (ret) g_eval(it, tev, it->x, it->g0);
+    if (ret & GR_MODES_CHANGED) g_eval(it, tev, it->x, it->g0);
     else memcpy(it->g0, ghi, sizeof(double) * (size_t)ng);
     restart_signs(it, it->g0, tev, it->h_step);
     return GR_OK;
@@ -1091,6 +1095,7 @@ static void stats_clear(gr_stats *st)
     st->t_fail = 0.0;
     st->t_stiff = NAN;
     st->worst_output = -1;
+    st->t_active_set_exhausted = NAN;
     snprintf(st->message, sizeof st->message, "ok");
 }
 

@@ -42,6 +42,8 @@ typedef struct gr_stats {
     char message[256];
     double t_stiff;          /* DOPRI5: where the stiffness test first fired (NaN if never) */
     int worst_output;        /* gr_solve: index of the first non-finite output, -1 if none */
+    long active_set_exhausted;    /* update_modes() calls that returned GR_MODES_EXHAUSTED */
+    double t_active_set_exhausted; /* the first of them (NaN if none) */
 } gr_stats;
 
 /* Integrate from t0 and write the state, outputs, state derivatives and modes at every t_out[k]

@@ -14,11 +14,14 @@
  *  - u[nu]    inputs (for cut subsystems / FMU inputs); NULL allowed when nu == 0.
  *  - mode[nm] discrete modes (stick/slip friction: -1 slip negative, 0 stick, +1 slip positive).
  *  - g[ng]    event indicators: an event happens where some g_i changes sign.  After locating it
- *             the integrator calls update_modes(); if that returns nonzero the modes and/or x
- *             changed (x may be changed in place by a momentum-conserving jump) and the method
- *             must restart (drop FSAL stage / Jacobian reuse).  Indicators that only mark a
+ *             the integrator calls update_modes(); if its result has GR_MODES_CHANGED set the modes
+ *             and/or x changed (x may be changed in place by a momentum-conserving jump) and the
+ *             method must restart (drop FSAL stage / Jacobian reuse).  Indicators that only mark a
  *             discontinuity of the right-hand side (contact entry/exit, clutch stage change)
  *             return 0 from update_modes but still deserve a step restart at the event.
+ *             GR_MODES_EXHAUSTED set: the active-set iteration of a run-time friction group ran
+ *             out of iterations without a consistent set and took the least violating one (the
+ *             Python path warns there, System._active_set); the caller counts and reports it.
  *  - jac      dense row-major: J[i*nx + j] = d(dx_i)/d(x_j), with the modes held fixed.
  *  - atol[nx] suggested absolute tolerances per state (rad, rad/s), scaled to what each state
  *             must resolve (backlash, clutch slip speed ~ 1/sigma).
@@ -41,6 +44,10 @@
 #define GR_SQRT2    1.414213562373095048801688724209698079
 #define GR_SQRT1_2  0.707106781186547524400844362104849039
 
+/* the bits update_modes returns (0: nothing changed, all modes consistent) */
+#define GR_MODES_CHANGED   1
+#define GR_MODES_EXHAUSTED 2
+
 typedef void (*gr_fun_t)(double t, const double *x, const double *p, const double *u,
                          const int *mode, double *out);
 typedef int (*gr_update_t)(double t, double *x, const double *p, const double *u, int *mode);
@@ -52,7 +59,7 @@ typedef struct gr_model {
     gr_fun_t jac;          /* out[nx*nx]  = d rhs / d x, row-major                  */
     gr_fun_t outputs;      /* out[ny]     = named outputs (see system metadata)     */
     gr_fun_t events;       /* out[ng]     = event indicators                        */
-    gr_update_t update_modes; /* called at each located event; returns 1 if x/mode changed */
+    gr_update_t update_modes; /* called at each located event; returns GR_MODES_* bits */
     gr_init_t init_modes;  /* sets consistent modes at the start of a run              */
     const double *atol;    /* [nx] suggested absolute tolerances                      */
     const char *content_hash; /* hash of the symbolic system, for caching / FMU GUID   */
