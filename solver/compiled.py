@@ -238,6 +238,10 @@ class CompiledModel:
         self.atol = (np.array(m.atol[: self.nx], dtype=float) if m.atol
                      else np.full(self.nx, 1e-6))
         self.content_hash = m.content_hash.decode() if m.content_hash else ""
+        try:        # init_modes with its GR_MODES_* bits: only a model with run-time friction groups has it
+            self._init_status = _GR_UPDATE(("gr_model_init_modes", self._lib))
+        except AttributeError:
+            self._init_status = None
 
     @classmethod
     def from_source(cls, model_c_source: str, **build_kwargs) -> "CompiledModel":
@@ -309,6 +313,17 @@ class CompiledModel:
             pa = self._vec(p, self.np, "p")
             self._model.init_modes(float(t), _dptr(xa), _dptr(pa), _dptr(self._u(u)), _iptr(ma))
         return ma if self.nm > 0 else np.zeros(0, dtype=np.intc)
+
+    def init_modes_status(self, t, x, p, u=None) -> tuple[np.ndarray, int]:
+        """(init_modes, its GR_MODES_* bits): GR_MODES_EXHAUSTED if a run-time friction group's
+        active-set iteration ran out there (always 0 for a model without such a group)."""
+        if self._init_status is None:
+            return self.init_modes(t, x, p, u), 0
+        ma = np.zeros(max(self.nm, 1), dtype=np.intc)
+        xa = self._vec(x, self.nx, "x")
+        pa = self._vec(p, self.np, "p")
+        bits = int(self._init_status(float(t), _dptr(xa), _dptr(pa), _dptr(self._u(u)), _iptr(ma)))
+        return ma, bits
 
     def update_modes(self, t, x, p, u=None, mode=None) -> tuple[bool, np.ndarray, np.ndarray]:
         """Call update_modes on copies; returns (changed, x_after, mode_after)."""

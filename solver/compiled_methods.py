@@ -9,7 +9,7 @@ import numpy as np
 from ..system.numeric import NumericSystem
 from .base import Method, RawSolution, register
 from .build import CompilerNotFoundError, check_compiler, discard
-from .compiled import _GR_FUN, BuildError, CompiledModel, build_library
+from .compiled import _GR_FUN, GR_MODES_EXHAUSTED, BuildError, CompiledModel, build_library
 
 _LOADED: dict[str, CompiledModel] = {}
 
@@ -82,13 +82,20 @@ class _CompiledMethod(Method):
 
     def run(self, system, t_out, x0, p, u, *, rtol, atol, max_steps, max_wall):
         cm = compiled_model(system)
+        u = u if system.nu else None
+        mode0, init_bits = None, 0        # the start's modes here, where the C says whether its active set ran out
+        if system.friction_groups:
+            mode0, init_bits = cm.init_modes_status(t_out[0], x0, p, u)
         out = cm.solve(t_out[0], x0, p, t_out, method=self.code, rtol=rtol, atol=np.asarray(atol, dtype=float),
-                       u=u if system.nu else None, max_steps=max_steps, max_wall=max_wall)
+                       u=u, mode0=mode0, max_steps=max_steps, max_wall=max_wall)
         st = out["stats"]
-        stats = {k: st[k] for k in ("steps", "rejected", "n_rhs", "n_jac", "n_lu", "events", "mode_switches", "wall",
-                                    "active_set_exhausted") if k in st}
-        if stats.get("active_set_exhausted"):
-            stats["t_active_set_exhausted"] = float(st["t_active_set_exhausted"])
+        stats = {k: st[k] for k in ("steps", "rejected", "n_rhs", "n_jac", "n_lu", "events", "mode_switches", "wall")
+                 if k in st}
+        # the start and the events whose active-set iteration ran out (System._active_set warns at each)
+        at_start = bool(init_bits & GR_MODES_EXHAUSTED)
+        stats["active_set_exhausted"] = int(at_start) + int(st.get("active_set_exhausted", 0))
+        if stats["active_set_exhausted"]:
+            stats["t_active_set_exhausted"] = float(t_out[0] if at_start else st["t_active_set_exhausted"])
             _warn_exhausted(system, stats["active_set_exhausted"], stats["t_active_set_exhausted"])
         return RawSolution(out["t"], out["x"], out["y"], out["mode"], stats, int(st["status"]),
                            st.get("message", ""), float(st.get("t_fail", np.nan)), int(st.get("worst_state", -1)),
@@ -96,12 +103,13 @@ class _CompiledMethod(Method):
 
 
 def _warn_exhausted(system, count: int, t_first: float) -> None:
-    """The compiled run's one warning for the events whose active-set iteration ran out (the Python
-    path, System._active_set, warns at each of them)."""
+    """The compiled run's one warning for the mode choices (at the start, at events) whose active-set
+    iteration ran out (the Python path, System._active_set, warns at each of them)."""
     names = ", ".join(system.frictions[k].name for g in system.friction_groups for k in g.members)
-    warnings.warn(f"{system.name}: no consistent stick/slip modes for the coupled friction elements {names} at "
-                  f"{count} event{'s' if count != 1 else ''} (the first at t = {t_first:.17g} s) in their active-set "
-                  f"iterations; the least inconsistent modes were taken there", RuntimeWarning, stacklevel=4)
+    warnings.warn(f"{system.name}: no consistent stick/slip modes for the coupled friction elements {names} "
+                  f"{count} time{'s' if count != 1 else ''} (at the start or an event; the first at t = {t_first:.17g} s) "
+                  f"in their active-set iterations; the least inconsistent modes were taken there", RuntimeWarning,
+                  stacklevel=4)
 
 
 @register
