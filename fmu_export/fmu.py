@@ -149,6 +149,11 @@ def _experiment(default_experiment) -> tuple[float, float, float, float]:
     return t_start, t_stop, step, tol
 
 
+#: what a generated model with run-time friction groups defines (system/codegen.py): init_modes with
+#: its GR_MODES_EXHAUSTED, which the wrapper then reports (FMU_INIT_STATUS)
+INIT_STATUS_FUNCTION = "\nint gr_model_init_modes(double t, const double *x, const double *p, const double *u, int *mode)\n"
+
+
 def _build(c_src: str, meta: FmuMetadata, archive: Path, root: Path, host, tcs, *, model_identifier: str,
            description: str, experiment: tuple[float, float, float, float], cs_method: str,
            extra_cflags: list[str], generation_tool: str, max_steps: int, step) -> None:
@@ -165,7 +170,8 @@ def _build(c_src: str, meta: FmuMetadata, archive: Path, root: Path, host, tcs, 
     guid = _guid(model_identifier, info.get("content_hash") or "", c_src, meta, cs_method, experiment, nominals,
                  max_steps, *((src / f).read_bytes() for f in ("fmi2_wrapper.c", "gr_integrators.c", *UNITS)))
     write_layout_header(src / "fmu_layout.h", meta, lay, model_identifier=model_identifier, guid=guid,
-                        ng=info["ng"], cs_method=cs_method, tolerance=tol, max_steps=max_steps, nominals=nominals)
+                        ng=info["ng"], cs_method=cs_method, tolerance=tol, max_steps=max_steps, nominals=nominals,
+                        init_status=INIT_STATUS_FUNCTION in c_src)
     libs = {}
     for tc in tcs:
         libs[tc.platform] = lib = tree / "binaries" / tc.platform / (model_identifier + tc.suffix)

@@ -197,3 +197,19 @@ def test_an_fmu_logs_one_warning_when_its_active_set_runs_out(system, monkeypatc
         t_logged = float(warned[0].split("t=")[1].split()[0])
         assert math.isclose(t_logged, T_STAR, abs_tol=1e-6), (fmi_type, t_logged)
         np.testing.assert_allclose(w1[late], W_STAR + 10 / 3 * (t[late] - T_STAR), atol=1e-4, err_msg=fmi_type)
+
+
+def test_an_fmu_whose_start_runs_out_logs_it_at_the_start(monkeypatch, tmp_path):
+    """The (3, 2.5) chain at rest with T = 6 (test_the_start_counts_too), bound 1: the FMU's start
+    (fmi2ExitInitializationMode) logs the one warning, at t = 0, in both interfaces."""
+    from gearrattle.fmu_export.export import export_fmu
+    s = assemble(chain((3.0, 2.5), T=6.0), w0=0.0, friction_runtime=2)
+    s.__dict__["c_source"] = c_with_bound_one(s, monkeypatch)
+    fmu = export_fmu(s, tmp_path / "chain.fmu")
+    for fmi_type in ("CoSimulation", "ModelExchange"):
+        r = subprocess.run([sys.executable, str(Path(__file__).resolve()), json.dumps([str(fmu), fmi_type])],
+                           capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr[-3000:]
+        out = json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT:"))[len("RESULT:"):])
+        warned = [m for st, m in out["messages"] if st == 1 and "active-set" in m]
+        assert len(warned) == 1 and " at t=0 in their" in warned[0], (fmi_type, out["messages"])

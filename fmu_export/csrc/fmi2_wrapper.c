@@ -59,6 +59,12 @@
 #include "fmu_layout.h"
 
 extern const gr_model GR_MODEL;
+#ifndef FMU_INIT_STATUS
+#define FMU_INIT_STATUS 0
+#endif
+#if FMU_INIT_STATUS   /* the model's init_modes with its GR_MODES_* bits (run-time friction groups) */
+int gr_model_init_modes(double t, const double *x, const double *p, const double *u, int *mode);
+#endif
 
 #ifndef FMU_MAX_STEPS
 #define FMU_MAX_STEPS 10000000L   /* integrator step budget of one fmi2DoStep */
@@ -302,8 +308,13 @@ static void note_exhausted(fmu_instance *in, long n, double t)
 static void ensure_modes(fmu_instance *in)
 {
     if (in->c.modes_valid) return;
+#if FMU_INIT_STATUS
+    if (gr_model_init_modes(in->c.t, in->c.x, in->c.p, u_ptr(in), in->c.mode) & GR_MODES_EXHAUSTED)
+        note_exhausted(in, 1, in->c.t);
+#else
     if (FMU_NM > 0 && GR_MODEL.init_modes)
         GR_MODEL.init_modes(in->c.t, in->c.x, in->c.p, u_ptr(in), in->c.mode);
+#endif
     in->c.modes_valid = 1;
 }
 
