@@ -149,9 +149,9 @@ def _experiment(default_experiment) -> tuple[float, float, float, float]:
     return t_start, t_stop, step, tol
 
 
-#: what a generated model with run-time friction groups defines (system/codegen.py): init_modes with
-#: its GR_MODES_EXHAUSTED, which the wrapper then reports (FMU_INIT_STATUS)
-INIT_STATUS_FUNCTION = "\nint gr_model_init_modes(double t, const double *x, const double *p, const double *u, int *mode)\n"
+#: how a generated model with a run-time friction group starts its init_modes with GR_MODES_* bits
+#: (system/codegen.py INIT_MODES_STATUS_DEF; not imported: it would import sympy); the wrapper then reports them
+_INIT_MODES_STATUS = "\nint gr_model_init_modes("
 
 
 def _build(c_src: str, meta: FmuMetadata, archive: Path, root: Path, host, tcs, *, model_identifier: str,
@@ -171,7 +171,7 @@ def _build(c_src: str, meta: FmuMetadata, archive: Path, root: Path, host, tcs, 
                  max_steps, *((src / f).read_bytes() for f in ("fmi2_wrapper.c", "gr_integrators.c", *UNITS)))
     write_layout_header(src / "fmu_layout.h", meta, lay, model_identifier=model_identifier, guid=guid,
                         ng=info["ng"], cs_method=cs_method, tolerance=tol, max_steps=max_steps, nominals=nominals,
-                        init_status=INIT_STATUS_FUNCTION in c_src)
+                        init_status=_INIT_MODES_STATUS in c_src)
     libs = {}
     for tc in tcs:
         libs[tc.platform] = lib = tree / "binaries" / tc.platform / (model_identifier + tc.suffix)

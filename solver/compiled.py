@@ -239,7 +239,7 @@ class CompiledModel:
                      else np.full(self.nx, 1e-6))
         self.content_hash = m.content_hash.decode() if m.content_hash else ""
         try:        # init_modes with its GR_MODES_* bits: only a model with run-time friction groups has it
-            self._init_status = _GR_UPDATE(("gr_model_init_modes", self._lib))
+            self._init_status = _GR_UPDATE(("gr_model_init_modes", self._lib))   # codegen.INIT_MODES_STATUS
         except AttributeError:
             self._init_status = None
 

@@ -382,6 +382,11 @@ _DISPATCH = """
             continue;
         }"""
 
+#: the function a model with a run-time group defines besides the contract: init_modes with its
+#: GR_MODES_EXHAUSTED (CompiledModel.init_modes_status; the FMU wrapper's FMU_INIT_STATUS)
+INIT_MODES_STATUS = "gr_model_init_modes"
+INIT_MODES_STATUS_DEF = f"\nint {INIT_MODES_STATUS}(double t, const double *x, const double *p, const double *u, int *mode)\n{{\n"
+
 #: with a run-time group, choose_modes returns the GR_MODES_EXHAUSTED of its active-set iterations and
 #: update_modes passes it on (the mode logic without one stays as it is: its C does not change)
 _RUNTIME_STATUS = [
@@ -393,14 +398,13 @@ _RUNTIME_STATUS = [
      "    int trial[GR_NM], best[GR_NM], open_[GR_NM], exhausted = 0;\n    for (int g = 0;"),
     ("        for (int k = 0; k < GR_NM; ++k) mode[k] = best[k];\n    }\n}",
      "        for (int k = 0; k < GR_NM; ++k) mode[k] = best[k];\n    }\n    return exhausted;\n}"),
-    ("static void init_modes(double t, const double *x, const double *p, const double *u, int *mode)\n{\n",
-     "/* init_modes with its GR_MODES_EXHAUSTED, for the callers that report it (solver/compiled_methods.py,\n"
-     " * the FMU wrapper: FMU_INIT_STATUS) */\n"
-     "int gr_model_init_modes(double t, const double *x, const double *p, const double *u, int *mode)\n{\n"),
+    ("\nstatic void init_modes(double t, const double *x, const double *p, const double *u, int *mode)\n{\n",
+     "\n/* init_modes with its GR_MODES_EXHAUSTED, for the callers that report it (solver/compiled_methods.py,\n"
+     " * the FMU wrapper: FMU_INIT_STATUS) */" + INIT_MODES_STATUS_DEF),
     ("    choose_modes(t, x, p, u, mode, is_open);\n}",
      "    return choose_modes(t, x, p, u, mode, is_open);\n}\n\n"
      "static void init_modes(double t, const double *x, const double *p, const double *u, int *mode)\n{\n"
-     "    (void)gr_model_init_modes(t, x, p, u, mode);\n}"),
+     f"    (void){INIT_MODES_STATUS}(t, x, p, u, mode);\n}}"),
     ("    int is_open[GR_NM], nw[GR_NM], changed = 0, new_stick = 0;",
      "    int is_open[GR_NM], nw[GR_NM], changed = 0, new_stick = 0, exhausted;"),
     ("    choose_modes(t, x, p, u, nw, is_open);\n    for",
