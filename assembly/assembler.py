@@ -443,9 +443,8 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
             model, constrained, where, torque, W, t, {**psyms, **kin_p}, usyms, [(c.name, F) for c, F, _, _ in frictions],
             rolling)
         for c in constrained:
-            if c.name in rolling:            # the gear's stuck/rolling mode: a stick/slip element on w_a
-                _, F, _, i = rolling[c.name]
-                frictions.append((c, F, lossy_specs[c.name], i))
+            if c.name in lossy_specs:        # the gear's stuck/rolling mode: a stick/slip element on w_a
+                frictions.append((c, rolling[c.name].F, lossy_specs[c.name], rolling[c.name].state))
             lost = sp.Integer(0)
             for port, _ in c.constraint(psyms[c.name]):
                 B, f = where[port.path]
@@ -586,12 +585,26 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
 MAX_LOSSY = 2
 
 
-def _lossy_slip_states(model, constrained, where, W, vel, comps, psyms, first_mode):
-    """{gear: (mode symbol, F symbol, sigma, index of its speed state)} for every lossy constraint.
+@dataclass
+class _GearDirection:
+    """How a lossy gear's rolling direction and stuck mode are decided: by its stick/slip mode (F,
+    state: its friction torque symbol and speed state) or, without a stuck mode, by the sign of w_a."""
+    forward: object                 # condition: rolling forward (w_a > 0)
+    backward: object                # condition: rolling backward
+    stuck: object = None            # condition: stuck (mode 0), None without a stuck mode
+    F: object = None
+    state: int | None = None
+    w_a: object = None              # the speed of its loss flange
 
-    The gear's stuck/rolling mode is a stick/slip element whose slip speed is w_a, the speed of
-    its loss flange, which must be sigma * k * x_i for one speed state x_i (k > 0 a number): the
-    mode's sign is that of x_i, the rolling direction that of w_a (sigma * mode)."""
+
+def _lossy_slip_states(model, constrained, where, W, vel, comps, psyms, first_mode):
+    """{gear: _GearDirection} for every lossy constraint.
+
+    The gear's stuck/rolling mode is a stick/slip element whose slip speed is w_a, the speed of its
+    loss flange; that needs w_a = sigma * k * x_i for one speed state x_i (k > 0 a number): the
+    mode's sign is that of x_i, the rolling direction that of w_a (sigma * mode).  Where w_a is not
+    (it is imposed, or tied to an imposed motion through a compliant element) the gear has no stuck
+    mode: it rolls in the direction of w_a, with an event where w_a changes sign."""
     out, taken = {}, {}
     numeric = {sym: c.values[k] for c in comps.values() for k, sym in psyms[c.name].items()
                if isinstance(sym, sp.Symbol)}
@@ -604,16 +617,17 @@ def _lossy_slip_states(model, constrained, where, W, vel, comps, psyms, first_mo
         speeds = [v for v in vel if w_a.has(v)]
         k = sp.diff(w_a, speeds[0]) if len(speeds) == 1 else None
         if k is None or sp.simplify(w_a - k * speeds[0]) != 0 or not k.subs(numeric).is_number or k.subs(numeric) == 0:
-            raise ModelError(f"{model.name}: {c.name}: its stuck mode needs the speed of {loss.port.path} to follow one "
-                             f"free body rigidly (through gears and constraints, no compliant element in between)")
+            out[c.name] = _GearDirection(forward=w_a >= 0, backward=w_a < 0, w_a=w_a)
+            continue
         i = vel.index(speeds[0])
         if i in taken:
             raise ModelError(f"{model.name}: {c.name} and {taken[i]} turn in one rigid train: one lossy gear per "
                              f"rigid train (combine their losses in one)")
         taken[i] = c.name
-        j = first_mode + len(out)
-        out[c.name] = (sp.Symbol(f"__mode_{j}", integer=True), sp.Symbol(f"__F_{c.name}", real=True),
-                       1 if float(k.subs(numeric)) > 0 else -1, i)
+        mode = sp.Symbol(f"__mode_{first_mode + len(taken) - 1}", integer=True)
+        sigma = 1 if float(k.subs(numeric)) > 0 else -1
+        out[c.name] = _GearDirection(forward=sp.Eq(mode, sigma), backward=sp.Eq(mode, -sigma), stuck=sp.Eq(mode, 0),
+                                     F=sp.Symbol(f"__F_{c.name}", real=True), state=i, w_a=w_a)
     return out
 
 
@@ -695,13 +709,16 @@ def solve_constraints(model, constrained, where, torque, W, t, psyms, usyms, fri
             expr = [(taus[path].xreplace(values), cond) for values, cond in pieces]
             out[path] = sp.Piecewise(*expr[:-1], (expr[-1][0], True))
         for x, loss, kappa, bf, lam in mine:
-            mode, F, sigma, _ = rolling[x.name]
+            d = rolling[x.name]
             tau = out[loss.port.path]
             tau_bf_a = loss.tau_bf_a()
-            events.append((f"{x.name}.driving_side", sp.Piecewise((1, sp.Eq(mode, 0)), (tau - tau_bf_a, sp.Eq(mode, sigma)),
-                                                                  (tau + tau_bf_a, True))))
+            side = [(tau - tau_bf_a, d.forward), (tau + tau_bf_a, True)]
+            events.append((f"{x.name}.driving_side", sp.Piecewise(*([(1, d.stuck)] if d.stuck is not None else []), *side)))
+            if d.stuck is None:                        # rolling only: the direction changes where w_a does
+                events.append((f"{x.name}.reverse", d.w_a))
+                continue
             # stuck: held while tauLossMin(tau) <= F <= tauLossMax(tau) at w_a = 0 (Modelica's quadrant*_p/_m)
-            stuck = {kappa: 1, bf: F}
+            stuck = {kappa: 1, bf: d.F}
             stuck.update({lm: e.xreplace(stuck) for lm, e in solution.items()})
             tau0 = taus[loss.port.path].xreplace(stuck)
             q1, q2, q4, q3 = loss.quadrants(tau0)
@@ -716,17 +733,17 @@ def _lossy_pieces(model, gears, taus, solution, rolling, friction_symbols):
     gears; the last is the default (the conditions partition the modes and the quadrant tests)."""
     per_gear = []
     for c, loss, kappa, bf, lam in gears:
-        mode, F, sigma, _ = rolling[c.name]
+        d = rolling[c.name]
         e1, e2, b1, b2 = loss.eta_mf1, loss.eta_mf2, loss.tau_bf1, loss.tau_bf2
         tau_bf_a = loss.tau_bf_a()
         forward_a, backward_b = {kappa: 1 / e1, bf: b1}, {kappa: e2, bf: -b2}
-        # (values, mode condition, quadrant test: (values it is evaluated with, offset, >= 0 or < 0))
+        # (values, direction condition, quadrant test: (values it is evaluated with, offset, >= 0 or < 0))
         per_gear.append([
-            ({kappa: 1, bf: F}, sp.Eq(mode, 0), None),                                       # stuck
-            (forward_a, sp.Eq(mode, sigma), (forward_a, -tau_bf_a, True)),                   # forward, a drives
-            ({kappa: e2, bf: b2}, sp.Eq(mode, sigma), (forward_a, -tau_bf_a, False)),        # forward, b drives
-            (backward_b, sp.Eq(mode, -sigma), (backward_b, tau_bf_a, True)),                 # backward, b drives
-            ({kappa: 1 / e1, bf: -b1}, sp.Eq(mode, -sigma), (backward_b, tau_bf_a, False)),  # backward, a drives
+            *([({kappa: 1, bf: d.F}, d.stuck, None)] if d.stuck is not None else []),    # stuck
+            (forward_a, d.forward, (forward_a, -tau_bf_a, True)),                        # forward, a drives
+            ({kappa: e2, bf: b2}, d.forward, (forward_a, -tau_bf_a, False)),             # forward, b drives
+            (backward_b, d.backward, (backward_b, tau_bf_a, True)),                      # backward, b drives
+            ({kappa: 1 / e1, bf: -b1}, d.backward, (backward_b, tau_bf_a, False)),       # backward, a drives
         ])
     pieces = []
     for combo in itertools.product(*per_gear):

@@ -32,10 +32,13 @@ its change is an event.
 
 What differs from Modelica: the efficiencies and bearing friction are constants (one row of the
 lossTable, no dependence on |w_a|); the gear has no support flange (it is fixed to ground); the
-two flanges must sit on separate drivelines (as for IdealPlanetary), the speed of flange_a must
-be proportional to one free body's speed state (a rigid train of bodies and constraints, no
-compliant element in between), one lossy gear per rigid train, and the quadrant may not hinge on a
-stick/slip friction element coupled to the gear without compliance.  A model with a LossyGear
+two flanges must sit on separate drivelines (as for IdealPlanetary), one lossy gear per rigid
+train, and the quadrant may not hinge on a stick/slip friction element coupled to the gear without
+compliance.  The stuck mode needs the speed of flange_a to be proportional to one free body's
+speed state (a rigid train of bodies and constraints); where it is not (imposed by a source, or
+tied to one through a compliant element) the gear has no stuck mode and rolls in the direction of
+that speed, with an event where it changes sign (at rest under bearing friction it may then
+chatter).  A model with a LossyGear
 measures its free bodies absolutely (rest is at zero speed): experiment.speed is their start speed.
 """
 from .base import GearLosses, ParameterError, ParamSpec, PartialConstraint

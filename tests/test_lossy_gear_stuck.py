@@ -174,3 +174,54 @@ def test_two_lossy_gears_in_one_rigid_train_are_refused_in_one_line():
     with pytest.raises(ModelError, match=r"g2 and g1 turn in one rigid train: one lossy gear per rigid train") as e:
         assemble(m)
     assert "\n" not in str(e.value)
+
+
+def _speed_driven(ramp_from, ramp_to, eta1, eta2):
+    """Speed source (w from ramp_from to ramp_to over 2 s) -- gear -- J2: flange_a's speed is imposed."""
+    from gearrattle.components import Speed
+    m = Model("imposed")
+    src, r = Speed("src"), Ramp("w", height=ramp_to - ramp_from, duration=2.0, offset=ramp_from)
+    m.add(src, r, LossyGear("g", ratio=R, eta_mf1=eta1, eta_mf2=eta2), Inertia("J2", J=J2))
+    m.connect("w.y", "src.w_ref")
+    m.connect("src.flange", "g.flange_a")
+    m.connect("g.flange_b", "J2.flange_a")
+    return assemble(m, energy=True)
+
+
+def test_an_imposed_speed_rolls_by_its_sign_and_the_driving_side_by_the_power():
+    """w_a ramps from -2 to 2 rad/s (a = 2 rad/s^2), J2 is driven through the gear: tau_b = -J2 a/r.
+    Backward (w < 0) J2 slows down and drives back: tau_a = eta2 J2 a/r^2; forward flange_a drives:
+    tau_a = J2 a/(r^2 eta1).  The gear has no stuck mode (its speed is imposed); the loss never
+    becomes negative and the energy balance closes."""
+    eta1, eta2, a = 0.8, 0.6, 2.0
+    s = _speed_driven(-2.0, 2.0, eta1, eta2)
+    assert s.mode_names == []
+    t = np.linspace(0, 2, 401)
+    sol = solve(s, t_out=t, method="dopri5", rtol=1e-11)
+    back, fwd = (t > 0) & (t < 0.999), (t > 1.001) & (t < 2.0)
+    np.testing.assert_allclose(sol["g.tau_flange_a"][back], eta2 * J2 * a / R ** 2, rtol=1e-9)
+    np.testing.assert_allclose(sol["g.tau_flange_a"][fwd], J2 * a / (R ** 2 * eta1), rtol=1e-9)
+    assert np.all(sol["g.loss_power"] >= -1e-12)
+    stored = sol["total.kinetic_energy"] - sol["total.kinetic_energy"][0]
+    np.testing.assert_allclose(sol["energy.input_work"], stored + sol["energy.dissipated"], atol=1e-8)
+
+
+def test_a_gear_tied_to_an_imposed_motion_through_a_spring_rolls_without_a_stuck_mode():
+    """PrescribedSpeed -- spring -- J1 -- gear -- J2: w_a = w_imposed + the spring's slip, no single speed state,
+    so no stuck mode; the energy balance still closes and the loss stays non-negative."""
+    from gearrattle.components import PrescribedSpeed
+    m = Model("tied")
+    m.add(PrescribedSpeed("src", w0=3.0, w_c=20.0, orders=[1.0], amplitudes=[2.0]), SpringDamper("sd", k=200.0, d=0.2),
+          Inertia("J1", J=J1), LossyGear("g", ratio=R, eta_mf1=0.7, eta_mf2=0.7, tau_bf1=0.1, tau_bf2=0.1),
+          Inertia("J2", J=J2))
+    m.connect("src.flange", "sd.flange_a")
+    m.connect("sd.flange_b", "J1.flange_a")
+    m.connect("J1.flange_b", "g.flange_a")
+    m.connect("g.flange_b", "J2.flange_a")
+    s = assemble(m, energy=True)
+    assert s.mode_names == []
+    t = np.linspace(0, 2, 2001)
+    sol = solve(s, t_out=t, method="dopri5", rtol=1e-10)
+    assert np.all(sol["g.loss_power"] >= -1e-12) and sol["energy.loss.g"][-1] > 0
+    stored = sol["total.kinetic_energy"] + sol["total.potential_energy"]
+    np.testing.assert_allclose(sol["energy.input_work"], stored - stored[0] + sol["energy.dissipated"], atol=1e-7)
