@@ -225,3 +225,34 @@ def test_a_gear_tied_to_an_imposed_motion_through_a_spring_rolls_without_a_stuck
     assert np.all(sol["g.loss_power"] >= -1e-12) and sol["energy.loss.g"][-1] > 0
     stored = sol["total.kinetic_energy"] + sol["total.potential_energy"]
     np.testing.assert_allclose(sol["energy.input_work"], stored - stored[0] + sol["energy.dissipated"], atol=1e-7)
+
+
+def test_the_fmu_of_a_gear_that_locks_runs_in_fmpy_as_the_native_solver(tmp_path):
+    """The hoist of docs/tutorial.md section 10 (a motor lifts a weight, is switched off, the gear
+    holds the weight): its FMU's sources build as strict C99, and fmpy (CS and ME) follows the
+    native solve and holds the drum exactly at rest."""
+    import shutil
+    if not shutil.which("gcc"):
+        pytest.skip("no gcc")
+    fmpy = pytest.importorskip("fmpy")
+    from test_fmu_portable import STRICT, build_from_sources, unzip
+    from gearrattle.components import Step
+    from gearrattle.fmu_export.export import export_fmu
+    m = Model("hoist")
+    m.add(Torque("motor"), Step("T", height=-2.0, offset=2.0, startTime=0.5), Torque("load"), Constant("G", k=-0.6),
+          Inertia("shaft", J=0.02, w_start=0.0), Inertia("drum", J=0.5),
+          LossyGear("gear", ratio=2.0, eta_mf1=0.8, eta_mf2=0.8, tau_bf1=0.5, tau_bf2=0.5))
+    for a, b in (("T.y", "motor.tau"), ("motor.flange", "shaft.flange_a"), ("shaft.flange_b", "gear.flange_a"),
+                 ("gear.flange_b", "drum.flange_a"), ("drum.flange_b", "load.flange"), ("G.y", "load.tau")):
+        m.connect(a, b)
+    fmu = export_fmu(m, tmp_path / "hoist.fmu")
+    build_from_sources(unzip(fmu, tmp_path / "u"), tmp_path / "strict.so", *STRICT)
+    s = assemble(m)
+    t = np.linspace(0, 2, 201)
+    native = solve(s, t_out=t, method="dopri5", rtol=1e-10)
+    rest = t[np.argmax((t > 0.5) & (native["drum.w"] == 0.0))]
+    assert 0.9 < rest < 1.1
+    for kind in ("CoSimulation", "ModelExchange"):
+        res = fmpy.simulate_fmu(str(fmu), fmi_type=kind, stop_time=2.0, output_interval=0.01, output=["drum.w"])
+        np.testing.assert_allclose(np.interp(t, res["time"], res["drum.w"]), native["drum.w"], atol=1e-5)
+        assert np.all(res["drum.w"][res["time"] > rest + 0.02] == 0.0), kind
