@@ -25,7 +25,8 @@ CoupledClutches, the third tool: the tolerance is that of tests/test_msl_coupled
 with D = 5.1e-5 rad/s the disagreement of SystemModeler 5 and MapleSim 2019.  Dymola ran MSL 4,
 whose example has sin2.phase = pi/2 (the other two tools: 1.57, as the model file says); with pi/2
 we differ from Dymola by 5.8e-5 rad/s at most (J1.w, at clutch2's lock-up), about D, as the other
-tools do (9e-6 and 5.3e-5).  With 1.57 we differ by 2.8e-3 rad/s (55 D): the phase, not the tools.
+tools do (9e-6 and 5.3e-5).  With 1.57 we differ by 4.7e-3 rad/s (clutch1.w_rel; 91 D): the phase,
+not the tools.
 
 Backlash, a real difference: the repository's ElastoBacklash is Modelica's ElastoBacklash2 (torque
 max(c x + d w, 0), jumping to d w at contact), while Modelica's ElastoBacklash limits the damping
@@ -36,7 +37,8 @@ strict xfail below records it.  MSL 4's Backlash example has a third oscillator 
 is one of the reference's event rows to 1e-6 s.
 
 Event instants (lock-up, breakaway, stuck/rolling, contact): ours from a 100 kHz run (to 1e-5 s),
-the reference's from its event rows; required within 1 ms, measured <= 1.2e-5 s everywhere
+the reference's from its event rows; required within 1 ms, measured <= 1.2e-5 s everywhere (the
+sampling; LossyGearDemo1 7e-6, Friction 1.0e-5 and 6e-6, CoupledClutches 1.2e-5, 9e-6, 4e-7 s)
 (elastoBacklash's contacts after its first impact excepted, see above).  Modelica's mode 2 ("free",
 no normal force) has no counterpart here (a clutch without normal force slips), so only the changes
 into and out of the stuck mode with a normal force on are compared.
@@ -167,7 +169,7 @@ def test_coupled_clutches_follow_dymola_as_closely_as_the_other_two_tools():
 
 
 def test_dymola_ran_the_msl4_example_value_of_sin2_phase():
-    """With the model file's 1.57 (the other tools' value) Dymola's speeds are 55 D away: the phase."""
+    """With the model file's 1.57 (the other tools' value) Dymola's speeds are 91 D away: the phase."""
     assert coupled_clutches_error(1.57) > 20 * tools_disagreement()
 
 
