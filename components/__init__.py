@@ -14,12 +14,13 @@ _MODULES = {
     "Step": "signals", "Sine": "signals", "Ramp": "signals", "TimeTable": "signals", "Product": "signals", "ElastoBacklash": "elasto_backlash",
     "BearingFriction": "bearing_friction", "OneWayClutch": "one_way_clutch",
     "IdealPlanetary": "ideal_planetary", "LossyGear": "lossy_gear", "Speed": "speed", "Position": "position",
+    "ElastoBacklash2": "elasto_backlash2",
 }
 #: the registered types, in the order of the reference documentation
 _TYPES = ("Inertia", "Fixed", "IdealGear", "Spring", "Damper", "SpringDamper", "Clutch", "GearMesh", "BearingDrag",
           "HarmonicTorque", "TorqueInput", "PrescribedSpeed", "MotionInput", "FrictionClutch", "Brake", "Torque",
           "Constant", "Step", "Sine", "Ramp", "TimeTable", "Product", "ElastoBacklash", "BearingFriction",
-          "OneWayClutch", "IdealPlanetary", "LossyGear", "Speed", "Position")
+          "OneWayClutch", "IdealPlanetary", "LossyGear", "Speed", "Position", "ElastoBacklash2")
 
 __all__ = ["Component", "FrictionSpec", "Law", "ParameterError", "ParamSpec", "Port", "COMPONENT_TYPES", *_TYPES]
 

@@ -28,13 +28,13 @@ we differ from Dymola by 5.8e-5 rad/s at most (J1.w, at clutch2's lock-up), abou
 tools do (9e-6 and 5.3e-5).  With 1.57 we differ by 4.7e-3 rad/s (clutch1.w_rel; 91 D): the phase,
 not the tools.
 
-Backlash, a real difference: the repository's ElastoBacklash is Modelica's ElastoBacklash2 (torque
-max(c x + d w, 0), jumping to d w at contact), while Modelica's ElastoBacklash limits the damping
-torque by the spring torque (c x + min(c x, d w)).  Both agree until the first impact with speed
-(0.038 s); after it the reference's elastoBacklash departs (0.078 rad, 4.4 rad/s by 0.37 s) - a
-strict xfail below records it.  MSL 4's Backlash example has a third oscillator with ElastoBacklash2
-(columns not in the file, but its events are rows of it): every contact and release instant of ours
-is one of the reference's event rows to 1e-6 s.
+Backlash: elastoBacklash (Modelica's ElastoBacklash law, tau_c + min(tau_c, tau_d), continuous at
+contact) follows the reference's over the whole file: 7.2e-4 rad/s and 1.1e-5 rad at most (6e-6 and
+4e-6 of the ranges, as springDamper's 9.7e-4 rad/s).  (Until this comparison the repository's
+ElastoBacklash had ElastoBacklash2's law, max(tau_c + tau_d, 0): it agreed only until the first
+impact with speed, 0.038 s, and was 0.078 rad and 4.4 rad/s off by 0.37 s.)  MSL 4's example has a
+third oscillator on an ElastoBacklash2 (columns not in the file, but its events are rows of it):
+every contact and release instant of our elastoBacklash2 is one of the reference's event rows.
 
 Event instants (lock-up, breakaway, stuck/rolling, contact): ours from a 100 kHz run (to 1e-5 s),
 the reference's from its event rows; required within 1 ms, measured <= 1.2e-5 s everywhere (the
@@ -195,10 +195,10 @@ def crossings(t, y, where=None):
     return t[i] - y[i] * (t[i + 1] - t[i]) / (y[i + 1] - y[i])
 
 
-def backlash_events(res):
-    """Our elastoBacklash's contact instants: a flank reached or left (|phi_rel| = b/2), and the damper
+def backlash_events(res, name="elastoBacklash2"):
+    """Contact instants of a backlash element: a flank reached or left (|phi_rel| = b/2), and the damper
     cut in contact (c (phi_rel -+ b/2) + d w_rel = 0)."""
-    phi, w = res["elastoBacklash.phi_rel"], res["elastoBacklash.w_rel"]
+    phi, w = res[f"{name}.phi_rel"], res[f"{name}.w_rel"]
     flanks = np.concatenate([crossings(res.t, phi - HALF), crossings(res.t, phi + HALF)])
     push_b, push_a = 20e3 * (phi - HALF) + 50 * w, 20e3 * (phi + HALF) + 50 * w
     cuts = np.concatenate([crossings(res.t, push_b, phi > HALF), crossings(res.t, push_a, phi < -HALF)])
@@ -225,15 +225,13 @@ def test_backlash_elasto_backlash_follows_dymola_until_its_first_impact(backlash
     np.testing.assert_allclose(flanks[:2], theirs[:2], atol=1e-5)      # observed 3e-8 s
 
 
-@pytest.mark.xfail(strict=True, reason="Modelica's ElastoBacklash limits the damping torque by the spring torque "
-                   "(tau_c + min(tau_c, tau_d)); components/elasto_backlash.py has ElastoBacklash2's law")
 def test_backlash_elasto_backlash_follows_dymola_after_impacts(backlash):
     ref, res, _ = backlash
     assert_follows(res, ref, ("elastoBacklash.w_rel", "elastoBacklash.phi_rel"), 50, ref["time"] > FIRST_IMPACT)
 
 
 def test_backlash_contacts_are_the_reference_elasto_backlash2_events(backlash):
-    """MSL 4's example also swings an inertia on an ElastoBacklash2 (this repository's law): its
+    """MSL 4's example also swings an inertia on an ElastoBacklash2: its
     contacts and releases are event rows of the reference (rows whose time repeats), and ours fall on them."""
     ref, _, f = backlash
     t = ref["time"]
