@@ -314,6 +314,11 @@ class CompiledModel:
             self._model.init_modes(float(t), _dptr(xa), _dptr(pa), _dptr(self._u(u)), _iptr(ma))
         return ma if self.nm > 0 else np.zeros(0, dtype=np.intc)
 
+    @property
+    def has_init_status(self) -> bool:
+        """Whether the model reports its start's mode choice (it has a run-time friction group)."""
+        return self._init_status is not None
+
     def init_modes_status(self, t, x, p, u=None) -> tuple[np.ndarray, int]:
         """(init_modes, its GR_MODES_* bits): GR_MODES_EXHAUSTED if a run-time friction group's
         active-set iteration ran out there (always 0 for a model without such a group)."""

@@ -84,7 +84,7 @@ class _CompiledMethod(Method):
         cm = compiled_model(system)
         u = u if system.nu else None
         mode0, init_bits = None, 0        # the start's modes here, where the C says whether its active set ran out
-        if system.friction_groups:
+        if cm.has_init_status:           # the compiled model knows (a warm NumericSystem has no friction_groups)
             mode0, init_bits = cm.init_modes_status(t_out[0], x0, p, u)
         out = cm.solve(t_out[0], x0, p, t_out, method=self.code, rtol=rtol, atol=np.asarray(atol, dtype=float),
                        u=u, mode0=mode0, max_steps=max_steps, max_wall=max_wall)
