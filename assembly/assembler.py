@@ -533,6 +533,11 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
             c = comps.get(name)
             if not (c is not None and c.smoothed()):
                 atols[len(states) + i] = float(speed_atol)
+    mesh_speed_atol = model.experiment.get("mesh_speed_atol")
+    if mesh_speed_atol is not None:  # the gear meshes' relative speeds, whose errors the impact counts see
+        for i, (name, *_) in enumerate(states):
+            if "mesh" in getattr(comps.get(name), "CAPABILITIES", ()):
+                atols[len(states) + i] = float(mesh_speed_atol)
     units = ["rad"] * len(states) + ["rad/s"] * len(states)
     if energy:
         # per component its losses and parametric work, then the totals (the last two states)
@@ -901,8 +906,9 @@ def structure_key(model: Model, energy: bool, friction_runtime: int | None = Non
         friction_runtime = int(model.experiment.get("friction_runtime", RUNTIME_GROUP))
     if friction_runtime != RUNTIME_GROUP:          # the default leaves the key as it was
         h.update(repr(("friction_runtime", friction_runtime)).encode())
-    if "speed_atol" in model.experiment:            # in the C (the model's atol vector)
-        h.update(repr(("speed_atol", model.experiment["speed_atol"])).encode())
+    for key in ("speed_atol", "mesh_speed_atol"):   # in the C (the model's atol vector)
+        if key in model.experiment:
+            h.update(repr((key, model.experiment[key])).encode())
     return h.hexdigest()
 
 

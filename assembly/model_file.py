@@ -3,7 +3,7 @@
     [model]
     name = "paper_idle"
     connections = [["engine.flange", "flywheel.flange_a"], ...]
-    [experiment]                # t_end, sample_rate, speed, transient, speed_atol, friction_runtime
+    [experiment]                # t_end, sample_rate, speed, transient, speed_atol, mesh_speed_atol, friction_runtime
     [analysis]                  # reference = "flywheel", meshes = ["mesh1", "mesh2"]
     [components.flywheel]
     type = "Inertia"
@@ -38,7 +38,7 @@ class ModelFileError(UserError):
 
 
 _EXPERIMENT_UNITS = {"t_end": "s", "sample_rate": "Hz", "speed": "rad/s", "transient": "s", "window": "s",
-                     "speed_atol": "rad/s", "friction_runtime": "1"}
+                     "speed_atol": "rad/s", "mesh_speed_atol": "rad/s", "friction_runtime": "1"}
 
 
 def parse_value(value, si_unit: str, where: str):

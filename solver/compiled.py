@@ -124,6 +124,7 @@ _SOLVE_ARGS = [_MP, _D, _DP, _DP, _DP, _IP, _DP, _I, _OP, _DP, _DP, _DP, _IP, _S
 _SIGNATURES: dict[str, tuple[object, list[object]]] = {
     "gr_solve": (_I, _SOLVE_ARGS),
     "gr_solve_ev": (_I, _SOLVE_ARGS + [_DP, _IP, _IP, _DP, _L, _LP]),
+    "gr_solve_dense": (_I, _SOLVE_ARGS + [_DP, _IP, _IP, _DP, _L, _LP]),
     "gr_integrator_new": (_VP, [_MP, _OP]),
     "gr_integrator_free": (None, [_VP]),
     "gr_integrator_reset": (_I, [_VP, _D, _DP, _DP, _DP, _IP]),
@@ -365,9 +366,14 @@ class CompiledModel:
     # ---- batch solve ---------------------------------------------------------------------------
     def solve(self, t0, x0, p, t_out, *, method: str = "dopri5", rtol: float = 1e-6, atol=None,
               atol_scale: float = 1.0, u=None, mode0=None, max_steps: int = 0, max_wall: float = 0,
-              h0: float = 0, hmax: float = 0, max_events: int = 0) -> dict:
+              h0: float = 0, hmax: float = 0, max_events: int = 0, sampling: str = "step",
+              derivatives: bool = True) -> dict:
         """Integrate from t0 and return the model's state, outputs, derivatives and modes at every
-        t_out (stepped onto exactly).
+        t_out: stepped onto exactly (``sampling="step"``, each row the state advance() reaches
+        there), or (``"dense"``) from the dense output of the steps, stepping onto the first and
+        the last t_out only (~10 % fewer steps on a 10 kHz grid; outputs, derivatives and modes
+        still the model's own at each row's state).  ``derivatives=False``: ``dx`` is not
+        computed (all zero; with "dense" it saves an rhs evaluation per row).
 
         Returns a dict with ``t, x, y, dx, mode`` (rows actually written), ``stats`` (all gr_stats
         fields, ``status_name``, ``method``, ``rows``) and ``events`` (a dict ``t, index,
@@ -382,6 +388,8 @@ class CompiledModel:
         """
         t_out = np.ascontiguousarray(np.asarray(t_out, dtype=float).reshape(-1))
         n = t_out.size
+        if sampling not in ("step", "dense"):
+            raise UserError(f"sampling = {sampling!r}: must be 'step' or 'dense'")
         if isinstance(max_events, bool) or not isinstance(max_events, (int, np.integer)) or max_events < 0:
             raise UserError(f"max_events = {max_events!r}: must be an integer >= 0")
         cap = int(max_events)
@@ -409,10 +417,12 @@ class CompiledModel:
         ev_n = ctypes.c_long(0)
         st = _GrStats()
         args = (self._mptr, float(t0), _dptr(xa), _dptr(pa), _dptr(ua), _iptr(ma), _dptr(t_out), n,
-                ctypes.byref(opt), _dptr(x_out), _dptr(y_out) if self.ny else None, _dptr(dx_out),
+                ctypes.byref(opt), _dptr(x_out), _dptr(y_out) if self.ny else None,
+                _dptr(dx_out) if derivatives else None,
                 _iptr(mode_out) if self.nm else None, ctypes.byref(st),
                 _dptr(ev_t), _iptr(ev_i), _iptr(ev_d), _dptr(ev_x), cap, ctypes.byref(ev_n))
-        rows, interrupted = _interruptible(lambda: self._lib.gr_solve_ev(*args), cancel)
+        entry = self._lib.gr_solve_dense if sampling == "dense" else self._lib.gr_solve_ev
+        rows, interrupted = _interruptible(lambda: entry(*args), cancel)
         stats = _stats_dict(st, method)
         stats["rows"] = rows
         k = min(ev_n.value, cap)

@@ -79,6 +79,7 @@ class CompiledEvaluator:
 class _CompiledMethod(Method):
     needs_compiler = True
     code = ""
+    sampling = "step"        # CompiledModel.solve: "step" onto every sample, or "dense" output
 
     def run(self, system, t_out, x0, p, u, *, rtol, atol, max_steps, max_wall):
         cm = compiled_model(system)
@@ -87,7 +88,8 @@ class _CompiledMethod(Method):
         if cm.has_init_status:           # the compiled model knows (a warm NumericSystem has no friction_groups)
             mode0, init_bits = cm.init_modes_status(t_out[0], x0, p, u)
         out = cm.solve(t_out[0], x0, p, t_out, method=self.code, rtol=rtol, atol=np.asarray(atol, dtype=float),
-                       u=u, mode0=mode0, max_steps=max_steps, max_wall=max_wall)
+                       u=u, mode0=mode0, max_steps=max_steps, max_wall=max_wall, sampling=self.sampling,
+                       derivatives=False)     # RawSolution has no state derivatives
         st = out["stats"]
         stats = {k: st[k] for k in ("steps", "rejected", "n_rhs", "n_jac", "n_lu", "events", "mode_switches", "wall")
                  if k in st}
@@ -116,6 +118,11 @@ def _warn_exhausted(system, count: int, t_first: float) -> None:
 class Dopri5(_CompiledMethod):
     name = "dopri5"
     code = "dopri5"
+    # rows from the dense output: the steps need not stop at every sample (~10 % fewer on a 10 kHz
+    # grid, benchmarks/bench_fig6_grid.py).  Not for RODAS4: on a stiff law (the smoothed clutch) an
+    # interpolated state is off the slow manifold the steps' ends lie on, and a torque that depends
+    # steeply on it (sigma = 1e6 s/rad) spikes (tests/test_solver_accuracy.py, the stuck phases).
+    sampling = "dense"
     description = ("explicit Dormand-Prince 5(4) in C with located events; the default for the stick/slip "
                    "clutch (non-stiff once friction is a mode)")
 

@@ -46,6 +46,9 @@ class _Printer(C99CodePrinter):
     def _print_HarmonicSum(self, expr):
         return f"{_series_name(expr)}({self._print(expr.args[0])})"
 
+    def _print_atan(self, expr):
+        return f"gr_atan({self._print(expr.args[0])})"
+
     def _print_Pow(self, expr):
         # x**(k/2) of a plain operand (the cse temps, x[i], p[i]): sqrt and multiplications
         # (~5x cheaper than pow); x**n for n = 2..4 as products (gcc folds only n = 2 without fast-math)
@@ -587,6 +590,23 @@ def _jacobian(system) -> str:
         "        }\n}"])
 
 
+#: atan, with a short path for |z| > 2^13 (a smoothed sign xi = 2/pi atan(sigma w) at any speed away
+#: from 0: a bearing drag's sigma w is ~1e7): pi/2 - atan(1/|z|), the series of atan(u) to u^5 (the
+#: next term, u^7/7 < 1e-28, is far below an ulp), pi/2 in two parts as fdlibm does.  Correctly
+#: rounded but in about 2 of 1e6 arguments (half an ulp at most, tests/test_codegen_branches.py);
+#: 3.5 ns against glibc's 12 ns on this machine, two such calls in every paper_idle rhs.
+_GR_ATAN = """static inline double gr_atan(double z)
+{
+    const double a = fabs(z);
+    if (a > 8192.0) {
+        const double u = 1.0 / a, u2 = u * u;
+        return copysign(1.57079632679489655800e+00
+                        - (u * (1.0 - u2 * (1.0 / 3.0 - u2 * 0.2)) - 6.12323399573676603587e-17), z);
+    }
+    return atan(z);
+}"""
+
+
 def generate_c(system) -> str:
     from .system import STICK_SPEED
     nx, npar, nu, ny, ng, nm = system.nx, system.np_, system.nu, system.ny, system.ng, system.nm
@@ -606,6 +626,7 @@ def generate_c(system) -> str:
         f"#define GR_STICK_SPEED {STICK_SPEED!r}",
         "",
         "static inline double gr_wrap(double x, double P) { return x - P * floor(x / P); }",
+        _GR_ATAN,
         "",
         *_series_tables([system.rhs_exprs, system.jacobian_exprs, system.output_exprs, system.event_exprs,
                          system._start_exprs, list(system.balance.values()),

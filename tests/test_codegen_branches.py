@@ -104,3 +104,35 @@ def test_compiled_functions_equal_python_in_contact_and_free_flight(paper):
             np.testing.assert_allclose(cm.outputs(t, x, p, mode=mode), s.outputs_at(t, x, p, mode=mode),
                                        rtol=1e-11, atol=1e-9)
             np.testing.assert_allclose(cm.jac(t, x, p, mode=mode), s.jac(t, x, p, mode=mode), rtol=1e-11, atol=1e-6)
+
+
+def test_gr_atan_is_atan_to_an_ulp_at_every_magnitude(tmp_path):
+    """The generated C's atan (a short path beyond |z| = 2^13, codegen._GR_ATAN) against the C
+    library's (math.atan; numpy's own may differ by an ulp): at most one ulp apart anywhere (both
+    round the true value), equal but for a few ties, and +-pi/2, nan at the ends.  It fails if the
+    series or the two-part pi/2 lose a digit."""
+    import ctypes
+    import math
+    import subprocess
+
+    from gearrattle.solver.build import DEFAULT_CFLAGS, _compiler_command
+    from gearrattle.system.codegen import _GR_ATAN
+    src = tmp_path / "atan.c"
+    src.write_text("#include <math.h>\n" + _GR_ATAN +
+                   "\nvoid many(const double *z, double *out, int n) { for (int i = 0; i < n; i++) out[i] = gr_atan(z[i]); }\n")
+    lib = tmp_path / "atan.so"
+    subprocess.run([*_compiler_command(), *DEFAULT_CFLAGS, str(src), "-o", str(lib), "-lm"], check=True)
+    many = ctypes.CDLL(str(lib)).many
+    mag = np.concatenate([np.geomspace(1e-3, 1e15, 400_001), 8192.0 * (1 + np.arange(-50, 51) * 2.0 ** -52),
+                          [8192.0, np.nextafter(8192.0, np.inf), 1e300, np.finfo(float).max]])
+    z = np.concatenate([mag, -mag, [np.inf, -np.inf, 0.0, -0.0]])
+    out = np.empty_like(z)
+    dp = ctypes.POINTER(ctypes.c_double)
+    many(z.ctypes.data_as(dp), out.ctypes.data_as(dp), ctypes.c_int(z.size))
+    ref = np.array([math.atan(v) for v in z])
+    assert np.all(np.abs(out - ref) <= np.spacing(np.abs(ref)))
+    assert np.mean(out == ref) > 0.9999
+    assert out[-4] == np.pi / 2 and out[-3] == -np.pi / 2 and np.signbit(out[-1])
+    nan = np.array([np.nan])
+    many(nan.ctypes.data_as(dp), out.ctypes.data_as(dp), ctypes.c_int(1))
+    assert np.isnan(out[0])

@@ -2,9 +2,9 @@
 converged reference (rtol and atol 10x tighter) on the three H cases (starved), and a run is bitwise
 reproducible on this machine.  A faster default must keep this passing.
 
-The agreement is tests/chaos_stats.agreement: the members' G.I. differ by no more than 2 % beyond a
-Welch-t bound sized so that the test (3 cases x 2 meshes = 6 comparisons) fails by chance with
-P <= 1e-3 when the true difference is within 2 %.  (A plain "within 2 combined s.e." per comparison
+The agreement is tests/chaos_stats.agreement: the members' G.I. (and impact rates) differ by no
+more than 2 % beyond a Welch-t bound sized so that the test (3 cases x 2 meshes x 2 statistics = 12
+comparisons) fails by chance with P <= 1e-3 when the true difference is within 2 %.  (A plain "within 2 combined s.e." per comparison
 fails by chance in ~25 % of runs over 6 comparisons; with 8 runs it missed on today's default:
 H = (0, 0), mesh2, 14.67 ± 0.45 against 16.30 ± 0.40.)  Seeds follow GEARRATTLE_TEST_SEED.
 (Measured, not adopted: sampling only the analysis window, ``output_grid="window"``, saved ~3 % CPU.)
@@ -20,7 +20,7 @@ pytestmark = pytest.mark.slow
 
 H_CASES = ((0.0, 0.0), (0.2, 1.0), (0.0, 10.0))
 N = 16
-P_FAIL, COMPARISONS = 1e-3, 6
+P_FAIL, COMPARISONS = 1e-3, 12          # 3 cases x 2 meshes x (G.I., impact rate)
 BASE = {"model": "paper_idle", "preset": "starved", "t_end": 1.5, "window": (0.5, 1.5)}
 
 
@@ -37,13 +37,16 @@ def ensembles():
 
 
 @pytest.mark.parametrize("h", H_CASES)
-def test_default_gi_agrees_with_the_converged_reference(ensembles, h):
+def test_default_gi_and_impact_rate_agree_with_the_converged_reference(ensembles, h):
+    """The G.I. and the impact rate (the two statistics paper_idle's speed tolerances were chosen
+    by: docs/model_notes.md, Numerics) of each mesh, within 2 % beyond the Welch-t bound."""
     fast, ref = ensembles[0][h], ensembles[1][h]
     for mesh in ref[0]["gi"]:
-        a, b = [r["gi"][mesh] for r in fast], [r["gi"][mesh] for r in ref]
-        stat, bound, text = chaos_stats.agreement(a, b, p_fail=P_FAIL, comparisons=COMPARISONS)
-        chaos_stats.record("converged reference", stat, bound, case=str(h), mesh=mesh)
-        assert stat <= bound, f"{h} {mesh}: {text}"
+        for what, get in (("G.I.", lambda r: r["gi"][mesh]), ("impact rate", lambda r: r["impacts"][mesh]["rate"])):
+            a, b = [get(r) for r in fast], [get(r) for r in ref]
+            stat, bound, text = chaos_stats.agreement(a, b, p_fail=P_FAIL, comparisons=COMPARISONS)
+            chaos_stats.record(f"converged reference, {what}", stat, bound, case=str(h), mesh=mesh)
+            assert stat <= bound, f"{h} {mesh} {what}: {text}"
 
 
 def test_a_run_is_bitwise_reproducible():

@@ -132,11 +132,22 @@ def test_speed_atol_sets_the_speed_tolerances_but_not_a_smoothed_slip_speed(tmp_
     assert s.content_hash != assemble(load_model(_tiny(tmp_path))[0]).content_hash    # the C differs
     sy = assemble(load_model(PAPER)[0])
     paper = dict(zip(sy.state_names, sy.atol))
-    assert paper["clutch.w_rel"] == paper["shaft.w_rel"] == paper["mesh1.w_rel"] == 1e-5
+    assert paper["clutch.w_rel"] == paper["shaft.w_rel"] == paper["flywheel.dw"] == 1e-4
+    assert paper["mesh1.w_rel"] == paper["mesh2.w_rel"] == 1e-5          # mesh_speed_atol
     smooth, _ = load_model(PAPER)
     smooth.components["clutch"].values["formulation"] = "smooth"
     sy = assemble(smooth)
     assert dict(zip(sy.state_names, sy.atol))["clutch.w_rel"] == pytest.approx(0.1 / 1e6)   # 0.1/sigma kept
+
+
+def test_mesh_speed_atol_sets_only_the_gear_meshes_relative_speeds():
+    model, _ = load_model(PAPER)
+    model.experiment["mesh_speed_atol"] = 2e-6
+    s = assemble(model)
+    atol = dict(zip(s.state_names, s.atol))
+    assert atol["mesh1.w_rel"] == atol["mesh2.w_rel"] == 2e-6
+    assert atol["shaft.w_rel"] == atol["clutch.w_rel"] == 1e-4 and atol["mesh1.phi_rel"] < 1e-8
+    assert s.content_hash != assemble(load_model(PAPER)[0]).content_hash              # the C differs
 
 
 def _tiny(tmp_path):
@@ -167,6 +178,8 @@ BROKEN = {
     "experiment_unit": (('t_end = "0.1 s"', 't_end = "0.1 m"'), [r"experiment\.t_end"]),
     "speed_atol_zero": (('t_end = "0.1 s"', 't_end = "0.1 s"\nspeed_atol = "0 rad/s"'), [r"experiment\.speed_atol"]),
     "speed_atol_unit": (('t_end = "0.1 s"', 't_end = "0.1 s"\nspeed_atol = "1e-5 rad"'), [r"experiment\.speed_atol"]),
+    "mesh_speed_atol_negative": (('t_end = "0.1 s"', 't_end = "0.1 s"\nmesh_speed_atol = "-1e-5 rad/s"'),
+                                 [r"experiment\.mesh_speed_atol"]),
     "missing_type": (('type = "SpringDamper"\n', ''), [r"components\.spring\.type", "missing"]),
     "bad_orders": (("amplitudes = [1.0]", "amplitudes = [1.0, 2.0]"), [r"src\.amplitudes"]),
     "preset_unknown": (("", '\n[presets.hot]\n"fly.JJ" = 1.0\n'), [r"presets\.hot\.fly\.JJ"]),

@@ -67,13 +67,17 @@ def test_every_readme_fmpy_line_runs_and_writes_its_csv(readme_runs):
 
 
 def test_the_input_file_is_what_the_script_writes(tmp_path):
+    """The shipped file's first 15 ms are what the script writes today (a changed model or script
+    differs from the first rows on).  Not longer: the motion is chaotic, and another machine's libm
+    (an ulp in an atan or exp) starts a difference at the first impacts that grows ~6e5-fold in 30 ms
+    (measured: 1e-10 rad/s at 21 ms, 6e-5 at 50 ms, between two machines on the same commit)."""
     sys.path.insert(0, str(ROOT / "examples"))
     try:
         from make_gearbox_input import main
     finally:
         sys.path.pop(0)
     out = tmp_path / "input.csv"
-    assert main(["--t-end", "0.05", "--out", str(out)]) == 0
+    assert main(["--t-end", "0.015", "--out", str(out)]) == 0
     mine = np.genfromtxt(out, delimiter=",", names=True)
     shipped = np.genfromtxt(INPUT, delimiter=",", names=True)
     assert mine.dtype.names == shipped.dtype.names == ("time", "input_shaftphi", "input_shaftw", "input_shafta")

@@ -56,7 +56,7 @@ def test_step_budget_is_honoured(method):
 
 @pytest.mark.skipif(not COMPILED, reason="needs a C compiler")
 def test_cli_solve_failure_exit_code_3_keeps_partial_result(tmp_path, capsys):
-    model = tmp_path / "unstable.toml"
+    model = tmp_path / "unstable.toml"      # an undamped 500 Hz oscillation: ~10 steps a period
     model.write_text("""
 [model]
 name = "unstable"
@@ -69,10 +69,11 @@ type = "Fixed"
 [components.shaft]
 type = "SpringDamper"
 k = 1e4
-d = 1.0
+d = 0.0
 [components.rotor]
 type = "Inertia"
 J = 1e-3
+w_start = 10.0
 """)
     out = tmp_path / "partial.npz"
     rc = main(["simulate", str(model), "--method", "dopri5", "--max-steps", "300", "--out", str(out)])

@@ -448,7 +448,7 @@ def test_compiled_rhs_and_jacobian_equal_the_python_path(sims, form):
 @pytest.mark.parametrize("form", list(FORMULATIONS))
 def test_budget_raises_solve_error_and_keeps_the_partial_result(sims, form, budget):
     sim = sims(form)
-    full = sim.solve(0.3, method=FORMULATIONS[form])
+    full = sim.solve(3.0, method=FORMULATIONS[form])    # the same steps up to the failure (to the same end)
     with pytest.raises(SolveError) as e:
         sim.solve(3.0, method=FORMULATIONS[form], **budget)
     msg, part = str(e.value), e.value.result

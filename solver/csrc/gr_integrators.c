@@ -18,7 +18,9 @@
  * ttol = 100*eps*(|t| + |h|) in time.  Because the dense output of a step that crosses a kink of
  * the right-hand side is much less accurate than its endpoint, that root is refined once: the step
  * is recomputed from its start to the root estimate and the root is located again on the new,
- * kink-free dense output (see finish_step).  The event time is the right end of the final bracket,
+ * kink-free dense output (see finish_step); if the root lies just past the recomputed step's end,
+ * it is located on that step's dense output continued by up to 2 % of the step, the smooth solution
+ * up to the kink.  The event time is the right end of the final bracket,
  * where the indicator has strictly changed sign; the state is set to the interpolated state there,
  * update_modes() is called and the method restarts (f re-evaluated, no FSAL reuse, new Jacobian)
  * whether or not update_modes() changed anything.  Reference signs after a restart are the signs
@@ -77,6 +79,7 @@
 #define GR_EPS DBL_EPSILON
 #define GR_ZENO_MAX 100
 #define GR_ROOT_MAXIT 200
+#define GR_EVENT_REACH 0.02    /* how far past its end a refined step's dense output may place a root */
 #define GR_SING_MAX 5
 #define GR_NSTIFF 1000          /* dopri5.f NSTIFF: accepted steps between stiffness tests */
 #define GR_STIFF_HLAMB 3.25     /* dopri5.f: h*|lambda| beyond which a step counts as stiff */
@@ -164,7 +167,7 @@ struct gr_integrator {
     double hacc, erracc;          /* RODAS Gustafsson controller memory */
     int have_acc;
     /* events */
-    double *g0, *g1, *glook, *gbuf0, *gbuf1, *gbuf2;   /* [ng] */
+    double *g0, *g1, *glook, *gbuf0, *gbuf1, *gbuf2, *gext;   /* [ng] */
     signed char *sgn;             /* reference signs, 0 = unknown */
     signed char *pend;            /* indicator was exactly 0 at the last restart */
     int look;                     /* some indicator waits for its sign at t_look */
@@ -193,6 +196,11 @@ struct gr_integrator {
     double *ev_t, *ev_x;
     int *ev_index, *ev_dir;
     long ev_cap, ev_n;
+    /* gr_solve_dense: the rows still to write, filled from each step's dense output */
+    const double *smp_t;
+    double *smp_x, *smp_y, *smp_dx, *xs;   /* xs [nx]: the state of a row when x_out is NULL */
+    int *smp_mode;
+    int smp_k, smp_n;
 };
 
 /* ------------------------------------------------------------------------------------------ */
@@ -781,6 +789,44 @@ static void resolve_pending(gr_integrator *it)
     it->look = 0;
 }
 
+/* gr_solve_dense: write the rows t_out[k] <= t_hi of the step being finished, the state from its
+ * dense output (xn itself at its end tn), with the outputs, derivatives and modes the model gives
+ * there; called before the step is committed or ends at an event (the modes are the step's). */
+static int emit_rows(gr_integrator *it, double t_hi, double tn)
+{
+    const int n = it->nx;
+    while (it->smp_t && it->smp_k < it->smp_n && it->smp_t[it->smp_k] <= t_hi) {
+        const int k = it->smp_k;
+        const double tk = it->smp_t[k];
+        double *xk = it->smp_x ? it->smp_x + (size_t)k * (size_t)n : it->xs;
+        if (tk == tn) memcpy(xk, it->xn, sizeof(double) * (size_t)n);
+        else dense_eval(it, tk, xk);
+        if (it->smp_dx) {
+            double *dk = it->smp_dx + (size_t)k * (size_t)n;
+            int i;
+            f_eval(it, tk, xk, dk);
+            i = first_nonfinite(dk, n);
+            if (i >= 0)
+                return fail(it, GR_ERR_NONFINITE, i, "non-finite right-hand side in state %.0f at t=%.17g",
+                            (double)i);
+        }
+        if (it->smp_y && it->ny > 0 && it->m->outputs) {
+            double *yk = it->smp_y + (size_t)k * (size_t)it->ny;
+            int i;
+            it->m->outputs(tk, xk, it->p, u_at(it, tk), it->mode, yk);
+            i = first_nonfinite(yk, it->ny);
+            if (i >= 0) {
+                it->st.worst_output = i;
+                return fail(it, GR_ERR_NONFINITE, -1, "non-finite output %.0f at t=%.17g", (double)i);
+            }
+        }
+        if (it->smp_mode && it->nm > 0)
+            memcpy(it->smp_mode + (size_t)k * (size_t)it->nm, it->mode, sizeof(int) * (size_t)it->nm);
+        it->smp_k++;
+    }
+    return GR_OK;
+}
+
 /* After an accepted step to (tn, xn): event check, then commit or truncate at the event.
  *
  * A step that crosses an event usually crosses a kink of the right-hand side too (contact
@@ -794,10 +840,19 @@ static int finish_step(gr_integrator *it, double tn)
 {
     const double *ghi;
     double t0, err;
-    if (it->ng == 0) { commit(it, tn); return GR_OK; }
+    int rc;
+    if (it->ng == 0) {
+        if ((rc = emit_rows(it, tn, tn)) != GR_OK) return rc;
+        commit(it, tn);
+        return GR_OK;
+    }
     g_eval(it, tn, it->xn, it->g1);
     if (it->look && tn > it->t_look) resolve_pending(it);
-    if (!any_crossing(it)) { commit(it, tn); return GR_OK; }
+    if (!any_crossing(it)) {
+        if ((rc = emit_rows(it, tn, tn)) != GR_OK) return rc;
+        commit(it, tn);
+        return GR_OK;
+    }
 
     t0 = locate_root(it, it->t, it->g0, tn, &ghi);
     if (t0 < tn) {
@@ -809,12 +864,33 @@ static int finish_step(gr_integrator *it, double tn)
         if (err < 0.0)
             return fail(it, GR_ERR_SINGULAR, -1, "iteration matrix singular (%.0f) at t=%.17g", 1.0);
         g_eval(it, t0, it->xn, it->g1);
-        if (!any_crossing(it)) { commit(it, t0); return GR_OK; }
+        if (!any_crossing(it)) {
+            /* The root is just beyond t0 (in runs of paper_idle: within 1e-3 of the step in 85-95 %
+             * of these, within 2e-2 in all but ~0.4 %).  Up to the root the solution is the smooth
+             * one this kink-free step integrates, so its dense output continued past t0 by up to
+             * GR_EVENT_REACH of the step holds the root and the state there: located on it, the
+             * event costs no further step.  Farther (or no root there): commit at t0 as before. */
+            const double te = t0 + GR_EVENT_REACH * (t0 - it->t), t_step_end = t0;
+            memcpy(it->gext, it->g1, sizeof(double) * (size_t)it->ng);
+            dense_eval(it, te, it->xi);
+            g_eval(it, te, it->xi, it->g1);
+            if (!any_crossing(it)) {
+                memcpy(it->g1, it->gext, sizeof(double) * (size_t)it->ng);
+                if ((rc = emit_rows(it, t0, t0)) != GR_OK) return rc;
+                commit(it, t0);
+                return GR_OK;
+            }
+            t0 = locate_root(it, t0, it->gext, te, &ghi);
+            dense_eval(it, t0, it->xi);
+            if ((rc = emit_rows(it, t0, t_step_end)) != GR_OK) return rc;
+            return apply_event(it, t0, ghi);
+        }
         tn = t0;
         t0 = locate_root(it, it->t, it->g0, tn, &ghi);
     }
     if (t0 == tn) memcpy(it->xi, it->xn, sizeof(double) * (size_t)it->nx);
     else dense_eval(it, t0, it->xi);
+    if ((rc = emit_rows(it, t0, tn)) != GR_OK) return rc;
     return apply_event(it, t0, ghi);
 }
 
@@ -1025,6 +1101,8 @@ gr_integrator *gr_integrator_new(const gr_model *m, const gr_options *opt)
     it->gbuf0 = (double *)xcalloc((size_t)ng, sizeof(double), &bad);
     it->gbuf1 = (double *)xcalloc((size_t)ng, sizeof(double), &bad);
     it->gbuf2 = (double *)xcalloc((size_t)ng, sizeof(double), &bad);
+    it->gext = (double *)xcalloc((size_t)ng, sizeof(double), &bad);
+    it->xs = (double *)xcalloc((size_t)nx, sizeof(double), &bad);
     it->sgn = (signed char *)xcalloc((size_t)ng, sizeof(signed char), &bad);
     it->pend = (signed char *)xcalloc((size_t)ng, sizeof(signed char), &bad);
     it->xn = (double *)xcalloc((size_t)nx, sizeof(double), &bad);
@@ -1063,7 +1141,7 @@ void gr_integrator_free(gr_integrator *it)
     if (!it) return;
     free(it->atol); free(it->x); free(it->mode); free(it->p); free(it->u0); free(it->du);
     free(it->u); free(it->f0); free(it->g0); free(it->g1); free(it->glook); free(it->gbuf0); free(it->gbuf1);
-    free(it->gbuf2); free(it->sgn); free(it->pend); free(it->xn); free(it->xi); free(it->ytmp); free(it->dy);
+    free(it->gbuf2); free(it->gext); free(it->xs); free(it->sgn); free(it->pend); free(it->xn); free(it->xi); free(it->ytmp); free(it->dy);
     for (i = 0; i < 7; i++) free(it->k[i]);
     for (i = 0; i < 5; i++) free(it->cont[i]);
     free(it->J); free(it->E); free(it->dfdt); free(it->piv);
@@ -1209,10 +1287,33 @@ const double *gr_integrator_state(const gr_integrator *it) { return it ? it->x :
 const int *gr_integrator_modes(const gr_integrator *it) { return it ? it->mode : NULL; }
 const gr_stats *gr_integrator_stats(const gr_integrator *it) { return it ? &it->st : NULL; }
 
-int gr_solve_ev(const gr_model *m, double t0, const double *x0, const double *p, const double *u,
-                const int *mode0, const double *t_out, int n_out, const gr_options *opt,
-                double *x_out, double *y_out, double *dx_out, int *mode_out, gr_stats *stats,
-                double *ev_t, int *ev_index, int *ev_dir, double *ev_x, long ev_cap, long *ev_count)
+/* A row at the integrator's current point (it->t, it->x): the batch solve's row k. */
+static int write_row(gr_integrator *it, int k, double *x_out, double *y_out, double *dx_out, int *mode_out)
+{
+    int rc = ensure_f0(it);
+    if (rc) return rc;
+    if (x_out) memcpy(x_out + (size_t)k * (size_t)it->nx, it->x, sizeof(double) * (size_t)it->nx);
+    if (dx_out) memcpy(dx_out + (size_t)k * (size_t)it->nx, it->f0, sizeof(double) * (size_t)it->nx);
+    if (y_out && it->ny > 0 && it->m->outputs) {
+        double *yk = y_out + (size_t)k * (size_t)it->ny;
+        int i;
+        it->m->outputs(it->t, it->x, it->p, u_at(it, it->t), it->mode, yk);
+        i = first_nonfinite(yk, it->ny);
+        if (i >= 0) {
+            it->st.worst_output = i;
+            return fail(it, GR_ERR_NONFINITE, -1, "non-finite output %.0f at t=%.17g", (double)i);
+        }
+    }
+    if (mode_out && it->nm > 0)
+        memcpy(mode_out + (size_t)k * (size_t)it->nm, it->mode, sizeof(int) * (size_t)it->nm);
+    return GR_OK;
+}
+
+static int solve_rows(const gr_model *m, double t0, const double *x0, const double *p, const double *u,
+                      const int *mode0, const double *t_out, int n_out, const gr_options *opt,
+                      double *x_out, double *y_out, double *dx_out, int *mode_out, gr_stats *stats,
+                      double *ev_t, int *ev_index, int *ev_dir, double *ev_x, long ev_cap, long *ev_count,
+                      int dense)
 {
     gr_integrator *it;
     gr_stats local;
@@ -1245,27 +1346,25 @@ int gr_solve_ev(const gr_model *m, double t0, const double *x0, const double *p,
     if (rc == GR_OK) {
         call_begin(it);
         it->t_final = n_out > 0 ? t_out[n_out - 1] : t0;
-        for (k = 0; k < n_out; k++) {
-            rc = run_to(it, t_out[k]);
-            if (rc) break;
-            rc = ensure_f0(it);
-            if (rc) break;
-            if (x_out) memcpy(x_out + (size_t)k * (size_t)it->nx, it->x, sizeof(double) * (size_t)it->nx);
-            if (dx_out) memcpy(dx_out + (size_t)k * (size_t)it->nx, it->f0, sizeof(double) * (size_t)it->nx);
-            if (y_out && it->ny > 0 && m->outputs) {
-                double *yk = y_out + (size_t)k * (size_t)it->ny;
-                int i;
-                m->outputs(it->t, it->x, it->p, u_at(it, it->t), it->mode, yk);
-                i = first_nonfinite(yk, it->ny);
-                if (i >= 0) {
-                    it->st.worst_output = i;
-                    rc = fail(it, GR_ERR_NONFINITE, -1, "non-finite output %.0f at t=%.17g", (double)i);
-                    break;
-                }
+        if (dense && n_out > 0) {
+            /* the first row stepped onto, the rest from the dense output of the steps to the last */
+            rc = run_to(it, t_out[0]);
+            if (!rc) rc = write_row(it, 0, x_out, y_out, dx_out, mode_out);
+            if (!rc) {
+                it->smp_t = t_out; it->smp_n = n_out; it->smp_k = 1;
+                it->smp_x = x_out; it->smp_y = y_out; it->smp_dx = dx_out; it->smp_mode = mode_out;
+                rc = run_to(it, t_out[n_out - 1]);
             }
-            if (mode_out && it->nm > 0)
-                memcpy(mode_out + (size_t)k * (size_t)it->nm, it->mode, sizeof(int) * (size_t)it->nm);
-            rows++;
+            rows = rc ? (it->smp_k > 0 ? it->smp_k : 0) : n_out;
+            if (rc && it->smp_t == NULL) rows = 0;
+            it->smp_t = NULL;
+        } else {
+            for (k = 0; k < n_out; k++) {
+                rc = run_to(it, t_out[k]);
+                if (!rc) rc = write_row(it, k, x_out, y_out, dx_out, mode_out);
+                if (rc) break;
+                rows++;
+            }
         }
         call_end(it);
     }
@@ -1273,6 +1372,24 @@ int gr_solve_ev(const gr_model *m, double t0, const double *x0, const double *p,
     if (ev_count) *ev_count = it->ev_n;
     gr_integrator_free(it);
     return rows;
+}
+
+int gr_solve_ev(const gr_model *m, double t0, const double *x0, const double *p, const double *u,
+                const int *mode0, const double *t_out, int n_out, const gr_options *opt,
+                double *x_out, double *y_out, double *dx_out, int *mode_out, gr_stats *stats,
+                double *ev_t, int *ev_index, int *ev_dir, double *ev_x, long ev_cap, long *ev_count)
+{
+    return solve_rows(m, t0, x0, p, u, mode0, t_out, n_out, opt, x_out, y_out, dx_out, mode_out, stats,
+                      ev_t, ev_index, ev_dir, ev_x, ev_cap, ev_count, 0);
+}
+
+int gr_solve_dense(const gr_model *m, double t0, const double *x0, const double *p, const double *u,
+                   const int *mode0, const double *t_out, int n_out, const gr_options *opt,
+                   double *x_out, double *y_out, double *dx_out, int *mode_out, gr_stats *stats,
+                   double *ev_t, int *ev_index, int *ev_dir, double *ev_x, long ev_cap, long *ev_count)
+{
+    return solve_rows(m, t0, x0, p, u, mode0, t_out, n_out, opt, x_out, y_out, dx_out, mode_out, stats,
+                      ev_t, ev_index, ev_dir, ev_x, ev_cap, ev_count, 1);
 }
 
 int gr_solve(const gr_model *m, double t0, const double *x0, const double *p, const double *u,

@@ -79,6 +79,16 @@ int gr_solve_ev(const gr_model *m, double t0, const double *x0, const double *p,
                 const int *mode0, const double *t_out, int n_out, const gr_options *opt,
                 double *x_out, double *y_out, double *dx_out, int *mode_out, gr_stats *stats,
                 double *ev_t, int *ev_index, int *ev_dir, double *ev_x, long ev_cap, long *ev_count);
+/* gr_solve_dense() is gr_solve_ev() with rows from the dense output: the method steps onto t_out[0]
+ * and the last t_out only, the state of every row in between is the dense output of the step that
+ * holds it (the step's own end state where the row is a step end), and its outputs, derivatives
+ * (dx_out, an rhs evaluation each: pass NULL if not needed) and modes are the model's own at that
+ * state.  About 10 % fewer steps than stepping onto a fine grid; the steps no longer depend on the
+ * grid, so a row is not the state advance() reaches at that time. */
+int gr_solve_dense(const gr_model *m, double t0, const double *x0, const double *p, const double *u,
+                   const int *mode0, const double *t_out, int n_out, const gr_options *opt,
+                   double *x_out, double *y_out, double *dx_out, int *mode_out, gr_stats *stats,
+                   double *ev_t, int *ev_index, int *ev_dir, double *ev_x, long ev_cap, long *ev_count);
 /* The log buffers must stay valid while the integrator runs; the count restarts at 0 here and at
  * every reset(). */
 void gr_integrator_set_event_log(gr_integrator *it, double *ev_t, int *ev_index, int *ev_dir,
