@@ -5,9 +5,10 @@ in the same run, and the whole command a user runs.
     python benchmarks/bench_fig6_grid.py --quick    # the 6 cases H = (0, 0), (0.2, 1), (0, 10), 3 s
 
 For each case (starved/full x H_1 x H_2 of ``paper_idle``, one unperturbed 3 s run sampled at
-10 kHz) the compiled DOPRI5 solve at the model's tolerances (rtol 1e-6, its per-state atol with
-``experiment.speed_atol``) and, as the baseline, the same solve with every speed state's atol at the
-generic 1e-6 rad/s (the tolerances before issue 13).  CPU: ``time.process_time`` around the solve
+10 kHz) the compiled DOPRI5 solve as method ``dopri5`` runs it (rtol 1e-6, the model's per-state
+atol: ``experiment.speed_atol`` and ``mesh_speed_atol``; rows from the dense output) and, as the
+baseline, the same solve as it ran before (every speed state's atol at 1e-5 rad/s, stepping onto
+every sample, state derivatives written).  CPU: ``time.process_time`` around the solve
 (the C loop, outputs at every sample included), the least of REPEATS solves.  Steps and
 evaluations are deterministic on one machine; CPU depends on the load, printed with the machine.  Then ``gearrattle simulate
 models/paper_idle.toml`` as a subprocess: wall and CPU of the whole command (start-up included).
@@ -32,7 +33,7 @@ H2 = (0.0, 0.1, 1.0, 5.0, 10.0)
 QUICK = ((0.0, 0.0), (0.2, 1.0), (0.0, 10.0))
 #: issue 13's estimate of the floor: steps of an independent event-located implementation per 3 s case
 REFERENCE_STEPS = 1.5e5
-GENERIC_SPEED_ATOL = 1e-6
+BASELINE_SPEED_ATOL = 1e-5
 #: solves per case and configuration; the table gives the least CPU (the trajectory is the same each time)
 REPEATS = 3
 
@@ -47,20 +48,22 @@ def solve_case(lub, h, baseline: bool):
     import numpy as np
 
     from gearrattle import Simulation
-    from gearrattle.solver.compiled_methods import compiled_model
+    from gearrattle.solver.compiled_methods import Dopri5, compiled_model
     sim = Simulation(str(MODEL), preset=lub, parameters={"clutch.H_1": h[0], "clutch.H_2": h[1]})
     s, p = sim.system, sim.p
     cm = compiled_model(s)
     atol = np.array(s.atol, dtype=float)
+    how = dict(sampling=Dopri5.sampling, derivatives=False)
     if baseline:
         for i, unit in enumerate(s.state_units):
             if unit == "rad/s":
-                atol[i] = min(atol[i], GENERIC_SPEED_ATOL)
+                atol[i] = BASELINE_SPEED_ATOL
+        how = dict(sampling="step", derivatives=True)
     t_out = np.linspace(0.0, 3.0, 30001)
     cpu = math.inf
     for _ in range(REPEATS):          # the least of a few: CPU time on a shared VM jitters by ~30 %
         t0 = time.process_time()
-        r = cm.solve(0.0, s.start_state(p), p, t_out, rtol=1e-6, atol=atol)
+        r = cm.solve(0.0, s.start_state(p), p, t_out, rtol=1e-6, atol=atol, **how)
         cpu = min(cpu, time.process_time() - t0)
     st = r["stats"]
     if st["status"] != 0:
@@ -107,7 +110,7 @@ def main(argv=None):
         vals = [r[which][key] for r in rows]
         return sum(vals) / n, max(vals)
 
-    for label, which in (("default", 2), ("baseline (speed atol 1e-6)", 3)):
+    for label, which in (("default", 2), ("baseline (speed atol 1e-5 everywhere, stepping onto every sample)", 3)):
         (cm, cx), (sm, sx), (rm, _) = stat("cpu", which), stat("steps", which), stat("rhs", which)
         out.append(f"\n{label}: CPU per case mean {cm:.3f} s, max {cx:.3f} s; steps per case mean {sm:.3g}, max "
                    f"{sx:.3g} ({sm / REFERENCE_STEPS:.2f}x / {sx / REFERENCE_STEPS:.2f}x the 1.5e5 of the "

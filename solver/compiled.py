@@ -7,7 +7,8 @@ event location, see ``csrc/gr_integrators.h``) into a shared library in a conten
 
 * the model's own functions (``rhs``, ``jac``, ``outputs``, ``events``, ``init_modes``,
   ``update_modes``) as numpy helpers, to compare with the Python path;
-* :meth:`CompiledModel.solve`, a batch run that steps exactly onto every output instant;
+* :meth:`CompiledModel.solve`, a batch run that steps exactly onto every output instant, or takes
+  the rows from the dense output (``sampling="dense"``, what method ``dopri5`` uses);
 * :meth:`CompiledModel.integrator`, the stateful integrator used for co-simulation.
 
 All ctypes signatures are declared once, in ``_SIGNATURES``.

@@ -52,9 +52,9 @@ def test_without_stiffness_jumps_the_parametric_work_is_the_law_derived_half_k_p
     and within 2 % of itself (measured 0.5 % apart); with the paper's contact ratios it does not."""
     model = _continuous_stiffness(load_model(find_model_file("paper_idle"))[0])
     system = assemble(model, energy=True)
-    # atol 10x below the model's: paper_idle's speed_atol (1e-5 rad/s) is sized for the gear index,
+    # atol 100x below the model's: paper_idle's speed_atol (1e-4 rad/s) is sized for the gear index,
     # not for an energy balance to 1e-6 of the input work
-    res = solve(system, 0.2, rtol=1e-9, atol_scale=0.1)
+    res = solve(system, 0.2, rtol=1e-9, atol_scale=0.01)
     b = energy_budget(res)
     assert b.residual < 1e-6
     for mesh in ("mesh1", "mesh2"):

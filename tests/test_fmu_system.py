@@ -33,7 +33,8 @@ MODEL = str(ROOT / "models" / "paper_idle.toml")
 
 T_SHORT = 0.01        # trajectory horizon [s]
 DT = 1e-4             # sample interval [s]
-TOL_FMU = 1e-9        # relative tolerance of the FMU runs over the short horizon (atol: 1e-3 of the model's)
+TOL_FMU = 1e-10       # relative tolerance of the FMU runs over the short horizon (atol: 1e-4 of the model's:
+                      # paper_idle's speeds are at 100x the generic 1e-6 rad/s, ME at 1e-9 missed by 7 %)
 N_ENS = 8
 N_LIN = 12            # runs per interface in the plain-vs-linearized test
 

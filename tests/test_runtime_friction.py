@@ -433,9 +433,14 @@ def test_an_fmu_of_the_four_clutches_builds_as_strict_c99_and_runs(msl4, tmp_pat
     assert out["problems"] == []
     t = np.array(out["time"])
     assert t[-1] == pytest.approx(1.5)
-    ref = solve(system, t_out=t, rtol=1e-6)
-    for n in names:     # the same generated C and DOPRI5 (tolerance 1e-6), both stepping onto each 1 ms point
-        np.testing.assert_allclose(out[n], ref[n], rtol=0, atol=1e-12, err_msg=n)
+    # the same generated C and DOPRI5 (tolerance 1e-6), both stepping onto each 1 ms point (the batch
+    # solve's sampling="step"; method dopri5 takes its rows from the dense output instead)
+    from gearrattle.solver.compiled_methods import compiled_model
+    cm = compiled_model(system)
+    mode0, _ = cm.init_modes_status(t[0], system.x0, system.p0, None)
+    ref = cm.solve(t[0], system.x0, system.p0, t, rtol=1e-6, atol=system.atol, mode0=mode0, sampling="step")
+    for n in names:
+        np.testing.assert_allclose(out[n], ref["y"][:, system.index("output", n)], rtol=0, atol=1e-12, err_msg=n)
 
 
 def test_a_model_file_sets_friction_runtime_in_its_experiment(tmp_path):

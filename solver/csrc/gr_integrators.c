@@ -9,18 +9,26 @@
  *              predictive step-size controller, and RODAS's own 3rd-order continuous output
  *              (the D2x/D3x coefficients of rodas.f) for event location.
  *
- * Both methods step exactly onto every target time (gr_solve: every t_out[k]); outputs and the
- * state derivative written there are evaluated at the integrated state, never interpolated.
+ * Both methods step exactly onto every target time (gr_solve: every t_out[k]; advance(): its
+ * target); outputs and the state derivative written there are evaluated at the integrated state.
+ * gr_solve_dense steps onto the first and the last t_out only and takes every other row's state
+ * from the dense output of the step that holds it (outputs, derivatives and modes the model's own
+ * at that state).
  *
  * Events.  After every accepted step the indicators are evaluated at the step end; an indicator
  * whose sign differs strictly from its reference sign triggers root location on the dense output
  * (Illinois-modified regula falsi with the safeguards of SUNDIALS' cvRootfind) to
  * ttol = 100*eps*(|t| + |h|) in time.  Because the dense output of a step that crosses a kink of
  * the right-hand side is much less accurate than its endpoint, that root is refined once: the step
- * is recomputed from its start to the root estimate and the root is located again on the new,
- * kink-free dense output (see finish_step); if the root lies just past the recomputed step's end,
- * it is located on that step's dense output continued by up to 2 % of the step, the smooth solution
- * up to the kink.  The event time is the right end of the final bracket,
+ * is recomputed from its start to the left end of the root's final bracket (where no indicator has
+ * changed sign: none of its stages sees the right-hand side beyond the kink, whose jump would
+ * otherwise enter the state with weight h*b6) and the root is located on that step's dense output
+ * continued past its end by up to 2 % of the step, the smooth solution up to the kink (see
+ * finish_refined: an earlier root inside the recomputed step is located on its dense output; none
+ * within reach, the step is committed and the next one finds it).  A DOPRI5 step rejected by its error test that crosses an event is recomputed to
+ * the root's first guess on its dense output instead of being retried at the controller's smaller
+ * step; if that passes the error test it ends the search as a refined step does
+ * (rejected_across_an_event).  The event time is the right end of the final bracket,
  * where the indicator has strictly changed sign; the state is set to the interpolated state there,
  * update_modes() is called and the method restarts (f re-evaluated, no FSAL reuse, new Jacobian)
  * whether or not update_modes() changed anything.  Reference signs after a restart are the signs
@@ -32,7 +40,8 @@
  * in a row, each closer than 100*dlook to the previous one, stop the run with GR_ERR_ZENO.
  *
  * Statistics and budgets.  steps = accepted steps (a step truncated at an event counts once; the
- * recomputation that refines an event root is not a step, its evaluations are in n_rhs/n_lu);
+ * recomputation that refines an event root is not a step, its evaluations are in n_rhs/n_lu; a
+ * rejected step recomputed to an event root is a rejected attempt and, if it passes, a step);
  * rejected = rejected attempts, including retries after a singular iteration matrix; n_rhs counts
  * every call of model->rhs (initial step, df/dt, finite-difference Jacobian, dx at outputs);
  * events = located event instants (the event log has one record per indicator that changed sign
@@ -615,9 +624,10 @@ static void log_event(gr_integrator *it, double t, int index, int dir, const dou
 
 /* Earliest root of the indicators on the dense output of the current step, in [tl, tr] where
  * the reference signs hold at tl (values gl) and some indicator has changed sign at tr (it->g1).
- * Returns the right end of the final bracket; *ghi_out points at the indicator values there. */
+ * Returns the right end of the final bracket; *ghi_out points at the indicator values there, and
+ * *tlo_out (if not NULL) is the bracket's left end, where no indicator has changed sign yet. */
 static double locate_root(gr_integrator *it, double tl, const double *gl, double tr,
-                          const double **ghi_out)
+                          const double **ghi_out, double *tlo_out)
 {
     const int ng = it->ng;
     const double ttol = 100.0 * GR_EPS * (fabs(tr) + it->h_step);
@@ -676,6 +686,7 @@ static double locate_root(gr_integrator *it, double tl, const double *gl, double
         }
     }
     *ghi_out = ghi;
+    if (tlo_out) *tlo_out = tlo;
     return thi;
 }
 
@@ -827,19 +838,68 @@ static int emit_rows(gr_integrator *it, double t_hi, double tn)
     return GR_OK;
 }
 
+/* The event search's end on a refined step, just computed from it->t to t0 (kink-free, or crossing
+ * the kink by a tiny fraction): a root inside it is located on its dense output.  None: the root is
+ * just beyond t0 (in runs of paper_idle: within 1e-3 of the step in 85-95 % of these, within 2e-2
+ * in all but ~0.4 %); up to the root the solution is the smooth one this step integrates, so its
+ * dense output continued past t0 by up to GR_EVENT_REACH of the step holds the root and the state
+ * there: located on it, the event costs no further step.  Farther (or no root there): the step is
+ * committed at t0 and the next one finds the root close to its start. */
+static int finish_refined(gr_integrator *it, double t0)
+{
+    const double *ghi;
+    double tev, te;
+    int rc;
+    g_eval(it, t0, it->xn, it->g1);
+    if (any_crossing(it)) {
+        tev = locate_root(it, it->t, it->g0, t0, &ghi, NULL);
+        if (tev == t0) memcpy(it->xi, it->xn, sizeof(double) * (size_t)it->nx);
+        else dense_eval(it, tev, it->xi);
+        if ((rc = emit_rows(it, tev, t0)) != GR_OK) return rc;
+        return apply_event(it, tev, ghi);
+    }
+    te = t0 + GR_EVENT_REACH * (t0 - it->t);
+    memcpy(it->gext, it->g1, sizeof(double) * (size_t)it->ng);
+    dense_eval(it, te, it->xi);
+    g_eval(it, te, it->xi, it->g1);
+    if (!any_crossing(it)) {
+        memcpy(it->g1, it->gext, sizeof(double) * (size_t)it->ng);
+        if ((rc = emit_rows(it, t0, t0)) != GR_OK) return rc;
+        commit(it, t0);
+        return GR_OK;
+    }
+    tev = locate_root(it, t0, it->gext, te, &ghi, NULL);
+    dense_eval(it, tev, it->xi);
+    if ((rc = emit_rows(it, tev, t0)) != GR_OK) return rc;
+    return apply_event(it, tev, ghi);
+}
+
+/* The step from it->t to t0 < tn, recomputed: the refinement of a root found on the dense output
+ * of a step to tn.  Returns its error estimate (NaN, or < 0 for a singular RODAS matrix: the run
+ * has failed, with the reason in the stats). */
+static double refine_step(gr_integrator *it, double t0)
+{
+    const double err = method_step(it, t0 - it->t, t0);
+    if (err != err)
+        (void)fail(it, GR_ERR_NONFINITE, it->worst,
+                   "non-finite state or right-hand side (state %.0f) in the step from t=%.17g",
+                   (double)it->worst);
+    else if (err < 0.0)
+        (void)fail(it, GR_ERR_SINGULAR, -1, "iteration matrix singular (%.0f) at t=%.17g", 1.0);
+    return err;
+}
+
 /* After an accepted step to (tn, xn): event check, then commit or truncate at the event.
  *
  * A step that crosses an event usually crosses a kink of the right-hand side too (contact
  * entry/exit): its endpoint passed the error test, but its dense output inside can be off by
- * O(h^3 * jump), far more than the tolerance.  So the root found on that dense output (t0) is
- * only a first guess: the step is recomputed from its start to t0 (kink-free, or crossing the
- * kink by a tiny fraction) and the root is located again on that step's dense output.  If the
- * recomputed step shows no sign change yet, it is committed as an ordinary step ending at t0, and
- * the next step finds the root close to its start, where its dense output is accurate. */
+ * O(h^3 * jump), far more than the tolerance.  So the root found on that dense output is only a
+ * first guess: the step is recomputed from its start to the left end of the guess's bracket and
+ * the search ends on that step (finish_refined). */
 static int finish_step(gr_integrator *it, double tn)
 {
     const double *ghi;
-    double t0, err;
+    double t0, tlo;
     int rc;
     if (it->ng == 0) {
         if ((rc = emit_rows(it, tn, tn)) != GR_OK) return rc;
@@ -853,45 +913,42 @@ static int finish_step(gr_integrator *it, double tn)
         commit(it, tn);
         return GR_OK;
     }
-
-    t0 = locate_root(it, it->t, it->g0, tn, &ghi);
-    if (t0 < tn) {
-        err = method_step(it, t0 - it->t, t0);
-        if (err != err)
-            return fail(it, GR_ERR_NONFINITE, it->worst,
-                        "non-finite state or right-hand side (state %.0f) in the step from t=%.17g",
-                        (double)it->worst);
-        if (err < 0.0)
-            return fail(it, GR_ERR_SINGULAR, -1, "iteration matrix singular (%.0f) at t=%.17g", 1.0);
-        g_eval(it, t0, it->xn, it->g1);
-        if (!any_crossing(it)) {
-            /* The root is just beyond t0 (in runs of paper_idle: within 1e-3 of the step in 85-95 %
-             * of these, within 2e-2 in all but ~0.4 %).  Up to the root the solution is the smooth
-             * one this kink-free step integrates, so its dense output continued past t0 by up to
-             * GR_EVENT_REACH of the step holds the root and the state there: located on it, the
-             * event costs no further step.  Farther (or no root there): commit at t0 as before. */
-            const double te = t0 + GR_EVENT_REACH * (t0 - it->t), t_step_end = t0;
-            memcpy(it->gext, it->g1, sizeof(double) * (size_t)it->ng);
-            dense_eval(it, te, it->xi);
-            g_eval(it, te, it->xi, it->g1);
-            if (!any_crossing(it)) {
-                memcpy(it->g1, it->gext, sizeof(double) * (size_t)it->ng);
-                if ((rc = emit_rows(it, t0, t0)) != GR_OK) return rc;
-                commit(it, t0);
-                return GR_OK;
-            }
-            t0 = locate_root(it, t0, it->gext, te, &ghi);
-            dense_eval(it, t0, it->xi);
-            if ((rc = emit_rows(it, t0, t_step_end)) != GR_OK) return rc;
-            return apply_event(it, t0, ghi);
-        }
-        tn = t0;
-        t0 = locate_root(it, it->t, it->g0, tn, &ghi);
+    t0 = locate_root(it, it->t, it->g0, tn, &ghi, &tlo);
+    if (t0 == tn || !(tlo > it->t)) {
+        /* the root at the step's end, or within the root tolerance of its start (where the dense
+         * output is its start state to the tolerance): no refinement */
+        if (t0 == tn) memcpy(it->xi, it->xn, sizeof(double) * (size_t)it->nx);
+        else dense_eval(it, t0, it->xi);
+        if ((rc = emit_rows(it, t0, tn)) != GR_OK) return rc;
+        return apply_event(it, t0, ghi);
     }
-    if (t0 == tn) memcpy(it->xi, it->xn, sizeof(double) * (size_t)it->nx);
-    else dense_eval(it, t0, it->xi);
-    if ((rc = emit_rows(it, t0, tn)) != GR_OK) return rc;
-    return apply_event(it, t0, ghi);
+    if (!(refine_step(it, tlo) >= 0.0)) return it->st.status;
+    return finish_refined(it, tlo);
+}
+
+/* A DOPRI5 step to tn rejected by its error test: most of those (75-95 % on paper_idle) cross an
+ * event, and the error is the kink's.  The root's first guess on the rejected step's dense output
+ * gives the step to try instead: recomputed to it, a step that passes the error test ends the event
+ * search as an accepted one does (no second rejection, no step across the kink).  Returns 1 if it
+ * took the step (or failed: it->st.status), 0 to reject as usual. */
+static int rejected_across_an_event(gr_integrator *it, double tn, int *rc)
+{
+    const double *ghi;
+    double t0, tlo, err;
+    *rc = GR_OK;
+    if (it->method != GR_DOPRI5 || it->ng == 0 || it->look) return 0;
+    g_eval(it, tn, it->xn, it->g1);
+    if (!any_crossing(it)) return 0;
+    t0 = locate_root(it, it->t, it->g0, tn, &ghi, &tlo);
+    if (!(tlo > it->t && t0 < tn)) return 0;
+    it->attempts++;
+    err = refine_step(it, tlo);
+    if (!(err >= 0.0)) { *rc = it->st.status; return 1; }
+    if (err > 1.0) { it->st.rejected++; return 0; }
+    it->st.steps++;
+    it->facold = err > 1e-4 ? err : 1e-4;
+    *rc = finish_refined(it, tlo);
+    return 1;
 }
 
 static int ensure_f0(gr_integrator *it)
@@ -972,6 +1029,13 @@ static int run_to(gr_integrator *it, double tend)
         }
         h = it->h;
         if (it->hmax > 0.0 && h > it->hmax) h = it->hmax;
+        if (it->smp_t && it->smp_k > 0 && it->smp_k < it->smp_n) {
+            /* gr_solve_dense: no step longer than the sample interval it is in, as when stepping
+             * onto every sample: an indicator that changes sign and back within one step is not
+             * seen, and a smooth stretch would otherwise be crossed in a few long steps */
+            const double gap = it->smp_t[it->smp_k] - it->smp_t[it->smp_k - 1];
+            if (h > gap) h = gap;
+        }
         if (!(h > 0.0) || 0.1 * h <= fabs(it->t) * GR_EPS)
             return fail(it, GR_ERR_STEP_UNDERFLOW, it->worst, "step size underflow (h=%g) at t=%.17g", h);
         if (it->t + 1.0001 * h >= tend) {
@@ -1045,8 +1109,13 @@ static int run_to(gr_integrator *it, double tend)
             if (rc) return rc;
         } else {
             it->st.rejected++;
-            it->last_rejected = 1;
             it->h = hnew;
+            if (rejected_across_an_event(it, tn, &rc)) {
+                if (rc) return rc;
+                it->last_rejected = 0;
+                continue;
+            }
+            it->last_rejected = 1;
         }
     }
     return GR_OK;

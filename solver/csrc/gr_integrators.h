@@ -83,8 +83,9 @@ int gr_solve_ev(const gr_model *m, double t0, const double *x0, const double *p,
  * and the last t_out only, the state of every row in between is the dense output of the step that
  * holds it (the step's own end state where the row is a step end), and its outputs, derivatives
  * (dx_out, an rhs evaluation each: pass NULL if not needed) and modes are the model's own at that
- * state.  About 10 % fewer steps than stepping onto a fine grid; the steps no longer depend on the
- * grid, so a row is not the state advance() reaches at that time. */
+ * state.  No step is longer than the sample interval it is in (as when stepping onto every
+ * sample).  About 10 % fewer steps than stepping onto a fine grid; a row is not the state
+ * advance() reaches at that time. */
 int gr_solve_dense(const gr_model *m, double t0, const double *x0, const double *p, const double *u,
                    const int *mode0, const double *t_out, int n_out, const gr_options *opt,
                    double *x_out, double *y_out, double *dx_out, int *mode_out, gr_stats *stats,
