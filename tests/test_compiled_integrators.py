@@ -133,6 +133,35 @@ def test_outputs_are_model_values_at_exact_output_times(toy, method):
     assert np.max(np.abs(r["x"][:, 0] - q)) < 1e-6
 
 
+@pytest.mark.parametrize("method", METHODS)
+def test_dense_rows_are_model_values_at_interpolated_states(toy, method):
+    """sampling="dense": the first row is the start, every row's dx and y are the model's own at its
+    state, the rows follow the exact solution to the tolerance; fewer steps than stepping onto each
+    of 401 samples (measured: DOPRI5 407 against 802, RODAS4 770 against 887: the steps do not stop
+    at the rows), yet no step is longer than the sample interval (2001 rows: 2000 steps at least;
+    6 rows: DOPRI5 330)."""
+    m = toy("oscillator")
+    p = np.array([W, ZETA, 0.0])
+
+    def run(n, **kw):
+        return m.solve(0.0, [1.0, 0.0], p, np.linspace(0.0, 4.0, n), method=method, rtol=1e-8, atol=1e-10, **kw)
+    dense, step = run(401, sampling="dense"), run(401)
+    t_out = dense["t"]
+    assert dense["stats"]["rows"] == 401 and np.array_equal(t_out, np.linspace(0.0, 4.0, 401))
+    assert np.array_equal(dense["x"][0], [1.0, 0.0])
+    for k in (1, 177, 399, 400):
+        assert np.array_equal(dense["dx"][k], m.rhs(t_out[k], dense["x"][k], p))
+        assert np.array_equal(dense["y"][k], m.outputs(t_out[k], dense["x"][k], p))
+    q, v = osc_exact(t_out)
+    assert np.max(np.abs(dense["x"][:, 0] - q)) < 1e-6 and np.max(np.abs(dense["x"][:, 1] - v)) < 1e-5
+    assert dense["stats"]["steps"] < 0.9 * step["stats"]["steps"]
+    assert run(6, sampling="dense")["stats"]["steps"] <= dense["stats"]["steps"]
+    assert run(2001, sampling="dense")["stats"]["steps"] >= 2000
+    no_dx = run(401, sampling="dense", derivatives=False)
+    assert np.array_equal(no_dx["x"], dense["x"]) and not no_dx["dx"].any()
+    assert no_dx["stats"]["n_rhs"] == dense["stats"]["n_rhs"] - 400        # one rhs per row saved
+
+
 # ---------------------------------------------------------------------------------------------
 # (b) backlash gap: analytic event times, independent scipy check with damping and forcing
 # ---------------------------------------------------------------------------------------------
