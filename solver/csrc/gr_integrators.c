@@ -800,12 +800,31 @@ static void resolve_pending(gr_integrator *it)
     it->look = 0;
 }
 
+/* Row k's outputs (the model's at (t, x), checked finite) and modes, where asked for. */
+static int row_outputs(gr_integrator *it, int k, double t, const double *x, double *y_out, int *mode_out)
+{
+    if (y_out && it->ny > 0 && it->m->outputs) {
+        double *yk = y_out + (size_t)k * (size_t)it->ny;
+        int i;
+        it->m->outputs(t, x, it->p, u_at(it, t), it->mode, yk);
+        i = first_nonfinite(yk, it->ny);
+        if (i >= 0) {
+            it->st.worst_output = i;
+            return fail(it, GR_ERR_NONFINITE, -1, "non-finite output %.0f at t=%.17g", (double)i);
+        }
+    }
+    if (mode_out && it->nm > 0)
+        memcpy(mode_out + (size_t)k * (size_t)it->nm, it->mode, sizeof(int) * (size_t)it->nm);
+    return GR_OK;
+}
+
 /* gr_solve_dense: write the rows t_out[k] <= t_hi of the step being finished, the state from its
  * dense output (xn itself at its end tn), with the outputs, derivatives and modes the model gives
  * there; called before the step is committed or ends at an event (the modes are the step's). */
 static int emit_rows(gr_integrator *it, double t_hi, double tn)
 {
     const int n = it->nx;
+    int rc;
     while (it->smp_t && it->smp_k < it->smp_n && it->smp_t[it->smp_k] <= t_hi) {
         const int k = it->smp_k;
         const double tk = it->smp_t[k];
@@ -821,18 +840,7 @@ static int emit_rows(gr_integrator *it, double t_hi, double tn)
                 return fail(it, GR_ERR_NONFINITE, i, "non-finite right-hand side in state %.0f at t=%.17g",
                             (double)i);
         }
-        if (it->smp_y && it->ny > 0 && it->m->outputs) {
-            double *yk = it->smp_y + (size_t)k * (size_t)it->ny;
-            int i;
-            it->m->outputs(tk, xk, it->p, u_at(it, tk), it->mode, yk);
-            i = first_nonfinite(yk, it->ny);
-            if (i >= 0) {
-                it->st.worst_output = i;
-                return fail(it, GR_ERR_NONFINITE, -1, "non-finite output %.0f at t=%.17g", (double)i);
-            }
-        }
-        if (it->smp_mode && it->nm > 0)
-            memcpy(it->smp_mode + (size_t)k * (size_t)it->nm, it->mode, sizeof(int) * (size_t)it->nm);
+        if ((rc = row_outputs(it, k, tk, xk, it->smp_y, it->smp_mode)) != GR_OK) return rc;
         it->smp_k++;
     }
     return GR_OK;
@@ -1363,19 +1371,7 @@ static int write_row(gr_integrator *it, int k, double *x_out, double *y_out, dou
     if (rc) return rc;
     if (x_out) memcpy(x_out + (size_t)k * (size_t)it->nx, it->x, sizeof(double) * (size_t)it->nx);
     if (dx_out) memcpy(dx_out + (size_t)k * (size_t)it->nx, it->f0, sizeof(double) * (size_t)it->nx);
-    if (y_out && it->ny > 0 && it->m->outputs) {
-        double *yk = y_out + (size_t)k * (size_t)it->ny;
-        int i;
-        it->m->outputs(it->t, it->x, it->p, u_at(it, it->t), it->mode, yk);
-        i = first_nonfinite(yk, it->ny);
-        if (i >= 0) {
-            it->st.worst_output = i;
-            return fail(it, GR_ERR_NONFINITE, -1, "non-finite output %.0f at t=%.17g", (double)i);
-        }
-    }
-    if (mode_out && it->nm > 0)
-        memcpy(mode_out + (size_t)k * (size_t)it->nm, it->mode, sizeof(int) * (size_t)it->nm);
-    return GR_OK;
+    return row_outputs(it, k, it->t, it->x, y_out, mode_out);
 }
 
 static int solve_rows(const gr_model *m, double t0, const double *x0, const double *p, const double *u,
@@ -1424,8 +1420,7 @@ static int solve_rows(const gr_model *m, double t0, const double *x0, const doub
                 it->smp_x = x_out; it->smp_y = y_out; it->smp_dx = dx_out; it->smp_mode = mode_out;
                 rc = run_to(it, t_out[n_out - 1]);
             }
-            rows = rc ? (it->smp_k > 0 ? it->smp_k : 0) : n_out;
-            if (rc && it->smp_t == NULL) rows = 0;
+            rows = rc ? (it->smp_t ? it->smp_k : 0) : n_out;      /* rows written before a failure */
             it->smp_t = NULL;
         } else {
             for (k = 0; k < n_out; k++) {
