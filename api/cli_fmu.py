@@ -36,6 +36,10 @@ def _add_model_options(ap: argparse.ArgumentParser, model_help: str, *, cut_defa
     ap.add_argument("model", nargs="?" if optional else None, help=model_help)
     ap.add_argument("--cut", default=cut_default, help=cut_help)
     ap.add_argument("--keep", choices=KEEP_CHOICES, default="auto", help=keep_help)
+    ap.add_argument("--stick", choices=("smooth", "joined"), default="smooth",
+                    help="a stick/slip clutch kept with the heavier body (--keep a for paper_idle): smooth (default, "
+                         "the smoothed law) or joined (exact stick phases, the stuck inertia handed across the cut; "
+                         "experimental)")
     ap.add_argument("--preset", default=None, help="parameter preset of the model file (e.g. starved, full)")
     ap.add_argument("--set", action="append", metavar="COMP.PARAM=VALUE", help=SET_HELP)
 
@@ -96,7 +100,7 @@ def _export_command(args) -> int:
     check_output(args.pairing, "--pairing")
     from .fmu_export.export import export_fmu         # after the checks: a usage error answers at once
     path, cut = export_fmu(args.model, args.out, preset=args.preset, parameters=set_values(args.model, args.set),
-                           cut=args.cut, side=args.side, keep=args.keep,
+                           cut=args.cut, side=args.side, keep=args.keep, stick=args.stick,
                            model_identifier=args.model_identifier, cs_method=args.cs_method,
                            formulation=args.formulation, return_cut=True, progress=True,
                            platforms=None if args.platforms is None else
@@ -200,7 +204,8 @@ def _cosim_command(args) -> int:
             d = Path(args.fmu_dir) if args.fmu_dir else Path(tempfile.mkdtemp(prefix="gr_cosim_"))
             if not args.fmu_dir:
                 tmp = d
-            fmus, cut, sim = export_cut_fmus(args.model, d, cut=args.cut, keep=args.keep, preset=args.preset,
+            fmus, cut, sim = export_cut_fmus(args.model, d, cut=args.cut, keep=args.keep, stick=args.stick,
+                                             preset=args.preset,
                                              parameters=params, progress=True)
             pairing = plain_pairing(cut.pairing) if plain else cut.pairing
             exp = cut.mono.info.get("experiment", {})

@@ -377,6 +377,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
     events += signal_events
     loss_terms, power_terms, potential_terms = [], [], []
     frictions = []
+    added = defaultdict(list)                       # body index -> [(component, f, inertia, a_ref)] added at a flange
     rel = {}                                        # compliant name -> (q, v, n, fa, fb, A, B)
     losses_of, parametric_of = {}, {}               # component -> its loss terms, its parametric power
     for c in comps.values():
@@ -417,6 +418,12 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
             B, f = where[c.flange.path]
             law = c.law(f * Phi[B.index], f * W[B.index], t, p, usyms)
             torque[B.index] += -f * law.tau
+            extra = c.added_inertia(usyms) if hasattr(c, "added_inertia") else None
+            if extra is not None:               # inertia*(a_ref - a) at the flange (TorqueInput, linearized)
+                if B.kinematic is not None:
+                    raise ModelError(f"{model.name}: {c.name}: an added inertia on a body whose motion is imposed "
+                                     f"({B.kinematic[0].name}) has no effect; use coupling='plain'")
+                added[B.index].append((c, f, *extra))
             laws[c.name] = law
             outputs.append(output(model, c, "tau", -law.tau))
         else:
@@ -474,7 +481,18 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
                 power_terms.append(power)
         else:
             J = sum(_inertia(c, psyms[c.name]) * f * f for c, f in b.inertias)
-            accel[b.index] = torque[b.index] / J
+            J_add = sum((f * f * ja for _, f, ja, _ in added[b.index]), sp.Integer(0))
+            T_add = sum((f * ja * a_ref for _, f, ja, a_ref in added[b.index]), sp.Integer(0))
+            accel[b.index] = (torque[b.index] + T_add) / (J + J_add)
+    for b_index, terms in added.items():        # the added inertia's torque in its outputs and the power
+        for c, f, ja, a_ref in terms:
+            extra = ja * (a_ref - f * accel[b_index])
+            for k, (n, e, u) in enumerate(outputs):
+                if n in (f"{c.name}.tau", f"{c.name}.torque"):
+                    outputs[k] = (n, e + extra, u)
+                elif n == f"{c.name}.power":
+                    outputs[k] = (n, e + extra * f * W[b_index], u)
+            power_terms.append(extra * f * W[b_index])
 
     def rel_acc(name):
         q, v, n, fa, fb, A, B = rel[name]
@@ -482,10 +500,28 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
 
     dpos = list(vel)
     dvel = [accel[r.index] for r in sel.roots] + [rel_acc(c.name) for c, _, _ in sel.tree_edges]
+    # a boundary joined to the body across a cut (MotionInput, acceleration='joined'): a stuck element's
+    # torque is solved with that body's inertia joined to its own (the state equations keep the input's
+    # acceleration: stuck, the element's body follows the input)
+    joined = {}                                     # body index -> flange acceleration of the joined bodies
+    for b in bodies:
+        jd = b.kinematic[0].joined(psyms[b.kinematic[0].name], usyms) if b.kinematic is not None and hasattr(
+            b.kinematic[0], "joined") else None
+        if jd is not None:
+            (mi, f), (J_lead, tau_applied) = b.kinematic, jd
+            joined[b.index] = accel[b.index] * f + (torque[b.index] / f - tau_applied) / J_lead
+    rebase = _rebase_table(model, bodies, joined, sel, where, psyms, edge_state, states, frictions)
+    stuck_rows = None
+    if joined:
+        accel_kin = accel
+        accel = {**accel, **{i: a / b_f for i, a, b_f in ((i, a, bodies[i].kinematic[1]) for i, a in joined.items())}}
+        stuck_rows = [accel[r.index] for r in sel.roots] + [rel_acc(c.name) for c, _, _ in sel.tree_edges]
+        accel = accel_kin
 
     # stick/slip friction: the coupled constraint torques, resolved by mode (assembly/friction.py)
+    kinematic_rows = list(dvel)
     friction_elems, modes, dvel, friction_events, friction_groups = resolve_frictions(
-        model.name, frictions, dvel, vel, len(pos), runtime_from)
+        model.name, frictions, dvel, vel, len(pos), runtime_from, stuck_rows=stuck_rows)
     for fg in friction_groups:          # the run-time solve (and its Jacobian) takes A as constant in x
         if any(e.has(*pos, *vel) for row in fg.A for e in row):
             raise ModelError(f"{model.name}: the coupling of the stick/slip elements "
@@ -516,6 +552,8 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
     xs = pos + vel
     rhs = [final(e) for e in dpos + dvel]
     outputs += _boundary_outputs(model, bodies, torque, usyms, t, xs, rhs, final)
+    outputs += _joined_outputs(model, bodies, joined, torque, usyms, frictions, friction_elems, kinematic_rows,
+                               len(pos), final)
     names = ([f"{n}.{a}" for n, a, *_ in states] + [f"{n}.{b}" for n, _, b, *_ in states])
     roles = [(n, a) for n, a, *_ in states] + [(n, b) for n, _, b, *_ in states]   # (body or element, kind)
     numeric = {sym: c.values[k] for c in comps.values() for k, sym in psyms[c.name].items()
@@ -580,6 +618,7 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
                   bodies=[b.name for b in bodies], roots=[r.name for r in sel.roots], absolute_roots=sel.absolute,
                   tree_edges=[c.name for c, _, _ in sel.tree_edges], loop_edges=[c.name for c in sel.loop_edges],
                   analysis=dict(model.analysis), experiment=dict(model.experiment), source=model.source,
+                  rebase=rebase,
                   mesh_wheels={c.name: model.inertia_on(f"{c.name}.flange_b")
                                for c in comps.values() if "mesh" in c.CAPABILITIES}),
     )
@@ -980,6 +1019,63 @@ def _boundary_outputs(model, bodies, torque, usyms, t, xs, rhs, final):
         rate = d(t) + sum(d(x) * dx for x, dx in zip(xs, rhs) if T.has(x))
         out += [output(model, mi, "tau", T), output(model, mi, "stiffness", -d(u_phi)),
                 output(model, mi, "damping", -d(u_w)), output(model, mi, "tau_rate", rate)]
+    return out
+
+
+def _rebase_table(model, bodies, joined, sel, where, psyms, edge_state, states, frictions) -> list[tuple]:
+    """What a co-simulation step's start does with the jumps of a joined boundary's inputs.
+
+    The bodies hanging from such a boundary (MotionInput, acceleration='joined') have relative
+    states; when the master sets the boundary's angle and speed at a communication point, they
+    jump by the other part's correction of its own motion.  A slipping element's body must not
+    jump with them (its own inertia carries its motion: it would take the other body's error,
+    the heavier body riding on the lighter one's), so the relative states across it take up the
+    jump; a stuck one's body follows the input.  Rows (input, state, coefficient, mode index or -1):
+    ``x[state] += coefficient * jump of u[input]`` unless that mode is 0 (stuck)."""
+    rows = []
+    mode_of = {c.name: j for j, (c, *_) in enumerate(frictions)}
+    n_pos = len(states)
+    for c, parent, child in sel.tree_edges:
+        if parent.index not in joined:
+            continue
+        mi, f = parent.kinematic
+        n = sp.sympify(c.ratio(psyms[c.name]))
+        fa, fb = where[c.flange_a.path][1], where[c.flange_b.path][1]
+        coef = (-n * fa if where[c.flange_b.path][0] is child else sp.sympify(fb)) / f
+        if not coef.is_number:
+            raise ModelError(f"{model.name}: {c.name}: its ratio depends on a parameter; it cannot hang from "
+                             f"the joined boundary {mi.name} (use acceleration='input')")
+        i = edge_state[c.name]
+        m = mode_of.get(c.name, -1)
+        phi_in, w_in = mi.motion_inputs()
+        rows += [(phi_in, i, float(coef), m), (w_in, n_pos + i, float(coef), m)]
+    return rows
+
+
+def _joined_outputs(model, bodies, joined, torque, usyms, frictions, friction_elems, kinematic_rows, n_pos, final):
+    """``<mi>.inertia`` and ``<mi>.a_ref`` of every joined boundary (MotionInput, acceleration='joined').
+
+    ``inertia``: minus the derivative of the boundary torque by the input acceleration, with the stuck
+    elements' torques solved kinematically (their bodies following the input): the inertia a stuck
+    element holds at the cut (0 while every element slips).  ``a_ref``: the joined acceleration the
+    torque ``<mi>.tau`` was solved at.  A TorqueInput across the cut applies
+    ``tau + inertia*(a_ref - a)``: its body then moves with the joined inertia."""
+    out = []
+    for i, a_joined in joined.items():
+        mi, f = bodies[i].kinematic
+        a_in = usyms[mi.acceleration_input()]
+        T = torque[i] / f
+        held, stuck = sp.Integer(0), []
+        for (c, F, _, k), fe in zip(frictions, friction_elems):
+            if not T.has(F):
+                continue
+            row = kinematic_rows[k]            # the element's relative acceleration, its body following the input
+            F_kin = -row.subs(F, 0) / sp.diff(row, F)
+            held += sp.Piecewise((-sp.diff(T.subs(F, F_kin), a_in), sp.Eq(fe.mode, 0)), (0, True))
+            stuck.append(sp.Eq(fe.mode, 0))
+        # while every element slips (inertia 0) the input's own acceleration, not the joined one
+        a_ref = sp.Piecewise((a_joined, sp.Or(*stuck)), (a_in, True)) if stuck else a_in
+        out += [output(model, mi, "inertia", final(held)), output(model, mi, "a_ref", final(a_ref))]
     return out
 
 

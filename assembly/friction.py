@@ -72,11 +72,13 @@ def _own_mode_stuck(e, mode):
 
 
 def resolve_frictions(model_name: str, frictions: list, dvel: list, vel: list, n_pos: int,
-                      runtime_from: int = RUNTIME_GROUP):
+                      runtime_from: int = RUNTIME_GROUP, stuck_rows: list | None = None):
     """The friction torques by mode, substituted into the velocity derivatives ``dvel``.
 
     ``frictions``: [(component, F symbol, FrictionSpec, index of its relative speed in ``vel``)];
     groups of ``runtime_from`` or more coupled elements are solved at run time (their F symbols stay).
+    ``stuck_rows``: the velocity derivatives the stuck torques are solved from, where they differ from
+    ``dvel`` (a boundary joined to the body across a cut: assembler.py); stuck, dvel is 0 either way.
     Returns (FrictionElement list, mode symbols, new dvel, event indicators [(name, expr)],
     FrictionGroup list of the run-time groups)."""
     k = len(frictions)
@@ -98,7 +100,7 @@ def resolve_frictions(model_name: str, frictions: list, dvel: list, vel: list, n
     zero = {F: 0 for F in Fs}
     # element j's row with its own mode stuck: an element whose dynamics depend on its mode (a lossy
     # gear's quadrant while rolling) is solved from its stuck case
-    rows = [_own_mode_stuck(dvel[i], modes[j]) for j, i in enumerate(idx)]
+    rows = [_own_mode_stuck((dvel if stuck_rows is None else stuck_rows)[i], modes[j]) for j, i in enumerate(idx)]
     A = sp.Matrix(k, k, lambda i, j: sp.diff(rows[i], Fs[j]))
     c0 = [e.subs(zero) for e in rows]
     group = coupling_groups(A)

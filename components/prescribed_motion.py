@@ -55,22 +55,31 @@ class MotionInput(PartialRigid):
            "to it see its angle and speed, no state needs its acceleration. With it the boundary roots the "
            "state tree like a prescribed speed: an element attached to it gets relative states, so a stick/slip "
            "friction there keeps exact stick phases (its body then follows the input). "
+           "acceleration='joined': the same, and a stuck friction element's torque is solved for its body joined "
+           "to the body across the cut (inertia leader_inertia, input <name>.tau_applied: the torque that body "
+           "feels from the cut now), with outputs <name>.inertia (the inertia a stuck element holds at the cut) "
+           "and <name>.a_ref (the joined acceleration) for a TorqueInput's added inertia. "
            "Outputs: <name>.tau (torque on the boundary) and its linearization <name>.stiffness, .damping "
            "(minus its derivatives by the inputs) and .tau_rate (its slope with the inputs frozen); "
-           "<name>.power with acceleration='input'.")
+           "<name>.power with an acceleration input.")
     SYMBOL = "motion"
     PORTS = ("flange",)
     PARAMS = {
-        "acceleration": ParamSpec("", "none", "none (angle and speed inputs) or input (also the acceleration, "
-                                  "input <name>.a: exact stick/slip next to the boundary)", structural=True,
-                                  choices=("none", "input"), kind=str),
+        "acceleration": ParamSpec("", "none", "none (angle and speed inputs), input (also the acceleration, "
+                                  "input <name>.a: exact stick/slip next to the boundary) or joined (also the "
+                                  "torque the body across the cut feels: a stuck element there is solved for the "
+                                  "two bodies joined)", structural=True,
+                                  choices=("none", "input", "joined"), kind=str),
+        "leader_inertia": ParamSpec("kg*m^2", 1.0, "acceleration='joined': the inertia of the body across the cut",
+                                    **POSITIVE),
     }
-    OUTPUTS = {"tau": "N*m", "stiffness": "N*m/rad", "damping": "N*m*s/rad", "tau_rate": "N*m/s", "power": "W"}
+    OUTPUTS = {"tau": "N*m", "stiffness": "N*m/rad", "damping": "N*m*s/rad", "tau_rate": "N*m/s", "power": "W",
+               "inertia": "kg*m^2", "a_ref": "rad/s^2"}
     CAPABILITIES = frozenset({"cut"})
 
     @property
     def exact_acceleration(self) -> bool:
-        return self.values["acceleration"] == "input"
+        return self.values["acceleration"] != "none"
 
     def motion_inputs(self):
         return f"{self.name}.phi", f"{self.name}.w"
@@ -79,10 +88,19 @@ class MotionInput(PartialRigid):
         """The name of the acceleration input, if it has one."""
         return f"{self.name}.a" if self.exact_acceleration else None
 
+    def joined(self, p, u):
+        """acceleration='joined': (leader inertia, torque the leader feels from the cut now), else None."""
+        if self.values["acceleration"] != "joined":
+            return None
+        return p["leader_inertia"], u[f"{self.name}.tau_applied"]
+
     def inputs(self):
         phi, w = self.motion_inputs()
         a = self.acceleration_input()
-        return [(phi, "rad", 0.0), (w, "rad/s", 0.0)] + ([(a, "rad/s^2", 0.0)] if a else [])
+        out = [(phi, "rad", 0.0), (w, "rad/s", 0.0)] + ([(a, "rad/s^2", 0.0)] if a else [])
+        if self.values["acceleration"] == "joined":
+            out.append((f"{self.name}.tau_applied", "N*m", 0.0))
+        return out
 
     def kinematics(self, t, p, u):
         phi, w = self.motion_inputs()

@@ -10,13 +10,23 @@ where tau is the other side's torque evaluated at the reference motion (phi_ref,
 stiffness/damping are minus its partial derivatives with respect to that motion (outputs
 ``<motion input>.stiffness`` / ``.damping`` of the other part, see MotionInput).  With
 stiffness = damping = 0 (their start values) it is the plain torque input.
+
+The linearized coupling also takes an added inertia (inputs ``<name>.inertia``, ``<name>.a_ref``):
+the other side's torque to first order in the flange's acceleration a,
+
+    u = tau + stiffness * (phi_ref - phi) + damping * (w_ref - w) + inertia * (a_ref - a),
+
+so a body rigidly held by a stuck clutch on the other side (its inertia handed over as
+``<motion input>.inertia``) moves with the joined inertia inside the step (the assembler adds
+``inertia`` to the body's own; see MotionInput, acceleration='joined').  0 (the start value): none.
 """
 from .base import Law, ParamSpec, PartialOneFlange
 
 
 class TorqueInput(PartialOneFlange):
     DOC = ("External torque input on the flange (body feels +u): u = tau, or with coupling='linearized' "
-           "u = tau + stiffness*(phi_ref - phi) + damping*(w_ref - w) from inputs of those names.")
+           "u = tau + stiffness*(phi_ref - phi) + damping*(w_ref - w) + inertia*(a_ref - a) from inputs of "
+           "those names (the inertia term: the other side's inertia, added to the body's own).")
     SYMBOL = "torque"
     PARAMS = {
         "start": ParamSpec("N*m", 0.0, "start value of the input", structural=True),
@@ -31,8 +41,16 @@ class TorqueInput(PartialOneFlange):
         out = [(f"{n}.tau", "N*m", self.values["start"])]
         if self.values["coupling"] == "linearized":
             out += [(f"{n}.phi_ref", "rad", 0.0), (f"{n}.w_ref", "rad/s", 0.0),
-                    (f"{n}.stiffness", "N*m/rad", 0.0), (f"{n}.damping", "N*m*s/rad", 0.0)]
+                    (f"{n}.stiffness", "N*m/rad", 0.0), (f"{n}.damping", "N*m*s/rad", 0.0),
+                    (f"{n}.inertia", "kg*m^2", 0.0), (f"{n}.a_ref", "rad/s^2", 0.0)]
         return out
+
+    def added_inertia(self, u):
+        """(inertia [kg*m^2], a_ref [rad/s^2]) the assembler adds at the flange (the term
+        inertia*(a_ref - a) of the applied torque), or None (coupling='plain')."""
+        if self.values["coupling"] != "linearized":
+            return None
+        return u[f"{self.name}.inertia"], u[f"{self.name}.a_ref"]
 
     def law(self, phi, w, t, p, u):
         n = self.name

@@ -126,7 +126,7 @@ def cosim_fmus(fmus: dict, pairing, t_end: float, step: float, *, sample_interva
                start_values: dict | None = None, tolerance: float | None = None, input_derivatives: bool = True,
                scheme: str = "consistent", iterations: int = 2, record: dict | None = None,
                progress: bool = False, info: dict | None = None, max_wall: float = 0.0, refine: int = 1,
-               refine_tol: float = 0.5) -> Result:
+               refine_tol: float = 0.5, refine_stick: int = 32) -> Result:
     """Fixed-step co-simulation of FMUs ``{name: path}`` coupled by ``pairing`` (module docstring).
 
     step : communication step H [s]; sample_interval : recording interval (a multiple of H or H
@@ -145,6 +145,8 @@ def cosim_fmus(fmus: dict, pairing, t_end: float, step: float, *, sample_interva
     t_end, step = float(t_end), float(step)
     n_steps, sub, every = _time_grid(t_end, step, sample_interval)
     _check_options(scheme, iterations, refine, refine_tol)
+    if not isinstance(refine_stick, int) or refine_stick < 1:
+        raise CosimUserError(f"refine_stick = {refine_stick!r}: must be an integer >= 1")
     _check_names(fmus, pairing, start_values)
 
     slaves = {}
@@ -153,7 +155,7 @@ def cosim_fmus(fmus: dict, pairing, t_end: float, step: float, *, sample_interva
             slaves[name] = Slave(name, path, tolerance=tolerance, start_values=(start_values or {}).get(name),
                                   t_end=t_end, record=(record or {}).get(name))
         return _run(slaves, pairing, n_steps, step, sub, every, input_derivatives, scheme, iterations, progress,
-                    info or {}, float(max_wall or 0.0), refine, float(refine_tol))
+                    info or {}, float(max_wall or 0.0), refine, float(refine_tol), refine_stick)
     finally:
         for s in slaves.values():
             s.free()
@@ -207,13 +209,15 @@ def _check_names(fmus: dict, pairing, start_values) -> None:
 
 
 def _run(slaves, pairing, n_steps, H, sub, every, input_derivatives, scheme, iterations, progress, info,
-         max_wall=0.0, refine=1, refine_tol=0.5) -> Result:
+         max_wall=0.0, refine=1, refine_tol=0.5, refine_stick=32) -> Result:
     master = _Master(slaves, pairing, H=H, sub=sub, every=every, input_derivatives=input_derivatives,
-                     scheme=scheme, iterations=iterations, refine=refine, refine_tol=refine_tol)
+                     scheme=scheme, iterations=iterations, refine=refine, refine_tol=refine_tol,
+                     refine_stick=refine_stick)
     wall = master.run(n_steps, progress, max_wall)
     settings = {"step": H, "scheme": scheme, "tolerance": {n: s.tolerance for n, s in slaves.items()},
                 "input_derivatives": input_derivatives, "iterations": iterations,
-                "refine": master.refine if master.can_refine else 1}
+                "refine": master.refine if master.can_refine else 1,
+                "refine_stick": master.refine_stick if master.can_refine else 1}
     run_stats = {"wall": wall, "n_steps": n_steps, "refined_steps": master.refined}
     return _result(slaves, master.rec_t, master.rec, info, settings, run_stats)
 
@@ -223,13 +227,14 @@ class _Master:
     buffers, the FMU-state snapshots of the corrector passes, the input history and the record."""
 
     def __init__(self, slaves, pairing, *, H, sub, every, input_derivatives, scheme, iterations, refine,
-                 refine_tol):
+                 refine_tol, refine_stick=32):
         self.slaves, self.names = slaves, list(slaves)
         self.H, self.sub, self.every = H, sub, every
         self.input_derivatives, self.scheme, self.iterations = input_derivatives, scheme, iterations
-        self.refine, self.refine_tol = int(refine or 1), refine_tol
-        self.can_refine = self.refine > 1 and sub == 1 and scheme == "consistent"
+        self.refine, self.refine_tol, self.refine_stick = int(refine or 1), refine_tol, int(refine_stick or 1)
         self._wire(pairing)
+        stick = self.refine_stick > 1 and any(self.stick_rows.values())
+        self.can_refine = (self.refine > 1 or stick) and sub == 1 and scheme == "consistent"
         self.snap = self._snapshots() if (iterations or self.can_refine) else {}
         self.rec_t, self.rec = [], {n: [] for n in self.names}
         self.hist = {"prev": self.inputs_now(), "h": H, "have": False}
@@ -253,6 +258,19 @@ class _Master:
         # over a step (a clutch stage change, a tooth contact) triggers the local refinement
         self.coeff_rows = {n: [k for k, c in enumerate(self.tgt_rows[n]) if c.linearization and c.source != c.target]
                            for n in names}
+        self.held_rows = {n: [k for k, c in enumerate(self.tgt_rows[n]) if c.held] for n in names}
+        # an inertia held by a stuck element across the cut: it appears or goes at a lock-up or a
+        # breakaway inside the step, which the other part learns only at its end (refine_stick)
+        self.stick_rows = {n: [k for k in self.held_rows[n] if self.tgt_rows[n][k].source != n] for n in names}
+        # an input without a derivative of its own that is another input's derivative (the acceleration
+        # of a speed input): its ramp integrates to that input's ramp, so that a body on relative states
+        # over that boundary keeps its own speed (the pairs: (this row, the other row))
+        # (for a part that takes held rows: a joined boundary, fmu_export/cut.py stick='joined')
+        self.integral_pairs = {n: [(k, j) for k, c in enumerate(self.tgt_rows[n]) for j, q in enumerate(self.tgt_rows[n])
+                                   if not c.linearization and c.derivative is None and q.derivative == c.output
+                                   and q.source == c.source and q.factor == c.factor]
+                               if any(self.stick_rows[m] for m in names if m != n) else []
+                               for n in names}
 
     def _snapshots(self) -> dict:
         for n in self.names:
@@ -305,12 +323,33 @@ class _Master:
                     d[k] = c.factor * vals[c.source][self.pos[c.source][c.derivative]]
                 elif have_prev and h_prev > 0:
                     d[k] = (self.put[n].val[k] - prev[n][k]) / h_prev
+            for k, _ in self.integral_pairs[n]:     # the speed ramps with this value: hold it
+                d[k] = 0.0
             out[n] = d
         return out
+
+    def interpolating(self, u0, u1, h):
+        """The corrector's ramps u0 -> u1, an acceleration's such that it integrates to its speed's change."""
+        du = {n: (u1[n] - u0[n]) / h for n in self.names}
+        for n in self.names:
+            for k in self.held_rows[n]:
+                du[n][k] = 0.0
+            for k, j in self.integral_pairs[n]:
+                du[n][k] = 2.0 * ((u1[n][j] - u0[n][j]) - u0[n][k] * h) / (h * h)
+        return du
 
     def jumped(self, u0, u1):
         return any(abs(u1[n][k] - u0[n][k]) > self.refine_tol * max(abs(u0[n][k]), abs(u1[n][k]))
                    for n in self.names for k in self.coeff_rows[n])
+
+    def refinement(self, u0, u1) -> int:
+        """Sub-steps to redo the step in (1: none): refine_stick where a held row from the other part
+        went from 0 or to 0 (a stuck element's inertia across the cut: a lock-up or a breakaway),
+        else refine where the linearization jumped."""
+        if self.refine_stick > 1 and any((u0[n][k] == 0.0) != (u1[n][k] == 0.0)
+                                         for n in self.names for k in self.stick_rows[n]):
+            return self.refine_stick
+        return self.refine if self.refine > 1 and self.jumped(u0, u1) else 1
 
     def sample(self, t):
         self.rec_t.append(t)
@@ -372,18 +411,19 @@ class _Master:
                 break
             self.consistent()         # the interface values at t0 + h from this pass
             u1 = self.inputs_now()
-            if allow_refine and it == 0 and self.jumped(u0, u1):
-                # the linearization changed within the step: redo it as `refine` smaller steps
+            m = self.refinement(u0, u1) if allow_refine and it == 0 else 1
+            if m > 1:
+                # the linearization changed within the step: redo it as m smaller steps
                 self.refined += 1
                 self.restore()
-                for j in range(self.refine):
+                for j in range(m):
                     self.sweep()
-                    self.advance(t0 + j * h / self.refine, h / self.refine, False)
+                    self.advance(t0 + j * h / m, h / m, False)
                 return
             if last:
                 break
             # corrector: redo the step with the interpolating ramps u0 -> u1
-            du = {n: (u1[n] - u0[n]) / h for n in self.names}
+            du = self.interpolating(u0, u1, h)
         self.hist.update(prev=u0, h=h, have=True)
 
     def run(self, n_steps: int, progress: bool, max_wall: float) -> float:

@@ -60,7 +60,11 @@ What the cut changes, and why
       inertia, unstable at any step (added-mass ratio above 1): there the element gets the smooth
       (paper, xi-smoothed) formulation in its part, next to a boundary without acceleration, and
       ``Cut.notes`` says so; that part's FMU then needs a stiff integrator (RODAS4, see
-      fmu_export/export.py), and it hardly sticks across the cut.
+      fmu_export/export.py), and it hardly sticks across the cut.  ``stick="joined"`` keeps the
+      modes there too (experimental, docs/model_notes.md): the stuck torque is solved for the two
+      bodies joined (MotionInput acceleration='joined'), the stuck inertia goes to the other part's
+      TorqueInput (``<motion input>.inertia``, ``.a_ref``), and a slipping element's relative
+      states take up the input's jumps at communication points (gr_model.h, the rebase table).
     * Reference speed and start state.  Each part is a new system whose free root may be another
       body (in the gearbox the largest inertia, wheel1).  Its reference speed ``w0`` is set to the
       speed that body has in the monolithic model at the reference rotation (so the states stay
@@ -368,6 +372,11 @@ def _body_inertia(body, system, p) -> float:
     return sum(float(p[system.index("param", f"{c.name}.{c.INERTIA[0]}")]) * f * f for c, f in body.inertias)
 
 
+def own_port(elem, port):
+    """The element's flange that stays in its part (the other one is cut)."""
+    return elem.flange_a if port is elem.flange_b else elem.flange_b
+
+
 def _stick_across_the_cut(elem, port, others, where, system, p) -> tuple[bool, str]:
     """Whether the stick/slip element at the cut keeps its modes, and why not.
 
@@ -384,7 +393,9 @@ def _stick_across_the_cut(elem, port, others, where, system, p) -> tuple[bool, s
     leader's inertia, about the torque the other side already feels): at 1e-4 s the co-simulation
     diverges within 25 ms while slipping, since relative states make the heavy follower ride on
     the light leader's extrapolated motion, whose error each communication point hands it; stable
-    at 2e-5 s, but 0.6 % stuck over the first 0.1 s.)"""
+    at 2e-5 s, but 0.6 % stuck over the first 0.1 s.  cut_model's stick="joined" combines the two
+    with the rebase of the relative states at communication points and the added inertia held over
+    the step: stable, exact stick phases, the gear index still high: docs/model_notes.md.)"""
     own = elem.flange_a if port is elem.flange_b else elem.flange_b
     follower = _body_inertia(where[own.path][0], system, p)
     leader = _body_inertia(where[others[0].path][0], system, p)
@@ -410,8 +421,11 @@ def choose_keep(model: Model, elem, system, p) -> str:
     return "b" if j_b < j_a else "a"
 
 
+STICK_CHOICES = ("smooth", "joined")
+
+
 def cut_model(model: Model, at, *, keep: str = "auto", system=None, p=None, parameters: dict | None = None,
-              motion_input: str | None = None, torque_input: str | None = None) -> Cut:
+              motion_input: str | None = None, torque_input: str | None = None, stick: str = "smooth") -> Cut:
     """Cut ``model`` at a compliant component (name) or one connection ("comp.port--comp.port").
 
     ``keep`` ("auto", "a" or "b"): for a component cut, the element stays with the side of its
@@ -420,7 +434,15 @@ def cut_model(model: Model, at, *, keep: str = "auto", system=None, p=None, para
     assembled (default: assembled here, with ``parameters`` applied).  ``motion_input`` /
     ``torque_input``: names of the interface components (defaults: "input_shaft" when the element
     is a friction element (capability 'friction': the clutch), else "<element>_motion"; "<element>_torque").
+    ``stick``: a stick/slip element kept with the heavier of its two bodies (the follower heavier than
+    the leader across the cut): "smooth" (default) gives it the smoothed law; "joined" keeps its
+    stick/slip modes, its stuck torque solved for the two bodies joined and the stuck inertia handed
+    to the other part (MotionInput acceleration='joined', TorqueInput's added inertia; the master
+    refines the step of a lock-up or breakaway, cosim_fmus(refine_stick=...)).  Experimental: see
+    docs/model_notes.md, co-simulation.
     """
+    if stick not in STICK_CHOICES:
+        raise CutError(f"stick must be one of {', '.join(STICK_CHOICES)}, got {stick!r}")
     comps = model.components
     conns = model.port_connections()
     elem, port = resolve_cut(model, at, keep)
@@ -471,12 +493,16 @@ def cut_model(model: Model, at, *, keep: str = "auto", system=None, p=None, para
     notes = []
     _, where_m = merge_bodies(model)
     stick_slip = at_clutch and not elem.smoothed()
-    exact_friction, why = (_stick_across_the_cut(elem, port, others, where_m, system, p_mono) if stick_slip
-                           else (False, ""))
+    light_follower = stick_slip and _stick_across_the_cut(elem, port, others, where_m, system, p_mono)[0]
+    joined = stick_slip and not light_follower and stick == "joined"
+    exact_friction = light_follower or joined      # stick/slip modes kept (joined: the follower is the heavier)
+    body_l, f_l = where_m[others[0].path]
+    leader_inertia = _body_inertia(body_l, system, p_mono) / (f_l * f_l)
     if stick_slip and not exact_friction:
+        why = _stick_across_the_cut(elem, port, others, where_m, system, p_mono)[1]
         if "smoothing" not in type(elem).CAPABILITIES:
             raise CutError(f"{model.name}: cannot cut at {elem.name}: {why}")
-        notes.append(f"{names['e']}: {elem.name} uses formulation='smooth' ({why})")
+        notes.append(f"{names['e']}: {elem.name} uses formulation='smooth' ({why}; or stick='joined')")
 
     # --- build the parts --------------------------------------------------------------------------
     parts, overrides = {}, {}
@@ -495,6 +521,12 @@ def cut_model(model: Model, at, *, keep: str = "auto", system=None, p=None, para
                 notes.append(f"{part}: {cname} keeps its stick/slip modes: {motion_input} also takes the "
                              f"acceleration of the body across the cut (input {motion_input}.a), so {cname} "
                              f"has relative states; stuck, its flange follows the input")
+            if cname == elem.name and joined:
+                notes.append(f"{part}: its body is the heavier one ({_body_inertia(where_m[own_port(elem, port).path][0], system, p_mono):.3g} "
+                             f"against {leader_inertia:.3g} kg*m^2): stuck, {cname}'s torque is solved for the two "
+                             f"bodies joined ({motion_input}.tau_applied: the torque the body across the cut feels), "
+                             f"and the other part's {torque_input} takes the stuck inertia ({motion_input}.inertia, "
+                             f".a_ref), so that its body moves with the joined inertia")
             if c.balanced():   # capability 'balance': built again with a plain mean (its value goes in ov)
                 c = type(c)(cname, **dict(c.values, mean=0.0))
                 ov[f"{cname}.mean"] = float(p_mono[system.index("param", f"{cname}.mean")])
@@ -518,7 +550,8 @@ def cut_model(model: Model, at, *, keep: str = "auto", system=None, p=None, para
         parts[part] = m
         overrides[part] = ov
     pe, pt = parts[names["e"]], parts[names["t"]]
-    pe.add(MotionInput(motion_input, acceleration="input" if exact_friction else "none"))
+    pe.add(MotionInput(motion_input, acceleration="joined" if joined else "input" if exact_friction else "none",
+                       **({"leader_inertia": leader_inertia} if joined else {})))
     pe.connect(f"{motion_input}.flange", port.path)
     pt.add(TorqueInput(torque_input, coupling="linearized"))
     for o in others:
@@ -554,11 +587,15 @@ def cut_model(model: Model, at, *, keep: str = "auto", system=None, p=None, para
         Interface(T, f"{c_t.name}.phi", E, f"{mi}.phi", "rad", f"{c_t.name}.w", motion_factor),
         Interface(T, f"{c_t.name}.w", E, f"{mi}.w", "rad/s", f"{c_t.name}.a", motion_factor),
         *([Interface(T, f"{c_t.name}.a", E, f"{mi}.a", "rad/s^2", None, motion_factor)] if exact_friction else []),
+        *([Interface(T, f"{ti}.torque", E, f"{mi}.tau_applied", elem_unit)] if joined else []),
         # the engine side's linearization at the cut, about the motion it was evaluated at
         Interface(E, f"{mi}.stiffness", T, f"{ti}.stiffness", "N*m/rad", linearization=True),
         Interface(E, f"{mi}.damping", T, f"{ti}.damping", "N*m*s/rad", linearization=True),
         Interface(T, f"{c_t.name}.phi", T, f"{ti}.phi_ref", "rad", factor=motion_factor, linearization=True),
         Interface(T, f"{c_t.name}.w", T, f"{ti}.w_ref", "rad/s", factor=motion_factor, linearization=True),
+        # a stuck element holding the heavier body: its inertia, added to the other side's body
+        *([Interface(E, f"{mi}.inertia", T, f"{ti}.inertia", "kg*m^2", linearization=True, held=True),
+           Interface(E, f"{mi}.a_ref", T, f"{ti}.a_ref", "rad/s^2", linearization=True, held=True)] if joined else []),
     ]
     cut = Cut(model=model, mono=system, p_mono=p_mono, parts=parts, pairing=pairing, element=elem.name,
               element_part=names["e"], motion_input=motion_input, torque_input=torque_input,

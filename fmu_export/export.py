@@ -215,7 +215,7 @@ def _describe(system, cut=None, side=None) -> str:
 
 
 def export_fmu(source, out, *, preset: str | None = None, parameters: dict | None = None, cut=None,
-               side: str = "gearbox", keep: str = "auto", model_identifier: str | None = None,
+               side: str = "gearbox", keep: str = "auto", stick: str = "smooth", model_identifier: str | None = None,
                cs_method: str | None = None, formulation: str | None = None, build_dir=None,
                return_cut: bool = False, progress: bool = False, platforms=None):
     """Write an FMI 2.0 FMU (ME + CS) of a model, or of one part of a cut model; return its path.
@@ -236,7 +236,7 @@ def export_fmu(source, out, *, preset: str | None = None, parameters: dict | Non
     out = Path(out)
     check_out_path(out)               # a wrong output path and a missing compiler are said before the assembly
     toolchains(platforms)
-    system, p, x0, u0, desc, cut_obj = _export_target(source, preset, parameters, cut, side, keep, formulation)
+    system, p, x0, u0, desc, cut_obj = _export_target(source, preset, parameters, cut, side, keep, formulation, stick)
     meta = system_metadata(system, p, x0, u0, description=desc)
     method = cs_method or choose_cs_method(system)
     if method not in ("dopri5", "rodas4"):
@@ -251,7 +251,7 @@ def export_fmu(source, out, *, preset: str | None = None, parameters: dict | Non
     return (path, cut_obj) if return_cut else path
 
 
-def _export_target(source, preset, parameters, cut, side, keep, formulation):
+def _export_target(source, preset, parameters, cut, side, keep, formulation, stick="smooth"):
     """(system, p, x0, u0, description, cut or None) of what export_fmu writes."""
     from ..system.system import System
     from .cut import cut_model
@@ -263,14 +263,15 @@ def _export_target(source, preset, parameters, cut, side, keep, formulation):
     sim = load_for_export(source, preset=preset, parameters=parameters, formulation=formulation)
     if cut is None:
         return sim.system, sim.p, sim.system.x0, sim.system.u0, _describe(sim.system), None
-    cut_obj = cut_model(sim.model, cut, keep=keep, system=sim.system, p=sim.p)
+    cut_obj = cut_model(sim.model, cut, keep=keep, system=sim.system, p=sim.p, stick=stick)
     if side not in cut_obj.parts:
         raise ExportError(f"--side {side!r}: the cut at {cut_obj.element} has parts {', '.join(cut_obj.parts)}")
     system = cut_obj.system(side)
     return system, system.p0, system.x0, system.u0, _describe(system, cut_obj, side), cut_obj
 
 
-def export_cut_fmus(source, out_dir, *, cut="clutch", preset=None, parameters=None, keep="auto", formulation=None,
+def export_cut_fmus(source, out_dir, *, cut="clutch", preset=None, parameters=None, keep="auto", stick="smooth",
+                    formulation=None,
                     prefix=None, build_dir=None, progress: bool = False):
     """Export both parts of a cut model into ``out_dir``: returns ({part: path}, cut, simulation).
 
@@ -285,7 +286,7 @@ def export_cut_fmus(source, out_dir, *, cut="clutch", preset=None, parameters=No
     out_dir = Path(out_dir)
     paths = {}
     sim = load_for_export(source, preset=preset, parameters=parameters, formulation=formulation)
-    cut_obj = cut_model(sim.model, cut, keep=keep, system=sim.system, p=sim.p)
+    cut_obj = cut_model(sim.model, cut, keep=keep, system=sim.system, p=sim.p, stick=stick)
     for part in cut_obj.parts:
         system = cut_obj.system(part)
         meta = system_metadata(system, description=_describe(system, cut_obj, part))

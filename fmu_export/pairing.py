@@ -39,6 +39,8 @@ class Interface:
     derivative: str | None = None
     factor: float = 1.0
     linearization: bool = False     # a row of the linearized interface: held over the step
+    held: bool = False              # held in the corrector passes too (an added inertia and its acceleration:
+    #                                 ramped from a stuck to a slipping end it would mix the two)
 
 
     def __str__(self):
@@ -50,7 +52,7 @@ class Interface:
     def to_dict(self) -> dict:
         return dict(source=self.source, output=self.output, target=self.target, input=self.input,
                     unit=self.unit, derivative=self.derivative, factor=self.factor,
-                    linearization=self.linearization)
+                    linearization=self.linearization, **({"held": True} if self.held else {}))
 
     @classmethod
     def from_dict(cls, d) -> "Interface":

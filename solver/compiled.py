@@ -90,7 +90,7 @@ class _GrModel(ctypes.Structure):
         ("ny", ctypes.c_int), ("ng", ctypes.c_int), ("nm", ctypes.c_int),
         ("rhs", _GR_FUN), ("jac", _GR_FUN), ("outputs", _GR_FUN), ("events", _GR_FUN),
         ("update_modes", _GR_UPDATE), ("init_modes", _GR_INIT),
-        ("atol", _DP), ("content_hash", ctypes.c_char_p),
+        ("atol", _DP), ("content_hash", ctypes.c_char_p), ("n_rebase", ctypes.c_int), ("rebase", ctypes.c_void_p),
     ]
 
 

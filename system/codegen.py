@@ -607,6 +607,17 @@ _GR_ATAN = """static inline double gr_atan(double z)
 }"""
 
 
+def _rebase_rows(system) -> list[str]:
+    """The C initializers of the model's rebase table (gr_model.h; assembler._rebase_table)."""
+    out = []
+    for name, state, coef, mode in system.info.get("rebase", ()):
+        k = system.input_names.index(name)
+        if not (0 <= int(state) < system.nx and -1 <= int(mode) < system.nm and math.isfinite(float(coef))):
+            raise ValueError(f"{comment_text(system.name)}: rebase row for input {k} does not fit the model")
+        out.append(f"{{{k}, {int(state)}, {int(mode)}, {float(coef)!r}}}")
+    return out
+
+
 def generate_c(system) -> str:
     from .system import STICK_SPEED
     nx, npar, nu, ny, ng, nm = system.nx, system.np_, system.nu, system.ny, system.ng, system.nm
@@ -680,13 +691,16 @@ def generate_c(system) -> str:
                      "static int update_modes(double t, double *x, const double *p, const double *u, int *mode)\n"
                      "{ (void)t; (void)x; (void)p; (void)u; (void)mode; return 0; }")
     atol = ", ".join(repr(float(a)) for a in system.atol)
+    rebase = _rebase_rows(system)
     parts += [
         f"static const double atol_[GR_NX] = {{{atol}}};",
+        *([f"static const gr_rebase rebase_[{len(rebase)}] = {{{', '.join(rebase)}}};"] if rebase else []),
         "",
         "const gr_model GR_MODEL = {",
         "    GR_NX, GR_NP, GR_NU, GR_NY, GR_NG, GR_NM,",
         "    rhs, jac, outputs, events, update_modes, init_modes, atol_,",
-        f'    "{content_hash}"',
+        f'    "{content_hash}",',
+        f"    {len(rebase)}, {'rebase_' if rebase else '0'}",
         "};",
         "",
     ]

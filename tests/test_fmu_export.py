@@ -1132,7 +1132,7 @@ static void rhs(double t, const double *x, const double *p, const double *u, con
 { (void)t; (void)x; (void)p; (void)u; (void)m; (void)o; }
 static void outs(double t, const double *x, const double *p, const double *u, const int *m, double *o)
 { (void)t; (void)x; (void)m; o[0] = p[0] * u[0]; }
-const gr_model GR_MODEL = {0, 1, 1, 1, 0, 0, rhs, 0, outs, 0, 0, 0, 0, "gain"};
+const gr_model GR_MODEL = {0, 1, 1, 1, 0, 0, rhs, 0, outs, 0, 0, 0, 0, "gain", 0, 0};
 """
 
 OSC_C = r"""
@@ -1145,7 +1145,7 @@ static void jac(double t, const double *x, const double *p, const double *u, con
 static void outs(double t, const double *x, const double *p, const double *u, const int *m, double *o)
 { (void)t; (void)p; (void)u; (void)m; o[0] = x[0]; }
 static const double atol[2] = {1e-9, 1e-8};
-const gr_model GR_MODEL = {2, 1, 0, 1, 0, 0, rhs, jac, outs, 0, 0, 0, atol, "osc"};
+const gr_model GR_MODEL = {2, 1, 0, 1, 0, 0, rhs, jac, outs, 0, 0, 0, atol, "osc", 0, 0};
 """
 
 

@@ -38,7 +38,7 @@ def toy_c(expr: str, tag: str) -> str:
         "{ (void)t; (void)x; (void)p; (void)u; (void)m; (void)o; }\n"
         "static void outs(double t, const double *x, const double *p, const double *u, const int *m, double *o)\n"
         f"{{ (void)t; (void)x; (void)m; o[0] = {expr}; o[1] = sqrt(u[0]); }}\n"
-        f'const gr_model GR_MODEL = {{0, 1, 1, 2, 0, 0, rhs, 0, outs, 0, 0, 0, 0, "{tag}"}};\n')
+        f'const gr_model GR_MODEL = {{0, 1, 1, 2, 0, 0, rhs, 0, outs, 0, 0, 0, 0, "{tag}", 0, 0}};\n')
 
 
 TOY_META = {"outputs": [("y", "1"), ("root", "1")], "inputs": [("u", "1", 2.0)],

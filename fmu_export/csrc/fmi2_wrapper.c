@@ -683,6 +683,19 @@ static const char *settable(const fmu_instance *in, fmi2ValueReference r)
     return "not the value reference of a Real variable";
 }
 
+/* CS, between steps: input k jumps by du; the states the model's rebase table ties to it take up
+ * the jump (gr_model.h, gr_rebase). */
+static void rebase(fmu_instance *in, int k, double du)
+{
+    int i;
+    if (in->c.type != fmi2CoSimulation || in->c.state != ST_STEP_COMPLETE || du == 0.0) return;
+    for (i = 0; i < GR_MODEL.n_rebase; i++) {
+        const gr_rebase *r = &GR_MODEL.rebase[i];
+        if (r->input == k && (r->mode < 0 || in->c.mode[r->mode] != 0))
+            in->c.x[r->state] += r->coef * du;
+    }
+}
+
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        const fmi2Real value[])
 {
@@ -705,7 +718,10 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     for (k = 0; k < nvr; k++) {
         fmi2ValueReference r = vr[k];
         if (IN_BLOCK(r, FMU_VR_X, FMU_NX)) in->c.x[r - FMU_VR_X] = value[k];
-        else if (IN_BLOCK(r, FMU_VR_U, FMU_NU)) in->c.u[r - FMU_VR_U] = value[k];
+        else if (IN_BLOCK(r, FMU_VR_U, FMU_NU)) {
+            rebase(in, (int)(r - FMU_VR_U), value[k] - in->c.u[r - FMU_VR_U]);
+            in->c.u[r - FMU_VR_U] = value[k];
+        }
         else in->c.p[r - FMU_VR_P] = value[k];
     }
     if (in->c.state & (ST_INSTANTIATED | ST_INIT)) in->c.modes_valid = 0;

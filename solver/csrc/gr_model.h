@@ -53,6 +53,15 @@ typedef void (*gr_fun_t)(double t, const double *x, const double *p, const doubl
 typedef int (*gr_update_t)(double t, double *x, const double *p, const double *u, int *mode);
 typedef void (*gr_init_t)(double t, const double *x, const double *p, const double *u, int *mode);
 
+/* A co-simulation step's start: when the master sets input u[input], x[state] += coef * its jump,
+ * unless mode[mode] is 0 (stuck; mode -1: always).  The relative states of the bodies hanging from
+ * a joined cut boundary take up the jump of its motion, so that those bodies keep their own motion
+ * (assembler._rebase_table); a stuck element's body follows the input. */
+typedef struct gr_rebase {
+    int input, state, mode;
+    double coef;
+} gr_rebase;
+
 typedef struct gr_model {
     int nx, np, nu, ny, ng, nm;
     gr_fun_t rhs;          /* out[nx]     = dx/dt                                   */
@@ -63,6 +72,8 @@ typedef struct gr_model {
     gr_init_t init_modes;  /* sets consistent modes at the start of a run              */
     const double *atol;    /* [nx] suggested absolute tolerances                      */
     const char *content_hash; /* hash of the symbolic system, for caching / FMU GUID   */
+    int n_rebase;             /* rows of rebase (0: none)                              */
+    const gr_rebase *rebase;  /* applied by the FMU when a co-simulation master sets inputs */
 } gr_model;
 
 #endif

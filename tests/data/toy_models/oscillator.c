@@ -32,4 +32,4 @@ static void outputs(double t, const double *x, const double *p, const double *u,
 
 static const double atol[2] = {1e-8, 1e-8};
 
-const gr_model GR_MODEL = {2, 3, 0, 2, 0, 0, rhs, jac, outputs, 0, 0, 0, atol, "toy-oscillator-1"};
+const gr_model GR_MODEL = {2, 3, 0, 2, 0, 0, rhs, jac, outputs, 0, 0, 0, atol, "toy-oscillator-1", 0, 0};
