@@ -551,9 +551,9 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
 
     xs = pos + vel
     rhs = [final(e) for e in dpos + dvel]
-    outputs += _boundary_outputs(model, bodies, torque, usyms, t, xs, rhs, final)
-    outputs += _joined_outputs(model, bodies, joined, torque, usyms, frictions, friction_elems, kinematic_rows,
-                               len(pos), final)
+    outputs += _boundary_outputs(model, bodies, torque, usyms, t, xs, rhs, final, rebase)
+    outputs = _joined_outputs(model, bodies, joined, torque, usyms, frictions, friction_elems, kinematic_rows,
+                              final, outputs, t, xs, rhs)
     names = ([f"{n}.{a}" for n, a, *_ in states] + [f"{n}.{b}" for n, _, b, *_ in states])
     roles = [(n, a) for n, a, *_ in states] + [(n, b) for n, _, b, *_ in states]   # (body or element, kind)
     numeric = {sym: c.values[k] for c in comps.values() for k, sym in psyms[c.name].items()
@@ -591,6 +591,19 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
             starts.append(0.0)
             atols.append(1e-9)
             units.append("J")
+
+    for i in joined:        # how long the elements at a joined boundary were stuck (the master's lock-up monitor)
+        mi = bodies[i].kinematic[0]
+        stuck = [sp.Eq(fe.mode, 0) for (c, F, _, _), fe in zip(frictions, friction_elems) if (torque[i]).has(F)]
+        if stuck:
+            nm = f"{mi.name}.stuck_time"
+            xs.append(sp.Symbol(nm, real=True))
+            rhs.append(sp.Piecewise((1, sp.Or(*stuck)), (0, True)))
+            names.append(nm)
+            roles.append(("", "quadrature"))
+            starts.append(0.0)
+            atols.append(1e-9)
+            units.append("s")
 
     balance = [c.name for c in comps.values() if c.balanced()]
     bal_speed = {}
@@ -991,7 +1004,7 @@ def _periodic_start_speed(root, sel, bodies, where, comps, psyms, W, w0_val, vel
     return offset
 
 
-def _boundary_outputs(model, bodies, torque, usyms, t, xs, rhs, final):
+def _boundary_outputs(model, bodies, torque, usyms, t, xs, rhs, final, rebase=()):
     """Torque on every input-driven boundary flange (capability 'cut') and its linearization.
 
     ``<mi>.tau``: torque the part applies to the boundary flange; ``<mi>.stiffness`` and
@@ -1001,6 +1014,9 @@ def _boundary_outputs(model, bodies, torque, usyms, t, xs, rhs, final):
     derivatives hold the smoothed switches atan(sigma*x) of a law (xi, the smoothed sgn) fixed:
     their slope ~sigma holds only within 1/sigma of the switch, far less than a communication
     step moves (the clutch's xi would give stiffness spikes of 1e5 N*m/rad at the stage change).
+    A joined boundary's derivatives hold the bodies hanging from it at their absolute motion (the
+    relative states move with the input, as the rebase table says): the other part's body moves
+    against a flywheel that keeps its own motion.
     """
     out = []
     for b in bodies:
@@ -1017,8 +1033,17 @@ def _boundary_outputs(model, bodies, torque, usyms, t, xs, rhs, final):
             return sp.diff(Th, x).xreplace(back)
         u_phi, u_w = (usyms[name] for name in cut)
         rate = d(t) + sum(d(x) * dx for x, dx in zip(xs, rhs) if T.has(x))
-        out += [output(model, mi, "tau", T), output(model, mi, "stiffness", -d(u_phi)),
-                output(model, mi, "damping", -d(u_w)), output(model, mi, "tau_rate", rate)]
+        d_phi, d_w = d(u_phi), d(u_w)
+        u_a = usyms.get(mi.acceleration_input() or "", None)
+        for name, state, coef, _ in rebase:            # (a stuck element's torque does not depend on them)
+            if name == cut[0]:
+                d_phi += coef * d(xs[state])
+                rate -= coef * d(xs[state]) * u_w       # the rate with the input frozen: not its speed
+            elif name == cut[1]:
+                d_w += coef * d(xs[state])
+                rate -= coef * d(xs[state]) * u_a
+        out += [output(model, mi, "tau", T), output(model, mi, "stiffness", -d_phi),
+                output(model, mi, "damping", -d_w), output(model, mi, "tau_rate", rate)]
     return out
 
 
@@ -1052,15 +1077,19 @@ def _rebase_table(model, bodies, joined, sel, where, psyms, edge_state, states, 
     return rows
 
 
-def _joined_outputs(model, bodies, joined, torque, usyms, frictions, friction_elems, kinematic_rows, n_pos, final):
-    """``<mi>.inertia`` and ``<mi>.a_ref`` of every joined boundary (MotionInput, acceleration='joined').
+def _joined_outputs(model, bodies, joined, torque, usyms, frictions, friction_elems, kinematic_rows, final,
+                    outputs, t, xs, rhs):
+    """``outputs`` with ``<mi>.inertia`` and ``<mi>.a_ref`` of every joined boundary (MotionInput,
+    acceleration='joined') and its ``<mi>.tau_rate`` made the slope of ``tau + inertia*a_ref``.
 
     ``inertia``: minus the derivative of the boundary torque by the input acceleration, with the stuck
     elements' torques solved kinematically (their bodies following the input): the inertia a stuck
     element holds at the cut (0 while every element slips).  ``a_ref``: the joined acceleration the
     torque ``<mi>.tau`` was solved at.  A TorqueInput across the cut applies
-    ``tau + inertia*(a_ref - a)``: its body then moves with the joined inertia."""
-    out = []
+    ``tau + inertia*(a_ref - a)``: its body then moves with the joined inertia, driven by
+    ``tau + inertia*a_ref`` (stuck: the engine's torque), whose slope ``tau_rate`` carries over the
+    step while ``inertia`` and ``a_ref`` are held (the predictor's ramps)."""
+    out = list(outputs)
     for i, a_joined in joined.items():
         mi, f = bodies[i].kinematic
         a_in = usyms[mi.acceleration_input()]
@@ -1075,7 +1104,13 @@ def _joined_outputs(model, bodies, joined, torque, usyms, frictions, friction_el
             stuck.append(sp.Eq(fe.mode, 0))
         # while every element slips (inertia 0) the input's own acceleration, not the joined one
         a_ref = sp.Piecewise((a_joined, sp.Or(*stuck)), (a_in, True)) if stuck else a_in
-        out += [output(model, mi, "inertia", final(held)), output(model, mi, "a_ref", final(a_ref))]
+        held, a_ref = final(held), final(a_ref)
+        out += [output(model, mi, "inertia", held), output(model, mi, "a_ref", a_ref)]
+        atans = {a: sp.Dummy() for a in a_ref.atoms(sp.atan)}       # held switches, as _boundary_outputs
+        a_h, back = a_ref.xreplace(atans), {v: k for k, v in atans.items()}
+        rate_a = (sp.diff(a_h, t) + sum(sp.diff(a_h, x) * dx for x, dx in zip(xs, rhs) if a_h.has(x))).xreplace(back)
+        k = next(j for j, o in enumerate(out) if o[0] == f"{mi.name}.tau_rate")
+        out[k] = (out[k][0], out[k][1] + held * rate_a, out[k][2])
     return out
 
 

@@ -210,9 +210,12 @@ def _check_names(fmus: dict, pairing, start_values) -> None:
 
 def _run(slaves, pairing, n_steps, H, sub, every, input_derivatives, scheme, iterations, progress, info,
          max_wall=0.0, refine=1, refine_tol=0.5, refine_stick=32) -> Result:
+    friction = (info or {}).get("friction") or {}
+    monitor = ((friction["part"], friction["stuck_time"], friction["slip_speed"]) if friction.get("stuck_time")
+               else None)
     master = _Master(slaves, pairing, H=H, sub=sub, every=every, input_derivatives=input_derivatives,
                      scheme=scheme, iterations=iterations, refine=refine, refine_tol=refine_tol,
-                     refine_stick=refine_stick)
+                     refine_stick=refine_stick, monitor=monitor)
     wall = master.run(n_steps, progress, max_wall)
     settings = {"step": H, "scheme": scheme, "tolerance": {n: s.tolerance for n, s in slaves.items()},
                 "input_derivatives": input_derivatives, "iterations": iterations,
@@ -227,13 +230,21 @@ class _Master:
     buffers, the FMU-state snapshots of the corrector passes, the input history and the record."""
 
     def __init__(self, slaves, pairing, *, H, sub, every, input_derivatives, scheme, iterations, refine,
-                 refine_tol, refine_stick=32):
+                 refine_tol, refine_stick=32, monitor=None):
         self.slaves, self.names = slaves, list(slaves)
         self.H, self.sub, self.every = H, sub, every
         self.input_derivatives, self.scheme, self.iterations = input_derivatives, scheme, iterations
         self.refine, self.refine_tol, self.refine_stick = int(refine or 1), refine_tol, int(refine_stick or 1)
         self._wire(pairing)
         stick = self.refine_stick > 1 and any(self.stick_rows.values())
+        # (fmu, variable) of the stuck time of a joined boundary's elements: stuck for part of a step
+        # (a lock-up, a breakaway, or both) redoes it in refine_stick sub-steps
+        # and the slip speed: when the other part's motion at the step's end (the rebase) turns it round,
+        # the slip went through 0 within the step unseen: the step is redone in sub-steps too
+        self.monitor = None
+        if stick and monitor is not None and monitor[0] in slaves:
+            s = slaves[monitor[0]]
+            self.monitor = (s, Batch([s.vr(monitor[1]), s.vr(monitor[2])]))
         self.can_refine = (self.refine > 1 or stick) and sub == 1 and scheme == "consistent"
         self.snap = self._snapshots() if (iterations or self.can_refine) else {}
         self.rec_t, self.rec = [], {n: [] for n in self.names}
@@ -309,7 +320,7 @@ class _Master:
     def inputs_now(self):
         return {n: np.array(self.put[n].val[:self.put[n].n]) for n in self.names}
 
-    def derivatives(self):
+    def derivatives(self, h):
         """du/dt for every target input at the current point (derivative outputs or extrapolation)."""
         h_prev, prev, have_prev = self.hist["h"], self.hist["prev"], self.hist["have"]
         vals = {n: self.read(n) for n in self.names}
@@ -323,8 +334,8 @@ class _Master:
                     d[k] = c.factor * vals[c.source][self.pos[c.source][c.derivative]]
                 elif have_prev and h_prev > 0:
                     d[k] = (self.put[n].val[k] - prev[n][k]) / h_prev
-            for k, _ in self.integral_pairs[n]:     # the speed ramps with this value: hold it
-                d[k] = 0.0
+            for k, j in self.integral_pairs[n]:     # integrates to the other input's ramp over the step
+                d[k] = 2.0 * (d[j] - self.put[n].val[k]) / h
             out[n] = d
         return out
 
@@ -332,8 +343,10 @@ class _Master:
         """The corrector's ramps u0 -> u1, an acceleration's such that it integrates to its speed's change."""
         du = {n: (u1[n] - u0[n]) / h for n in self.names}
         for n in self.names:
+            same = all(u0[n][k] == u1[n][k] for k in self.stick_rows[n])
             for k in self.held_rows[n]:
-                du[n][k] = 0.0
+                if not same:          # a lock-up or a breakaway within the step: the ends mix stuck and slipping
+                    du[n][k] = 0.0
             for k, j in self.integral_pairs[n]:
                 du[n][k] = 2.0 * ((u1[n][j] - u0[n][j]) - u0[n][k] * h) / (h * h)
         return du
@@ -342,14 +355,40 @@ class _Master:
         return any(abs(u1[n][k] - u0[n][k]) > self.refine_tol * max(abs(u0[n][k]), abs(u1[n][k]))
                    for n in self.names for k in self.coeff_rows[n])
 
-    def refinement(self, u0, u1) -> int:
+    def stuck_time(self) -> float:
+        return self.watch()[0]
+
+    def watch(self) -> tuple[float, float]:
+        """(stuck time, slip speed) of the monitored element."""
+        s, b = self.monitor
+        s.fmu.fmi2GetReal(s.fmu.component, b.vr, b.n, b.val)
+        return b.val[0], b.val[1]
+
+    def slip_changed(self, start, h: float) -> bool:
+        """Did the monitored element's slip change within the step just done: stuck for part of it
+        (a lock-up or a breakaway; a corrector pass may lock up where the predictor did not), or its
+        slip turned round (the friction torque reversed, which the other part saw only as a ramp)?"""
+        stuck_time, slip = self.watch()
+        return 0.0 < stuck_time - start[0] < (1.0 - 1e-9) * h or slip * start[1] < 0.0
+
+    def turned_round(self) -> bool:
+        """After a step: does the exchange at its end turn the slip speed round (the rebase: the other
+        part's motion crossed this part's body within the step)?"""
+        _, before = self.watch()
+        self.consistent()
+        _, after = self.watch()
+        return before * after < 0.0
+
+    def refinement(self, u0, u1, stuck=None, coefficients=True) -> int:
         """Sub-steps to redo the step in (1: none): refine_stick where a held row from the other part
         went from 0 or to 0 (a stuck element's inertia across the cut: a lock-up or a breakaway),
         else refine where the linearization jumped."""
         if self.refine_stick > 1 and any((u0[n][k] == 0.0) != (u1[n][k] == 0.0)
                                          for n in self.names for k in self.stick_rows[n]):
             return self.refine_stick
-        return self.refine if self.refine > 1 and self.jumped(u0, u1) else 1
+        if stuck is not None and 0.0 < stuck[2] - stuck[0] < (1.0 - 1e-9) * self.H_step:
+            return self.refine_stick
+        return self.refine if coefficients and self.refine > 1 and self.jumped(u0, u1) else 1
 
     def sample(self, t):
         self.rec_t.append(t)
@@ -391,13 +430,19 @@ class _Master:
                                  f"(status {e.status}); the coupling is probably unstable at this "
                                  f"communication step: try a smaller one") from None
 
-    def advance(self, t0, h, allow_refine):
-        """One communication step from t0 (interface values exchanged at t0)."""
+    def advance(self, t0, h, allow_refine, stick_levels=2):
+        """One communication step from t0 (interface values exchanged at t0).  ``allow_refine``: the
+        step may be redone in sub-steps (refine, refine_stick); a sub-step of a lock-up may be again,
+        ``stick_levels`` deep (a lock-up 3 us into a step at 1e-4 s: the other part's light body
+        follows its own motion only for 1e-7 s)."""
         u0 = self.inputs_now()
-        du = self.derivatives() if self.input_derivatives else None
+        du = self.derivatives(h) if self.input_derivatives else None
         passes = self.iterations + 1
         if self.snap:
             self.save()
+        self.H_step = h
+        watch = self.monitor is not None and stick_levels > 0 and (allow_refine or stick_levels < 2)
+        stuck = [*self.watch(), None] if watch else None          # (stuck time, slip speed) at t0
         for it in range(passes):
             last = it == passes - 1
             if it > 0:
@@ -407,18 +452,27 @@ class _Master:
                 self.do_step(t0 + j * hs, hs, du)
                 if last and j < self.sub - 1:
                     self.sample(t0 + (j + 1) * hs)
-            if last and not (allow_refine and it == 0):
+            if last and not (stuck is not None and it == 0):
+                if stuck is not None and (self.slip_changed(stuck, h) or self.turned_round()):
+                    self.refined += 1
+                    self.restore()
+                    for j in range(self.refine_stick):
+                        self.sweep()
+                        self.advance(t0 + j * h / self.refine_stick, h / self.refine_stick, False, stick_levels - 1)
+                    return
                 break
             self.consistent()         # the interface values at t0 + h from this pass
             u1 = self.inputs_now()
-            m = self.refinement(u0, u1) if allow_refine and it == 0 else 1
+            if stuck is not None and it == 0:
+                stuck[2] = self.stuck_time()
+            m = self.refinement(u0, u1, stuck, allow_refine) if it == 0 and (allow_refine or stuck is not None) else 1
             if m > 1:
                 # the linearization changed within the step: redo it as m smaller steps
                 self.refined += 1
                 self.restore()
                 for j in range(m):
                     self.sweep()
-                    self.advance(t0 + j * h / m, h / m, False)
+                    self.advance(t0 + j * h / m, h / m, False, stick_levels - 1)
                 return
             if last:
                 break

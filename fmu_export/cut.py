@@ -323,6 +323,8 @@ class Cut:
             part = self.system(self.element_part)
             roles["friction"] = {"element": self.element, "part": self.element_part,
                                  "slip_speed": fmu_output_name(part, f"{self.element}.w_rel")}
+            if f"{self.motion_input}.stuck_time" in part.state_names:     # a joined boundary (stick="joined")
+                roles["friction"]["stuck_time"] = f"{self.motion_input}.stuck_time"
         return roles
 
 

@@ -202,7 +202,7 @@ class SystemBase:
         """Whether C source states this system's content hash and sizes (a cache entry recorded
         under the right key may still hold another system's C)."""
         sizes = dict(NX=self.nx, NP=self.np_, NU=self.nu, NY=self.ny, NG=self.ng, NM=self.nm, NDOF=self.n_dof)
-        return (f'    "{self.content_hash}"\n' in text
+        return (f'    "{self.content_hash}",\n' in text
                 and all(f"\n#define GR_{k} {v}\n" in text for k, v in sizes.items()))
 
 

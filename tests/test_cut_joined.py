@@ -77,10 +77,19 @@ def test_stuck_clutch_torque_is_solved_for_the_joined_bodies():
     assert out[on.index("input_shaft.tau")] == pytest.approx((J_L * tau_eng - J_f * T_o) / (J_f + J_L), rel=1e-10)
     assert out[on.index("input_shaft.inertia")] == pytest.approx(J_f, rel=1e-12)
     assert out[on.index("input_shaft.a_ref")] == pytest.approx((tau_eng + T_o) / (J_f + J_L), rel=1e-10)
-    assert np.all(eng.rhs(0.01, x, p, u, [0]) == 0.0)          # stuck: the flywheel follows the input exactly
+    dx = eng.rhs(0.01, x, p, u, [0])
+    assert np.all(dx[:2] == 0.0)                    # stuck: the flywheel follows the input exactly
+    assert eng.state_names[2] == "input_shaft.stuck_time" and dx[2] == 1.0   # the master's lock-up monitor
+    # tau_rate is the slope of tau + inertia*a_ref, the torque that drives the joined bodies: stuck, the
+    # engine's (a central difference in time, the inputs frozen)
+    dt = 1e-7
+    d_eng = (eng.outputs_at(0.01 + dt, x, p, u, [0])[on.index("engine.tau")]
+             - eng.outputs_at(0.01 - dt, x, p, u, [0])[on.index("engine.tau")]) / (2 * dt)
+    assert abs(d_eng) > 1e3 and out[on.index("input_shaft.tau_rate")] == pytest.approx(d_eng, rel=1e-6)
     slipping = eng.outputs_at(0.01, x, p, u, [1])
     assert slipping[on.index("input_shaft.inertia")] == 0.0
     assert slipping[on.index("input_shaft.a_ref")] == 50.0     # the input's own acceleration while slipping
+    assert eng.rhs(0.01, x, p, u, [1])[2] == 0.0
 
 
 @pytest.fixture(scope="module")
