@@ -282,6 +282,14 @@ class _Master:
                                    and q.source == c.source and q.factor == c.factor]
                                if any(self.stick_rows[m] for m in names if m != n) else []
                                for n in names}
+        # and the angle input of that speed input: its ramp integrates the speed ramp (the pairs: (angle
+        # row, speed row)), so that the angle of such a body does not drift by the ramps' difference
+        self.antiderivative_pairs = {n: [(k, j) for k, c in enumerate(self.tgt_rows[n])
+                                         for j, q in enumerate(self.tgt_rows[n])
+                                         if any(j == jj for _, jj in self.integral_pairs[n])
+                                         and c.derivative == q.output and c.source == q.source
+                                         and c.factor == q.factor]
+                                     for n in names}
 
     def _snapshots(self) -> dict:
         for n in self.names:
@@ -336,6 +344,8 @@ class _Master:
                     d[k] = (self.put[n].val[k] - prev[n][k]) / h_prev
             for k, j in self.integral_pairs[n]:     # integrates to the other input's ramp over the step
                 d[k] = 2.0 * (d[j] - self.put[n].val[k]) / h
+            for k, j in self.antiderivative_pairs[n]:
+                d[k] = self.put[n].val[j] + 0.5 * d[j] * h
             out[n] = d
         return out
 
@@ -349,6 +359,8 @@ class _Master:
                     du[n][k] = 0.0
             for k, j in self.integral_pairs[n]:
                 du[n][k] = 2.0 * ((u1[n][j] - u0[n][j]) - u0[n][k] * h) / (h * h)
+            for k, j in self.antiderivative_pairs[n]:
+                du[n][k] = 0.5 * (u0[n][j] + u1[n][j])
         return du
 
     def jumped(self, u0, u1):
