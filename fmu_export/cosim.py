@@ -353,7 +353,7 @@ class _Master:
         """The corrector's ramps u0 -> u1, an acceleration's such that it integrates to its speed's change."""
         du = {n: (u1[n] - u0[n]) / h for n in self.names}
         for n in self.names:
-            same = all(u0[n][k] == u1[n][k] for k in self.stick_rows[n])
+            same = not any((u0[n][k] == 0.0) != (u1[n][k] == 0.0) for k in self.stick_rows[n])
             for k in self.held_rows[n]:
                 if not same:          # a lock-up or a breakaway within the step: the ends mix stuck and slipping
                     du[n][k] = 0.0

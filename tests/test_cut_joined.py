@@ -152,4 +152,43 @@ def test_joined_cosim_sticks_exactly_and_keeps_the_flywheel_speed(joined_fmus):
     assert np.all(res["engine.clutch.w_rel_out"][stuck] == 0.0)
     w = res["engine.flywheel.w"][res.t >= 0.1]
     w_idle = float(sim.system.p0[sim.system.param_names.index("w0")])   # the mean speed the engine balances at
-    assert abs(w.mean() - w_idle) < 0.1 * w_idle
+    assert abs(w.mean() - w_idle) < 0.02 * w_idle                          # observed: 0.1 %
+    # slipping over a whole step, the flywheel's speed changes by its own acceleration only (trapezoid
+    # rule on the samples): the rebase and the consistent ramps (observed rms 1.6e-4 rad/s; before:
+    # 0.5 rad/s, the pinion's corrections handed to the flywheel)
+    fly_w, fly_a, h = res["engine.flywheel.w"], res["engine.flywheel.a"], res.t[1] - res.t[0]
+    slipping = ~stuck[:-1] & ~stuck[1:]
+    err = np.diff(fly_w) - 0.5 * (fly_a[1:] + fly_a[:-1]) * h
+    assert slipping.sum() > 1000 and np.sqrt(np.mean(err[slipping] ** 2)) < 2e-3
+
+
+def test_joined_cut_matches_the_monolithic_ensemble(tmp_path):
+    """6 co-simulation runs with the engine keeping the clutch (keep a, stick joined; starved,
+    H = (0.2, 1) N*m, 1e-4 s, 1.6 s, window [0.8, 1.6] s) against 6 monolithic ones, through
+    ``gearrattle cosim --json --compare``.  The stuck share must agree to 20 %, each G.I. to 10 %,
+    up to the sampling error: Welch-t bounds of P = 1e-3 / 3 (chaos_stats.agreement), so the test
+    fails by chance with probability below 1e-3 for true differences within those margins.
+    Measured at 3 s (8 + 8 runs): stuck 11.1 +- 0.5 % vs 11.2 +- 0.4 %, G.I. +6 % (+1.8 and +1.6
+    standard errors); the smoothed clutch gave 0.06 % stuck samples, which fails by > 10 s.e."""
+    import json
+    import subprocess
+    import chaos_stats
+    cmd = [sys.executable, "-m", "gearrattle.cli", "cosim", str(ROOT / "models" / "paper_idle.toml"),
+           "--preset", "starved", "--keep", "a", "--stick", "joined",
+           *[a for k, v in HYSTERESIS.items() for a in ("--set", f"{k}={v}")],
+           "--t-end", "1.6", "--step", "1e-4", "--ensemble", "6", "--compare", "--json", "--fmu-dir", str(tmp_path)]
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=1800)
+    assert r.returncode == 0, r.stderr[-3000:]
+    report = json.loads(r.stdout.strip().splitlines()[-1])
+    co, mono = report["runs"], report["monolithic"]["runs"]
+    assert len(co) == len(mono) == 6
+    checks = [("stuck fraction", [x["stuck_fraction"] for x in co], [x["stuck_fraction"] for x in mono], 0.2)]
+    checks += [(f"G.I. {m}", [x["gear_index"][m] for x in co], [x["gear_index"][m] for x in mono], 0.1)
+               for m in ("mesh1", "mesh2")]
+    bad = []
+    for what, a, b, rel in checks:
+        stat, bound, text = chaos_stats.agreement(a, b, p_fail=1e-3, comparisons=len(checks), rel=rel)
+        chaos_stats.record(f"{what} across the joined cut: (|d| - {rel:g}) / se", stat, bound)
+        if stat > bound:
+            bad.append(f"{what}: {text}")
+    assert not bad, "joined co-simulation vs monolithic: " + "; ".join(bad)
