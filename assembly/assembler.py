@@ -486,6 +486,8 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
             accel[b.index] = (torque[b.index] + T_add) / (J + J_add)
     for b_index, terms in added.items():        # the added inertia's torque in its outputs and the power
         for c, f, ja, a_ref in terms:
+            # the torque the rest of the part applies to the body (the load a joined boundary across the cut needs)
+            outputs.append(output(model, c, "load", (torque[b_index] + f * laws[c.name].tau) / f))
             extra = ja * (a_ref - f * accel[b_index])
             for k, (n, e, u) in enumerate(outputs):
                 if n in (f"{c.name}.tau", f"{c.name}.torque"):
@@ -508,8 +510,9 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
         jd = b.kinematic[0].joined(psyms[b.kinematic[0].name], usyms) if b.kinematic is not None and hasattr(
             b.kinematic[0], "joined") else None
         if jd is not None:
-            (mi, f), (J_lead, tau_applied) = b.kinematic, jd
-            joined[b.index] = accel[b.index] * f + (torque[b.index] / f - tau_applied) / J_lead
+            (mi, f), (J_lead, tau_load) = b.kinematic, jd
+            # the leader's acceleration under its own part's torques and this part's torque at the cut
+            joined[b.index] = (tau_load + torque[b.index] / f) / J_lead
     rebase = _rebase_table(model, bodies, joined, sel, where, psyms, edge_state, states, frictions)
     stuck_rows = None
     if joined:

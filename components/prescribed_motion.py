@@ -56,8 +56,8 @@ class MotionInput(PartialRigid):
            "state tree like a prescribed speed: an element attached to it gets relative states, so a stick/slip "
            "friction there keeps exact stick phases (its body then follows the input). "
            "acceleration='joined': the same, and a stuck friction element's torque is solved for its body joined "
-           "to the body across the cut (inertia leader_inertia, input <name>.tau_applied: the torque that body "
-           "feels from the cut now), with outputs <name>.inertia (the inertia a stuck element holds at the cut) "
+           "to the body across the cut (inertia leader_inertia, input <name>.tau_load: the torque the rest of "
+           "its part applies to that body), with outputs <name>.inertia (the inertia a stuck element holds at the cut) "
            "and <name>.a_ref (the joined acceleration) for a TorqueInput's added inertia. "
            "Outputs: <name>.tau (torque on the boundary) and its linearization <name>.stiffness, .damping "
            "(minus its derivatives by the inputs) and .tau_rate (its slope with the inputs frozen); "
@@ -89,17 +89,17 @@ class MotionInput(PartialRigid):
         return f"{self.name}.a" if self.exact_acceleration else None
 
     def joined(self, p, u):
-        """acceleration='joined': (leader inertia, torque the leader feels from the cut now), else None."""
+        """acceleration='joined': (leader inertia, the torque on the leader from the rest of its part), else None."""
         if self.values["acceleration"] != "joined":
             return None
-        return p["leader_inertia"], u[f"{self.name}.tau_applied"]
+        return p["leader_inertia"], u[f"{self.name}.tau_load"]
 
     def inputs(self):
         phi, w = self.motion_inputs()
         a = self.acceleration_input()
         out = [(phi, "rad", 0.0), (w, "rad/s", 0.0)] + ([(a, "rad/s^2", 0.0)] if a else [])
         if self.values["acceleration"] == "joined":
-            out.append((f"{self.name}.tau_applied", "N*m", 0.0))
+            out.append((f"{self.name}.tau_load", "N*m", 0.0))
         return out
 
     def kinematics(self, t, p, u):

@@ -19,6 +19,7 @@ the other side's torque to first order in the flange's acceleration a,
 so a body rigidly held by a stuck clutch on the other side (its inertia handed over as
 ``<motion input>.inertia``) moves with the joined inertia inside the step (the assembler adds
 ``inertia`` to the body's own; see MotionInput, acceleration='joined').  0 (the start value): none.
+Output ``<name>.load``: the torque the rest of its part applies to the body (linearized coupling).
 """
 from .base import Law, ParamSpec, PartialOneFlange
 
@@ -34,7 +35,7 @@ class TorqueInput(PartialOneFlange):
                               "stiffness and damping about a reference motion)", structural=True,
                               choices=("plain", "linearized"), kind=str),
     }
-    OUTPUTS = {"torque": "N*m", "power": "W"}
+    OUTPUTS = {"torque": "N*m", "power": "W", "load": "N*m"}
 
     def inputs(self):
         n = self.name

@@ -526,7 +526,7 @@ def cut_model(model: Model, at, *, keep: str = "auto", system=None, p=None, para
             if cname == elem.name and joined:
                 notes.append(f"{part}: its body is the heavier one ({_body_inertia(where_m[own_port(elem, port).path][0], system, p_mono):.3g} "
                              f"against {leader_inertia:.3g} kg*m^2): stuck, {cname}'s torque is solved for the two "
-                             f"bodies joined ({motion_input}.tau_applied: the torque the body across the cut feels), "
+                             f"bodies joined ({motion_input}.tau_load: the torque on the body across the cut from its own part), "
                              f"and the other part's {torque_input} takes the stuck inertia ({motion_input}.inertia, "
                              f".a_ref), so that its body moves with the joined inertia")
             if c.balanced():   # capability 'balance': built again with a plain mean (its value goes in ov)
@@ -589,7 +589,7 @@ def cut_model(model: Model, at, *, keep: str = "auto", system=None, p=None, para
         Interface(T, f"{c_t.name}.phi", E, f"{mi}.phi", "rad", f"{c_t.name}.w", motion_factor),
         Interface(T, f"{c_t.name}.w", E, f"{mi}.w", "rad/s", f"{c_t.name}.a", motion_factor),
         *([Interface(T, f"{c_t.name}.a", E, f"{mi}.a", "rad/s^2", None, motion_factor)] if exact_friction else []),
-        *([Interface(T, f"{ti}.torque", E, f"{mi}.tau_applied", elem_unit)] if joined else []),
+        *([Interface(T, f"{ti}.load", E, f"{mi}.tau_load", elem_unit)] if joined else []),
         # the engine side's linearization at the cut, about the motion it was evaluated at
         Interface(E, f"{mi}.stiffness", T, f"{ti}.stiffness", "N*m/rad", linearization=True),
         Interface(E, f"{mi}.damping", T, f"{ti}.damping", "N*m*s/rad", linearization=True),

@@ -53,11 +53,12 @@ def test_added_inertia_of_a_torque_input_joins_the_body():
         out = s.outputs_at(0.0, x, u=u)
         assert out[on.index("body.a")] == pytest.approx(a, rel=1e-12, abs=1e-12)
         assert out[on.index("ti.torque")] == pytest.approx(tau + inertia * (a_ref - a), rel=1e-12, abs=1e-12)
+        assert out[on.index("ti.load")] == pytest.approx(-10.0 * phi, rel=1e-12, abs=1e-12)   # the spring's torque
 
 
 def test_stuck_clutch_torque_is_solved_for_the_joined_bodies():
     """Stuck: the clutch holds the flywheel (J_f) to the pinion (J_L) with the torque of the joined
-    bodies, (J_L tau_eng - J_f T_o) / (J_f + J_L), T_o = J_L a_in - tau_applied the pinion's other
+    bodies, (J_L tau_eng - J_f T_o) / (J_f + J_L), T_o (input tau_load) the pinion's other
     torques; outputs the stuck inertia J_f (0 slipping) and the joined acceleration."""
     cut = _joined_cut()
     eng = cut.system("engine")
@@ -70,10 +71,10 @@ def test_stuck_clutch_torque_is_solved_for_the_joined_bodies():
     x = np.array(eng.x0, float)
     u = eng.u0.copy()
     u[names.index("input_shaft.w")], u[names.index("input_shaft.a")] = 80.0, 50.0
-    u[names.index("input_shaft.tau_applied")] = 0.3
+    u[names.index("input_shaft.tau_load")] = -0.3
     out = eng.outputs_at(0.01, x, p, u, [0])
     tau_eng = out[on.index("engine.tau")]
-    T_o = J_L * 50.0 - 0.3
+    T_o = -0.3
     assert out[on.index("input_shaft.tau")] == pytest.approx((J_L * tau_eng - J_f * T_o) / (J_f + J_L), rel=1e-10)
     assert out[on.index("input_shaft.inertia")] == pytest.approx(J_f, rel=1e-12)
     assert out[on.index("input_shaft.a_ref")] == pytest.approx((tau_eng + T_o) / (J_f + J_L), rel=1e-10)
@@ -123,7 +124,7 @@ def test_a_slipping_flywheel_keeps_its_speed_when_the_input_jumps(joined_fmus):
         w_in = get("input_shaft.w")[0]
         put("input_shaft.w", w_in + 5.0)
         assert get("flywheel.w", "clutch.w_rel_out") == [pytest.approx(w_in + 5.0, abs=1e-12), 0.0]
-        put("input_shaft.tau_applied", 100.0)       # the pinion's other torques beyond what the clutch holds
+        put("input_shaft.tau_load", -100.0)         # the pinion's other torques beyond what the clutch holds
         t = 0.0
         for _ in range(3):
             fmu.fmi2DoStep(fmu.component, t, 1e-4, 1)
