@@ -77,6 +77,18 @@ vs 10.15 +- 0.21 (+1.1 s.e.); full (``--preset full``) stuck 9.3 +- 0.4 % vs 8.9
 3.17 +- 0.08 vs 3.35 +- 0.08 (-1.5 s.e.), mesh2 6.01 +- 0.18 vs 6.37 +- 0.23 (-1.2 s.e.).  ~5 s of wall
 time per simulated s (both FMUs DOPRI5; the smoothed clutch of keep="a" needs RODAS4).
 
+The engine keeping a stick/slip clutch (``keep="a"`` with ``stick="joined"``, fmu_export/cut.py;
+docs/model_notes.md).  The pairing then has held rows (the stuck inertia ``<motion input>.inertia``
+and its ``.a_ref``, from the engine to the gearbox's TorqueInput): they ramp in the corrector only
+while the inertia is held at both ends (never across a lock-up or a breakaway).  The joined
+boundary's inputs ramp consistently: the acceleration integrates to the speed ramp, the angle is
+the integral of the speed ramp (``integral_pairs``, ``antiderivative_pairs``), and the relative
+states across a slipping clutch take up the inputs' jumps at the communication points (the FMU's
+rebase table): the flywheel keeps its own motion.  A step in which the clutch locks up, breaks
+away or reverses (the engine's ``<motion input>.stuck_time`` quadrature and slip speed, watched
+over each pass; ``info["friction"]["stuck_time"]``), or in which the gearbox's motion turns the
+slip round, is redone in ``refine_stick`` sub-steps (default 32, two levels deep).
+
 ``scheme="jacobi", input_derivatives=False, iterations=0`` is what fmpy's SSP runner does
 (fmu_export/ssp.py): outputs read after each step are handed over at the next point as they are
 (no re-evaluation), held constant over the step.  Signals are recorded at each communication
@@ -464,7 +476,9 @@ class _Master:
                 self.do_step(t0 + j * hs, hs, du)
                 if last and j < self.sub - 1:
                     self.sample(t0 + (j + 1) * hs)
-            if last and not (stuck is not None and it == 0):
+            # the first pass is checked for a refinement (a jump, a lock-up) even when it is the last
+            check = it == 0 and (allow_refine or stuck is not None)
+            if last and not check:
                 if stuck is not None and (self.slip_changed(stuck, h) or self.turned_round()):
                     self.refined += 1
                     self.restore()
@@ -477,7 +491,7 @@ class _Master:
             u1 = self.inputs_now()
             if stuck is not None and it == 0:
                 stuck[2] = self.stuck_time()
-            m = self.refinement(u0, u1, stuck, allow_refine) if it == 0 and (allow_refine or stuck is not None) else 1
+            m = self.refinement(u0, u1, stuck, allow_refine) if check else 1
             if m > 1:
                 # the linearization changed within the step: redo it as m smaller steps
                 self.refined += 1
