@@ -608,6 +608,21 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
             atols.append(1e-9)
             units.append("s")
 
+    for b_index, terms in added.items():     # the slip against the body across a cut (TorqueInput, slip_monitor)
+        for c, f, _, _ in terms:
+            w_other = c.other_speed(usyms)
+            if w_other is None:
+                continue
+            slip = w_other - final(f * W[b_index])
+            for nm, e in ((f"{c.name}.slip", slip), (f"{c.name}.slip_abs", sp.Abs(slip))):
+                xs.append(sp.Symbol(nm, real=True))
+                rhs.append(e)
+                names.append(nm)
+                roles.append(("", "quadrature"))
+                starts.append(0.0)
+                atols.append(1e-9)
+                units.append("rad")
+
     balance = [c.name for c in comps.values() if c.balanced()]
     bal_speed = {}
     for name in balance:

@@ -87,7 +87,12 @@ states across a slipping clutch take up the inputs' jumps at the communication p
 rebase table): the flywheel keeps its own motion.  A step in which the clutch locks up, breaks
 away or reverses (the engine's ``<motion input>.stuck_time`` quadrature and slip speed, watched
 over each pass; ``info["friction"]["stuck_time"]``), or in which the gearbox's motion turns the
-slip round, is redone in ``refine_stick`` sub-steps (default 32, two levels deep).
+slip round, is redone in ``refine_stick`` sub-steps (default 32, two levels deep).  So is a step
+that slips the same way at both ends while the gearbox's own body crossed the flywheel's speed
+inside it (the gearbox integrates its slip against the flywheel, TorqueInput slip_monitor: the
+integral of |slip| above the integral's magnitude; ``info["friction"]["across"]``): the short
+lock-ups the engine would otherwise miss (at 1e-4 s, 87 of 121 stick phases of the monolithic
+run last less than a step, 49 of them begin and end inside one).
 
 ``scheme="jacobi", input_derivatives=False, iterations=0`` is what fmpy's SSP runner does
 (fmu_export/ssp.py): outputs read after each step are handed over at the next point as they are
@@ -223,8 +228,8 @@ def _check_names(fmus: dict, pairing, start_values) -> None:
 def _run(slaves, pairing, n_steps, H, sub, every, input_derivatives, scheme, iterations, progress, info,
          max_wall=0.0, refine=1, refine_tol=0.5, refine_stick=32) -> Result:
     friction = (info or {}).get("friction") or {}
-    monitor = ((friction["part"], friction["stuck_time"], friction["slip_speed"]) if friction.get("stuck_time")
-               else None)
+    monitor = ((friction["part"], friction["stuck_time"], friction["slip_speed"], friction.get("across"))
+               if friction.get("stuck_time") else None)
     master = _Master(slaves, pairing, H=H, sub=sub, every=every, input_derivatives=input_derivatives,
                      scheme=scheme, iterations=iterations, refine=refine, refine_tol=refine_tol,
                      refine_stick=refine_stick, monitor=monitor)
@@ -253,10 +258,17 @@ class _Master:
         # (a lock-up, a breakaway, or both) redoes it in refine_stick sub-steps
         # and the slip speed: when the other part's motion at the step's end (the rebase) turns it round,
         # the slip went through 0 within the step unseen: the step is redone in sub-steps too
-        self.monitor = None
+        # and the other part's integrals of the slip against its own body (slip, |slip|): they differ in
+        # magnitude when the slip turned round inside a step that slips the same way at both ends
+        # (a short lock-up the element's part never saw: its input ramps past it)
+        self.monitor = self.across = None
         if stick and monitor is not None and monitor[0] in slaves:
             s = slaves[monitor[0]]
             self.monitor = (s, Batch([s.vr(monitor[1]), s.vr(monitor[2])]))
+            across = monitor[3] if len(monitor) > 3 else None
+            if across and across.get("part") in slaves:
+                o = slaves[across["part"]]
+                self.across = (o, Batch([o.vr(across["slip"]), o.vr(across["slip_abs"])]))
         self.can_refine = (self.refine > 1 or stick) and sub == 1 and scheme == "consistent"
         self.snap = self._snapshots() if (iterations or self.can_refine) else {}
         self.rec_t, self.rec = [], {n: [] for n in self.names}
@@ -395,6 +407,23 @@ class _Master:
         stuck_time, slip = self.watch()
         return 0.0 < stuck_time - start[0] < (1.0 - 1e-9) * h or slip * start[1] < 0.0
 
+    def slip_integrals(self) -> tuple[float, float]:
+        """(integral of the slip, of |slip|) the other part has integrated so far (0, 0: no monitor)."""
+        if self.across is None:
+            return 0.0, 0.0
+        s, b = self.across
+        s.fmu.fmi2GetReal(s.fmu.component, b.vr, b.n, b.val)
+        return b.val[0], b.val[1]
+
+    def crossed(self, start) -> bool:
+        """Did the slip turn round inside a step that slipped throughout, as the other part saw it
+        (the integral of |slip| above the integral's magnitude)?"""
+        if self.across is None or self.watch()[0] > start[0]:
+            return False
+        slip, slip_abs = self.slip_integrals()
+        d, d_abs = slip - start[2], slip_abs - start[3]
+        return d_abs - abs(d) > max(1e-6 * d_abs, 1e-12)   # (rounding of the running integrals: ~1e-11)
+
     def turned_round(self) -> bool:
         """After a step: does the exchange at its end turn the slip speed round (the rebase: the other
         part's motion crossed this part's body within the step)?"""
@@ -410,7 +439,7 @@ class _Master:
         if self.refine_stick > 1 and any((u0[n][k] == 0.0) != (u1[n][k] == 0.0)
                                          for n in self.names for k in self.stick_rows[n]):
             return self.refine_stick
-        if stuck is not None and 0.0 < stuck[2] - stuck[0] < (1.0 - 1e-9) * self.H_step:
+        if stuck is not None and 0.0 < stuck[4] - stuck[0] < (1.0 - 1e-9) * self.H_step:
             return self.refine_stick
         return self.refine if coefficients and self.refine > 1 and self.jumped(u0, u1) else 1
 
@@ -466,7 +495,8 @@ class _Master:
             self.save()
         self.H_step = h
         watch = self.monitor is not None and stick_levels > 0 and (allow_refine or stick_levels < 2)
-        stuck = [*self.watch(), None] if watch else None          # (stuck time, slip speed) at t0
+        # (stuck time, slip speed, the other part's slip integrals) at t0, and the stuck time after the predictor
+        stuck = [*self.watch(), *self.slip_integrals(), None] if watch else None
         for it in range(passes):
             last = it == passes - 1
             if it > 0:
@@ -479,7 +509,7 @@ class _Master:
             # the first pass is checked for a refinement (a jump, a lock-up) even when it is the last
             check = it == 0 and (allow_refine or stuck is not None)
             if last and not check:
-                if stuck is not None and (self.slip_changed(stuck, h) or self.turned_round()):
+                if stuck is not None and (self.slip_changed(stuck, h) or self.crossed(stuck) or self.turned_round()):
                     self.refined += 1
                     self.restore()
                     for j in range(self.refine_stick):
@@ -490,7 +520,7 @@ class _Master:
             self.consistent()         # the interface values at t0 + h from this pass
             u1 = self.inputs_now()
             if stuck is not None and it == 0:
-                stuck[2] = self.stuck_time()
+                stuck[4] = self.stuck_time()
             m = self.refinement(u0, u1, stuck, allow_refine) if check else 1
             if m > 1:
                 # the linearization changed within the step: redo it as m smaller steps

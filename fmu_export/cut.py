@@ -325,6 +325,11 @@ class Cut:
                                  "slip_speed": fmu_output_name(part, f"{self.element}.w_rel")}
             if f"{self.motion_input}.stuck_time" in part.state_names:     # a joined boundary (stick="joined")
                 roles["friction"]["stuck_time"] = f"{self.motion_input}.stuck_time"
+            other = self.system(next(n for n in self.parts if n != self.element_part))
+            if f"{self.torque_input}.slip_abs" in other.state_names:   # the other part's slip monitor
+                roles["friction"]["across"] = {"part": next(n for n in self.parts if n != self.element_part),
+                                               "slip": f"{self.torque_input}.slip",
+                                               "slip_abs": f"{self.torque_input}.slip_abs"}
         return roles
 
 
@@ -397,7 +402,8 @@ def _stick_across_the_cut(elem, port, others, where, system, p) -> tuple[bool, s
     the light leader's extrapolated motion, whose error each communication point hands it; stable
     at 2e-5 s, but 0.6 % stuck over the first 0.1 s.  cut_model's stick="joined" combines the two
     with the rebase of the relative states at communication points and the added inertia held over
-    the step: stable, exact stick phases, the gear index still high: docs/model_notes.md.)"""
+    the step: stable, exact stick phases; with the other part's slip monitor (the short lock-ups
+    inside a step) the gear index within ~5 % of the monolithic: docs/model_notes.md.)"""
     own = elem.flange_a if port is elem.flange_b else elem.flange_b
     follower = _body_inertia(where[own.path][0], system, p)
     leader = _body_inertia(where[others[0].path][0], system, p)
@@ -439,9 +445,9 @@ def cut_model(model: Model, at, *, keep: str = "auto", system=None, p=None, para
     ``stick``: a stick/slip element kept with the heavier of its two bodies (the follower heavier than
     the leader across the cut): "smooth" (default) gives it the smoothed law; "joined" keeps its
     stick/slip modes, its stuck torque solved for the two bodies joined and the stuck inertia handed
-    to the other part (MotionInput acceleration='joined', TorqueInput's added inertia; the master
-    refines the step of a lock-up or breakaway, cosim_fmus(refine_stick=...)).  Experimental: see
-    docs/model_notes.md, co-simulation.
+    to the other part (MotionInput acceleration='joined', TorqueInput's added inertia and slip
+    monitor; the master refines the step of a lock-up, a breakaway or a slip reversal,
+    cosim_fmus(refine_stick=...)).  Experimental: see docs/model_notes.md, co-simulation.
     """
     if stick not in STICK_CHOICES:
         raise CutError(f"stick must be one of {', '.join(STICK_CHOICES)}, got {stick!r}")
@@ -555,7 +561,9 @@ def cut_model(model: Model, at, *, keep: str = "auto", system=None, p=None, para
     pe.add(MotionInput(motion_input, acceleration="joined" if joined else "input" if exact_friction else "none",
                        **({"leader_inertia": leader_inertia} if joined else {})))
     pe.connect(f"{motion_input}.flange", port.path)
-    pt.add(TorqueInput(torque_input, coupling="linearized"))
+    # joined: the torque side also integrates its slip against the element's own body (the master's
+    # monitor of a slip reversal inside a step; a friction element at the cut turns 1:1)
+    pt.add(TorqueInput(torque_input, coupling="linearized", slip_monitor="input" if joined else "none"))
     for o in others:
         pt.connect(f"{torque_input}.flange", o.path)
 
@@ -584,6 +592,14 @@ def cut_model(model: Model, at, *, keep: str = "auto", system=None, p=None, para
     c_m, f_cm = body_m.inertias[0]
     elem_unit = "N*m"
     E, T, mi, ti = names["e"], names["t"], motion_input, torque_input
+    if joined:      # the speed of the element's own flange (its body's inertia output, scaled to the flange)
+        body_o, f_o = merge_bodies(pe)[1][own_port(elem, port).path]
+        if not body_o.inertias:
+            raise CutError(f"{model.name}: the body at {own_port(elem, port).path} has no inertia")
+        c_o, f_co = body_o.inertias[0]
+        other_rows = [Interface(E, f"{c_o.name}.w", T, f"{ti}.w_other", "rad/s", f"{c_o.name}.a", f_o / f_co)]
+    else:
+        other_rows = []
     pairing = [
         Interface(E, f"{mi}.tau", T, f"{ti}.tau", elem_unit, f"{mi}.tau_rate"),
         Interface(T, f"{c_t.name}.phi", E, f"{mi}.phi", "rad", f"{c_t.name}.w", motion_factor),
@@ -598,6 +614,7 @@ def cut_model(model: Model, at, *, keep: str = "auto", system=None, p=None, para
         # a stuck element holding the heavier body: its inertia, added to the other side's body
         *([Interface(E, f"{mi}.inertia", T, f"{ti}.inertia", "kg*m^2", linearization=True, held=True),
            Interface(E, f"{mi}.a_ref", T, f"{ti}.a_ref", "rad/s^2", linearization=True, held=True)] if joined else []),
+        *other_rows,
     ]
     cut = Cut(model=model, mono=system, p_mono=p_mono, parts=parts, pairing=pairing, element=elem.name,
               element_part=names["e"], motion_input=motion_input, torque_input=torque_input,

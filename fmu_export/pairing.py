@@ -110,6 +110,12 @@ def _check_roles(path, roles) -> None:
     if fr is not None and not (isinstance(fr, dict) and all(isinstance(fr.get(k), str)
                                                              for k in ("element", "part", "slip_speed"))):
         bad("friction must be {element, part, slip_speed} (names)")
+    if fr is not None and not isinstance(fr.get("stuck_time", ""), str):
+        bad("friction.stuck_time must be the name of a state")
+    across = (fr or {}).get("across")
+    if across is not None and not (isinstance(across, dict) and all(isinstance(across.get(k), str)
+                                                                     for k in ("part", "slip", "slip_abs"))):
+        bad("friction.across must be {part, slip, slip_abs} (names)")
 
 
 def load_cut_file(path) -> tuple[list[Interface], dict]:

@@ -56,6 +56,43 @@ def test_added_inertia_of_a_torque_input_joins_the_body():
         assert out[on.index("ti.load")] == pytest.approx(-10.0 * phi, rel=1e-12, abs=1e-12)   # the spring's torque
 
 
+def test_slip_monitor_integrates_the_slip_against_the_other_body():
+    """slip_monitor='input': states slip and slip_abs integrate w_other - w and |w_other - w| (the
+    body's speed w at the flange); the dynamics are those without the monitor; a plain torque input
+    refuses it."""
+    from gearrattle.assembly import Model, assemble
+    from gearrattle.components import Fixed, Inertia, SpringDamper, TorqueInput
+    from gearrattle.components.errors import ParameterError
+
+    def build(monitor):
+        m = Model("monitored")
+        m.add(Inertia("body", J=2.0))
+        m.add(TorqueInput("ti", coupling="linearized", slip_monitor=monitor))
+        m.add(SpringDamper("spring", k=10.0, d=0.5))
+        m.add(Fixed("ground"))
+        m.connect("ti.flange", "body.flange_a")
+        m.connect("body.flange_b", "spring.flange_a")
+        m.connect("spring.flange_b", "ground.flange")
+        return assemble(m)
+    s, plain = build("input"), build("none")
+    assert s.state_names[-2:] == ["ti.slip", "ti.slip_abs"] and "ti.w_other" in s.input_names
+    rng = np.random.default_rng(5)
+    for _ in range(6):
+        phi, w, w_other, tau = rng.normal(size=4) * (1.0, 3.0, 3.0, 1.0)
+        u = s.u0.copy()
+        u[s.input_names.index("ti.w_other")], u[s.input_names.index("ti.tau")] = w_other, tau
+        up = plain.u0.copy()
+        up[plain.input_names.index("ti.tau")] = tau
+        x = np.array([-phi, -w, 0.3, 0.7])          # spring.phi_rel, spring.w_rel = ground - body
+        dx = s.rhs(0.0, x, u=u)
+        slip = w_other - s.outputs_at(0.0, x, u=u)[s.output_names.index("body.w")]
+        assert abs(slip - (w_other - w)) < 1e-12
+        assert dx[2] == pytest.approx(slip, abs=1e-12) and dx[3] == pytest.approx(abs(slip), abs=1e-12)
+        assert np.array_equal(dx[:2], plain.rhs(0.0, x[:2], u=up))
+    with pytest.raises(ParameterError, match="slip_monitor"):
+        TorqueInput("ti", coupling="plain", slip_monitor="input")
+
+
 def test_stuck_clutch_torque_is_solved_for_the_joined_bodies():
     """Stuck: the clutch holds the flywheel (J_f) to the pinion (J_L) with the torque of the joined
     bodies, (J_L tau_eng - J_f T_o) / (J_f + J_L), T_o (input tau_load) the pinion's other
@@ -91,6 +128,23 @@ def test_stuck_clutch_torque_is_solved_for_the_joined_bodies():
     assert slipping[on.index("input_shaft.inertia")] == 0.0
     assert slipping[on.index("input_shaft.a_ref")] == 50.0     # the input's own acceleration while slipping
     assert eng.rhs(0.01, x, p, u, [1])[2] == 0.0
+
+
+def test_the_gearbox_watches_its_slip_against_the_flywheel():
+    """The joined cut hands the flywheel's speed (and acceleration) to the gearbox's torque input,
+    whose slip integrals the master watches (analysis roles: friction.across)."""
+    cut = _joined_cut()
+    rows = [c for c in cut.pairing if c.input == "clutch_torque.w_other"]
+    assert [(c.source, c.output, c.target, c.derivative, c.factor) for c in rows] == [
+        ("engine", "flywheel.w", "gearbox", "flywheel.a", 1.0)]
+    across = cut.analysis_roles()["friction"]["across"]
+    assert across == {"part": "gearbox", "slip": "clutch_torque.slip", "slip_abs": "clutch_torque.slip_abs"}
+    gb = cut.system("gearbox")
+    assert {across["slip"], across["slip_abs"]} <= set(gb.state_names)
+    from gearrattle.fmu_export.cut import cut_model
+    smooth = cut_model(cut.model, "clutch", keep="a", system=cut.mono, p=cut.p_mono)
+    assert "across" not in smooth.analysis_roles()["friction"]
+    assert not any(c.input.endswith(".w_other") for c in smooth.pairing)
 
 
 @pytest.fixture(scope="module")
@@ -169,8 +223,10 @@ def test_joined_cut_matches_the_monolithic_ensemble(tmp_path):
     ``gearrattle cosim --json --compare``.  The stuck share must agree to 20 %, each G.I. to 10 %,
     up to the sampling error: Welch-t bounds of P = 1e-3 / 3 (chaos_stats.agreement), so the test
     fails by chance with probability below 1e-3 for true differences within those margins.
-    Measured at 3 s (8 + 8 runs): stuck 11.1 +- 0.5 % vs 11.2 +- 0.4 %, G.I. +6 % (+1.8 and +1.6
-    standard errors); the smoothed clutch gave 0.06 % stuck samples, which fails by > 10 s.e."""
+    Measured at 3 s (8 co-simulation runs against 32 monolithic): stuck 10.8 +- 0.6 % vs
+    10.3 +- 0.2 %, G.I. mesh1 +4.5 %, mesh2 +7.8 % (before the gearbox's slip monitor: +14 %, the
+    short lock-ups inside a step missed); the smoothed clutch gave 0.06 % stuck samples, which
+    fails by > 10 s.e."""
     import json
     import subprocess
     import chaos_stats
