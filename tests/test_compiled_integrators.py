@@ -316,6 +316,28 @@ def test_stickslip_switches_and_stick_durations(toy, method):
     assert np.allclose(r["y"][slip, 1], SS_P[2] * r["mode"][slip, 0])
 
 
+@pytest.mark.parametrize("method", METHODS)
+def test_a_short_excursion_past_the_static_limit_is_not_lost_between_step_ends(toy, method):
+    """The stuck block's required force F0*sin(Omega*t) peaks 1e-6 above the static limit at
+    t = 0.25 s, for 2.3e-4 s: shorter than the steps (nothing moves while stuck: they grow to the
+    sample interval, 0.05 s), so both ends of the step across the peak are within the limit.  With
+    rows from the dense output the row at the peak still must not show the block stuck beyond its
+    limit: the block breaks away where the force reaches the limit, as when stepping onto every
+    row (at t = 0.25 - asin(1/(1 + 1e-6))/(2 pi), to 1e-8 s)."""
+    m = toy("stickslip")
+    delta, omega = 1e-6, 2 * np.pi
+    p = np.array([1.0, 1.0, 0.5, 1.0, 1.0 + delta, omega])
+    t_out = np.linspace(0.0, 0.5, 11)
+    t_break = np.arcsin(1.0 / (1.0 + delta)) / omega
+    for sampling in ("dense", "step"):
+        r = m.solve(0.0, [0.0, 0.0], p, t_out, method=method, rtol=1e-10, max_events=10, sampling=sampling)
+        assert r["stats"]["status"] == GR_OK
+        assert r["events"]["count"] >= 1 and abs(r["events"]["t"][0] - t_break) < 1e-8, (sampling, r["events"])
+        stuck = r["mode"][:, 0] == 0
+        assert np.all(np.abs(r["y"][stuck, 0]) <= p[3]), sampling          # no stuck row beyond the limit
+        assert not stuck[5] and stuck[:5].all(), sampling                   # broken away by the peak row
+
+
 def test_zeno_chattering_is_reported(toy):
     m = toy("chatter")
     for method in METHODS:

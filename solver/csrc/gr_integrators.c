@@ -897,6 +897,27 @@ static double refine_step(gr_integrator *it, double t0)
     return err;
 }
 
+/* gr_solve_dense: a row inside the step (t, tn) shows the model at a state the steps never ended on.
+ * An indicator that changed sign there and back by tn (a short excursion between two step ends:
+ * a stuck torque past its limit for less than a step) would show a row in the wrong mode; the
+ * earliest such row becomes the right end of the root search instead of tn.  Returns its time
+ * (it->g1 the indicators there), or tn (it->g1 unchanged). */
+static double row_crossing(gr_integrator *it, double tn)
+{
+    int k;
+    if (!it->smp_t) return tn;
+    memcpy(it->gext, it->g1, sizeof(double) * (size_t)it->ng);
+    for (k = it->smp_k; k < it->smp_n && it->smp_t[k] < tn; k++) {
+        const double tk = it->smp_t[k];
+        if (!(tk > it->t)) continue;
+        dense_eval(it, tk, it->xi);
+        g_eval(it, tk, it->xi, it->g1);
+        if (any_crossing(it)) return tk;
+    }
+    memcpy(it->g1, it->gext, sizeof(double) * (size_t)it->ng);
+    return tn;
+}
+
 /* After an accepted step to (tn, xn): event check, then commit or truncate at the event.
  *
  * A step that crosses an event usually crosses a kink of the right-hand side too (contact
@@ -907,7 +928,7 @@ static double refine_step(gr_integrator *it, double t0)
 static int finish_step(gr_integrator *it, double tn)
 {
     const double *ghi;
-    double t0, tlo;
+    double t0, tlo, tr;
     int rc;
     if (it->ng == 0) {
         if ((rc = emit_rows(it, tn, tn)) != GR_OK) return rc;
@@ -916,15 +937,16 @@ static int finish_step(gr_integrator *it, double tn)
     }
     g_eval(it, tn, it->xn, it->g1);
     if (it->look && tn > it->t_look) resolve_pending(it);
+    tr = any_crossing(it) ? tn : row_crossing(it, tn);
     if (!any_crossing(it)) {
         if ((rc = emit_rows(it, tn, tn)) != GR_OK) return rc;
         commit(it, tn);
         return GR_OK;
     }
-    t0 = locate_root(it, it->t, it->g0, tn, &ghi, &tlo);
-    if (t0 == tn || !(tlo > it->t)) {
-        /* the root at the step's end, or within the root tolerance of its start (where the dense
-         * output is its start state to the tolerance): no refinement */
+    t0 = locate_root(it, it->t, it->g0, tr, &ghi, &tlo);
+    if (t0 == tr || !(tlo > it->t)) {
+        /* the root at the step's end (or the row's), or within the root tolerance of its start
+         * (where the dense output is its start state to the tolerance): no refinement */
         if (t0 == tn) memcpy(it->xi, it->xn, sizeof(double) * (size_t)it->nx);
         else dense_eval(it, t0, it->xi);
         if ((rc = emit_rows(it, t0, tn)) != GR_OK) return rc;
