@@ -13,7 +13,8 @@
  * target); outputs and the state derivative written there are evaluated at the integrated state.
  * gr_solve_dense steps onto the first and the last t_out only and takes every other row's state
  * from the dense output of the step that holds it (outputs, derivatives and modes the model's own
- * at that state).
+ * at that state); the indicators are checked at those rows too, so that an excursion between two
+ * step ends that a row shows is located as an event (row_crossing).
  *
  * Events.  After every accepted step the indicators are evaluated at the step end; an indicator
  * whose sign differs strictly from its reference sign triggers root location on the dense output
