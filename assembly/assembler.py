@@ -580,6 +580,15 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
             if "mesh" in getattr(comps.get(name), "CAPABILITIES", ()):
                 atols[len(states) + i] = float(mesh_speed_atol)
     units = ["rad"] * len(states) + ["rad/s"] * len(states)
+    def add_quadrature(name, integrand, unit):
+        xs.append(sp.Symbol(name, real=True))
+        rhs.append(integrand)
+        names.append(name)
+        roles.append(("", "quadrature"))
+        starts.append(0.0)
+        atols.append(1e-9)
+        units.append(unit)
+
     if energy:
         # per component its losses and parametric work, then the totals (the last two states)
         budget = [(f"energy.loss.{n}", sum(terms)) for n, terms in losses_of.items() if terms]
@@ -587,26 +596,13 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
             budget += [(f"energy.elastic.{n}", elastic), (f"energy.parametric.{n}", parametric)]
             outputs.append((f"energy.potential.{n}", V, "J"))
         for nm, e in (*budget, ("energy.dissipated", sum(loss_terms)), ("energy.input_work", sum(power_terms))):
-            xs.append(sp.Symbol(nm, real=True))
-            rhs.append(final(e))
-            names.append(nm)
-            roles.append(("", "quadrature"))
-            starts.append(0.0)
-            atols.append(1e-9)
-            units.append("J")
+            add_quadrature(nm, final(e), "J")
 
     for i in joined:        # how long the elements at a joined boundary were stuck (the master's lock-up monitor)
         mi = bodies[i].kinematic[0]
         stuck = [sp.Eq(fe.mode, 0) for (c, F, _, _), fe in zip(frictions, friction_elems) if (torque[i]).has(F)]
         if stuck:
-            nm = f"{mi.name}.stuck_time"
-            xs.append(sp.Symbol(nm, real=True))
-            rhs.append(sp.Piecewise((1, sp.Or(*stuck)), (0, True)))
-            names.append(nm)
-            roles.append(("", "quadrature"))
-            starts.append(0.0)
-            atols.append(1e-9)
-            units.append("s")
+            add_quadrature(f"{mi.name}.stuck_time", sp.Piecewise((1, sp.Or(*stuck)), (0, True)), "s")
 
     for b_index, terms in added.items():     # the slip against the body across a cut (TorqueInput, slip_monitor)
         for c, f, _, _ in terms:
@@ -614,14 +610,8 @@ def assemble(model: Model, *, energy: bool = False, w0: float | None = None,
             if w_other is None:
                 continue
             slip = w_other - final(f * W[b_index])
-            for nm, e in ((f"{c.name}.slip", slip), (f"{c.name}.slip_abs", sp.Abs(slip))):
-                xs.append(sp.Symbol(nm, real=True))
-                rhs.append(e)
-                names.append(nm)
-                roles.append(("", "quadrature"))
-                starts.append(0.0)
-                atols.append(1e-9)
-                units.append("rad")
+            add_quadrature(f"{c.name}.slip", slip, "rad")
+            add_quadrature(f"{c.name}.slip_abs", sp.Abs(slip), "rad")
 
     balance = [c.name for c in comps.values() if c.balanced()]
     bal_speed = {}

@@ -373,13 +373,16 @@ class _Master:
             out[n] = d
         return out
 
+    def stick_changed(self, u0, u1, n) -> bool:
+        """Did a held inertia from the other part go from 0 or to 0 (a lock-up or a breakaway)?"""
+        return any((u0[n][k] == 0.0) != (u1[n][k] == 0.0) for k in self.stick_rows[n])
+
     def interpolating(self, u0, u1, h):
         """The corrector's ramps u0 -> u1, an acceleration's such that it integrates to its speed's change."""
         du = {n: (u1[n] - u0[n]) / h for n in self.names}
         for n in self.names:
-            same = not any((u0[n][k] == 0.0) != (u1[n][k] == 0.0) for k in self.stick_rows[n])
-            for k in self.held_rows[n]:
-                if not same:          # a lock-up or a breakaway within the step: the ends mix stuck and slipping
+            if self.stick_changed(u0, u1, n):   # a lock-up or a breakaway within the step: the ends mix
+                for k in self.held_rows[n]:      # stuck and slipping
                     du[n][k] = 0.0
             for k, j in self.integral_pairs[n]:
                 du[n][k] = 2.0 * ((u1[n][j] - u0[n][j]) - u0[n][k] * h) / (h * h)
@@ -432,14 +435,14 @@ class _Master:
         _, after = self.watch()
         return before * after < 0.0
 
-    def refinement(self, u0, u1, stuck=None, coefficients=True) -> int:
-        """Sub-steps to redo the step in (1: none): refine_stick where a held row from the other part
-        went from 0 or to 0 (a stuck element's inertia across the cut: a lock-up or a breakaway),
-        else refine where the linearization jumped."""
-        if self.refine_stick > 1 and any((u0[n][k] == 0.0) != (u1[n][k] == 0.0)
-                                         for n in self.names for k in self.stick_rows[n]):
+    def refinement(self, u0, u1, h, stuck=None, coefficients=True) -> int:
+        """Sub-steps to redo the step of length h in (1: none): refine_stick where a held row from the
+        other part went from 0 or to 0 (a stuck element's inertia across the cut: a lock-up or a
+        breakaway) or the element was stuck for part of the predictor, else refine where the
+        linearization jumped."""
+        if self.refine_stick > 1 and any(self.stick_changed(u0, u1, n) for n in self.names):
             return self.refine_stick
-        if stuck is not None and 0.0 < stuck[4] - stuck[0] < (1.0 - 1e-9) * self.H_step:
+        if stuck is not None and 0.0 < stuck[4] - stuck[0] < (1.0 - 1e-9) * h:
             return self.refine_stick
         return self.refine if coefficients and self.refine > 1 and self.jumped(u0, u1) else 1
 
@@ -493,7 +496,6 @@ class _Master:
         passes = self.iterations + 1
         if self.snap:
             self.save()
-        self.H_step = h
         watch = self.monitor is not None and stick_levels > 0 and (allow_refine or stick_levels < 2)
         # (stuck time, slip speed, the other part's slip integrals) at t0, and the stuck time after the predictor
         stuck = [*self.watch(), *self.slip_integrals(), None] if watch else None
@@ -510,31 +512,30 @@ class _Master:
             check = it == 0 and (allow_refine or stuck is not None)
             if last and not check:
                 if stuck is not None and (self.slip_changed(stuck, h) or self.crossed(stuck) or self.turned_round()):
-                    self.refined += 1
-                    self.restore()
-                    for j in range(self.refine_stick):
-                        self.sweep()
-                        self.advance(t0 + j * h / self.refine_stick, h / self.refine_stick, False, stick_levels - 1)
+                    self.redo(t0, h, self.refine_stick, stick_levels)
                     return
                 break
             self.consistent()         # the interface values at t0 + h from this pass
             u1 = self.inputs_now()
             if stuck is not None and it == 0:
                 stuck[4] = self.stuck_time()
-            m = self.refinement(u0, u1, stuck, allow_refine) if check else 1
-            if m > 1:
-                # the linearization changed within the step: redo it as m smaller steps
-                self.refined += 1
-                self.restore()
-                for j in range(m):
-                    self.sweep()
-                    self.advance(t0 + j * h / m, h / m, False, stick_levels - 1)
+            m = self.refinement(u0, u1, h, stuck, allow_refine) if check else 1
+            if m > 1:         # the linearization changed within the step, or the clutch locked up
+                self.redo(t0, h, m, stick_levels)
                 return
             if last:
                 break
             # corrector: redo the step with the interpolating ramps u0 -> u1
             du = self.interpolating(u0, u1, h)
         self.hist.update(prev=u0, h=h, have=True)
+
+    def redo(self, t0, h, m, stick_levels):
+        """The step from t0 again, as m sub-steps (the FMUs restored to t0)."""
+        self.refined += 1
+        self.restore()
+        for j in range(m):
+            self.sweep()
+            self.advance(t0 + j * h / m, h / m, False, stick_levels - 1)
 
     def run(self, n_steps: int, progress: bool, max_wall: float) -> float:
         """Every communication step from t = 0; returns the wall time [s]."""

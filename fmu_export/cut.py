@@ -325,9 +325,9 @@ class Cut:
                                  "slip_speed": fmu_output_name(part, f"{self.element}.w_rel")}
             if f"{self.motion_input}.stuck_time" in part.state_names:     # a joined boundary (stick="joined")
                 roles["friction"]["stuck_time"] = f"{self.motion_input}.stuck_time"
-            other = self.system(next(n for n in self.parts if n != self.element_part))
-            if f"{self.torque_input}.slip_abs" in other.state_names:   # the other part's slip monitor
-                roles["friction"]["across"] = {"part": next(n for n in self.parts if n != self.element_part),
+            other = next(n for n in self.parts if n != self.element_part)
+            if f"{self.torque_input}.slip_abs" in self.system(other).state_names:   # the other part's slip monitor
+                roles["friction"]["across"] = {"part": other,
                                                "slip": f"{self.torque_input}.slip",
                                                "slip_abs": f"{self.torque_input}.slip_abs"}
         return roles
@@ -404,8 +404,7 @@ def _stick_across_the_cut(elem, port, others, where, system, p) -> tuple[bool, s
     with the rebase of the relative states at communication points and the added inertia held over
     the step: stable, exact stick phases; with the other part's slip monitor (the short lock-ups
     inside a step) the gear index within ~5 % of the monolithic: docs/model_notes.md.)"""
-    own = elem.flange_a if port is elem.flange_b else elem.flange_b
-    follower = _body_inertia(where[own.path][0], system, p)
+    follower = _body_inertia(where[own_port(elem, port).path][0], system, p)
     leader = _body_inertia(where[others[0].path][0], system, p)
     if follower < leader:
         return True, ""

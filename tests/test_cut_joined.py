@@ -227,25 +227,8 @@ def test_joined_cut_matches_the_monolithic_ensemble(tmp_path):
     10.3 +- 0.2 %, G.I. mesh1 +4.5 %, mesh2 +7.8 % (before the gearbox's slip monitor: +14 %, the
     short lock-ups inside a step missed); the smoothed clutch gave 0.06 % stuck samples, which
     fails by > 10 s.e."""
-    import json
-    import subprocess
-    import chaos_stats
-    cmd = [sys.executable, "-m", "gearrattle.cli", "cosim", str(ROOT / "models" / "paper_idle.toml"),
-           "--preset", "starved", "--keep", "a", "--stick", "joined",
-           *[a for k, v in HYSTERESIS.items() for a in ("--set", f"{k}={v}")],
-           "--t-end", "1.6", "--step", "1e-4", "--ensemble", "6", "--compare", "--json", "--fmu-dir", str(tmp_path)]
-    r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=1800)
-    assert r.returncode == 0, r.stderr[-3000:]
-    report = json.loads(r.stdout.strip().splitlines()[-1])
-    co, mono = report["runs"], report["monolithic"]["runs"]
-    assert len(co) == len(mono) == 6
-    checks = [("stuck fraction", [x["stuck_fraction"] for x in co], [x["stuck_fraction"] for x in mono], 0.2)]
-    checks += [(f"G.I. {m}", [x["gear_index"][m] for x in co], [x["gear_index"][m] for x in mono], 0.1)
-               for m in ("mesh1", "mesh2")]
-    bad = []
-    for what, a, b, rel in checks:
-        stat, bound, text = chaos_stats.agreement(a, b, p_fail=1e-3, comparisons=len(checks), rel=rel)
-        chaos_stats.record(f"{what} across the joined cut: (|d| - {rel:g}) / se", stat, bound)
-        if stat > bound:
-            bad.append(f"{what}: {text}")
+    from cosim_ensemble import disagreements, run_compare
+    report, _ = run_compare(["--keep", "a", "--stick", "joined"], HYSTERESIS, 6, tmp_path)
+    assert len(report["runs"]) == len(report["monolithic"]["runs"]) == 6
+    bad = disagreements(report, 0.1, "across the joined cut")
     assert not bad, "joined co-simulation vs monolithic: " + "; ".join(bad)

@@ -10,12 +10,10 @@ The default ``keep="auto"`` picks the side with the lighter follower.
 """
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 from pathlib import Path
 
-import chaos_stats  # tests/: the Welch-t agreement sized for P(chance failure)
 
 ROOT = Path(__file__).resolve().parent.parent
 MODEL = str(ROOT / "models" / "paper_idle.toml")
@@ -81,24 +79,11 @@ def test_stuck_fraction_and_gear_index_across_the_cut_match_the_monolithic_ensem
     test fails by chance with probability below 1e-3 for true differences within those margins.
     Measured at 3 s (8 + 8 runs): stuck 11.3 +- 0.4 % vs 11.0 +- 0.5 %; the smoothed clutch
     across the cut gave 0.06 %, which fails here by > 10 standard errors."""
-    cmd = [sys.executable, "-m", "gearrattle.cli", "cosim", MODEL, "--preset", "starved",      # keep auto: b
-           *[a for k, v in HYSTERESIS.items() for a in ("--set", f"{k}={v}")],
-           "--t-end", "1.6", "--step", "1e-4", "--ensemble", "6", "--compare", "--json", "--fmu-dir", str(tmp_path)]
-    r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=1800)
-    assert r.returncode == 0, r.stderr[-3000:]
-    lines = r.stdout.strip().splitlines()
-    assert len(lines) == 1, r.stdout[-2000:]
-    report = json.loads(lines[0])
-    co, mono = report["runs"], report["monolithic"]["runs"]
-    assert len(co) == len(mono) == 6
-    checks = [("stuck fraction", [x["stuck_fraction"] for x in co], [x["stuck_fraction"] for x in mono], 0.2)]
-    checks += [(f"G.I. {m}", [x["gear_index"][m] for x in co], [x["gear_index"][m] for x in mono], 0.05)
-               for m in ("mesh1", "mesh2")]
-    bad = []
-    for what, a, b, rel in checks:
-        stat, bound, text = chaos_stats.agreement(a, b, p_fail=1e-3, comparisons=len(checks), rel=rel)
-        chaos_stats.record(f"{what} across the cut: (|d| - {rel:g}) / se", stat, bound)
-        if stat > bound:
-            bad.append(f"{what}: {text}")
+    from cosim_ensemble import disagreements, run_compare
+    report, lines = run_compare([], HYSTERESIS, 6, tmp_path)           # keep auto: b
+    assert len(lines) == 1, lines[-20:]
+    co = report["runs"]
+    assert len(co) == len(report["monolithic"]["runs"]) == 6
+    bad = disagreements(report, 0.05, "across the cut")
     assert not bad, "co-simulation vs monolithic: " + "; ".join(bad)
     assert abs(report["stuck_fraction"] - sum(x["stuck_fraction"] for x in co) / 6) < 1e-12
